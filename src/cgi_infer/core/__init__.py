@@ -1,0 +1,1 @@
+"""Pure numerics: rotations, constraint models, fitting, criteria, selection, segmentation, simulation. No file I/O."""

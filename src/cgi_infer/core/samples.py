@@ -1,0 +1,82 @@
+"""The samples the inference core consumes: one rigid body on one time base."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cgi_infer.core.errors import CoreError
+from cgi_infer.core.rotations import check_finite, matrices_from_quats_xyzw
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class Samples:
+    """n synchronised samples of the object's state and the wrench applied to it.
+
+    Attributes (world frame unless said otherwise):
+        t_ns: ``(n,)`` int64 header stamps, nanoseconds.
+        position: ``(n, 3)`` body-origin positions r (m).
+        quat_xyzw: ``(n, 4)`` unit quaternions, A(q) maps body to world.
+        velocity: ``(n, 3)`` linear velocity of the body origin, dr/dt (m/s).
+        angular_velocity: ``(n, 3)`` world-frame angular velocity omega (rad/s).
+        force: ``(n, 3)`` force applied to the object by the tool (N), or None
+            for a kinematics-only recording.
+        moment: ``(n, 3)`` moment applied to the object by the tool about the body
+            origin, world axes (N m), or None.
+    """
+
+    t_ns: IntArray
+    position: FloatArray
+    quat_xyzw: FloatArray
+    velocity: FloatArray
+    angular_velocity: FloatArray
+    force: FloatArray | None = None
+    moment: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        n = self.t_ns.shape[0]
+        shapes = {
+            "position": (self.position, 3),
+            "quat_xyzw": (self.quat_xyzw, 4),
+            "velocity": (self.velocity, 3),
+            "angular_velocity": (self.angular_velocity, 3),
+        }
+        if (self.force is None) != (self.moment is None):
+            raise CoreError("force and moment must both be given or both be None")
+        if self.force is not None and self.moment is not None:
+            shapes["force"] = (self.force, 3)
+            shapes["moment"] = (self.moment, 3)
+        for name, (arr, width) in shapes.items():
+            if arr.shape != (n, width):
+                raise CoreError(f"{name} has shape {arr.shape}, expected ({n}, {width})")
+            check_finite(name, arr)
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+    @property
+    def has_wrench(self) -> bool:
+        """True when the samples carry force and moment."""
+        return self.force is not None
+
+    @property
+    def rotation(self) -> FloatArray:
+        """``(n, 3, 3)`` rotation matrices A(q)."""
+        return matrices_from_quats_xyzw(self.quat_xyzw)
+
+    def select(self, index: NDArray[np.intp] | slice | NDArray[np.bool_]) -> Samples:
+        """The samples at ``index`` (an index array, boolean mask or slice)."""
+        return Samples(
+            t_ns=self.t_ns[index],
+            position=self.position[index],
+            quat_xyzw=self.quat_xyzw[index],
+            velocity=self.velocity[index],
+            angular_velocity=self.angular_velocity[index],
+            force=None if self.force is None else self.force[index],
+            moment=None if self.moment is None else self.moment[index],
+        )

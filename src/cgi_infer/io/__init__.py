@@ -1,0 +1,1 @@
+"""Input/output: readers, synchronisation, frame transforms, configs, reports."""

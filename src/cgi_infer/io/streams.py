@@ -1,0 +1,80 @@
+"""Columnar streams decoded from recordings (never lists of message objects).
+
+Every stream holds int64 nanosecond stamps (the message header stamp; the log /
+receive time only where the header stamp is zero) and float64 arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+StreamKind = Literal["pose", "wrench"]
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of a recording as its index describes it."""
+
+    topic: str
+    msgtype: str  # as stored, e.g. "geometry_msgs/msg/PoseStamped" or "geometry_msgs/PoseStamped"
+    count: int
+    first_ns: int | None = None  # log times, for `cgi inspect`
+    last_ns: int | None = None
+
+
+@dataclass(frozen=True)
+class PoseStream:
+    """Poses of one tracked body: ``t_ns`` (n,), ``position`` (n, 3), ``quat_xyzw`` (n, 4).
+
+    ``frame_id`` is the parent (world) frame of the poses; ``child_frame_id`` the
+    tracked body's frame where the message says it (TF, Odometry).
+    """
+
+    topic: str
+    t_ns: IntArray
+    position: FloatArray
+    quat_xyzw: FloatArray
+    frame_id: str = ""
+    child_frame_id: str = ""
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+
+@dataclass(frozen=True)
+class WrenchStream:
+    """Wrenches of one sensor: ``t_ns`` (n,), ``force`` (n, 3) N, ``torque`` (n, 3) N m.
+
+    As stored in the message: sensor axes, moment about the sensor origin.
+    """
+
+    topic: str
+    t_ns: IntArray
+    force: FloatArray
+    torque: FloatArray
+    frame_id: str = ""
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+
+@dataclass
+class RecordingStreams:
+    """What a reader returns: the topics the file has and the streams asked for."""
+
+    path: str
+    format: str
+    topics: dict[str, TopicInfo]
+    poses: dict[str, PoseStream] = field(default_factory=dict)
+    wrenches: dict[str, WrenchStream] = field(default_factory=dict)
+    # Wrenches already expressed as the object wrench (world axes, about the
+    # object origin): the wide CSV of CONTRACT section 2.
+    object_frame_wrench: bool = False
+    warnings: list[str] = field(default_factory=list)
