@@ -1,0 +1,41 @@
+"""Options of the inference step (the `inference:` section of a tool config)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class InferenceOptions:
+    """How each segment is fitted and scored.
+
+    Attributes:
+        gravity: estimate the object's mass and centre of mass per segment and remove
+            its weight before the force/moment criteria (departure (a) from the paper;
+            False reproduces the paper).
+        gravity_vector: gravitational acceleration in the world frame (m/s^2).
+        moment_length_m: characteristic length L weighing moments in the multiplier fit,
+            ``|f|^2 + |n / L|^2`` (departure (b)); None reproduces the paper (unweighted).
+        fit_samples: fit on this many random samples of the segment; 0 = all samples.
+        restarts: random restarts of the kinematic fit besides the data-driven guesses.
+        optimizer: "least_squares" (Levenberg-Marquardt on the stacked residuals with the
+            analytic Jacobian) or "bfgs" (the scalar objective, as the paper did).
+        seed: seed of the random sample selection and restarts (reproducible reports).
+        min_eligible_fraction: a segment whose best model has fewer eligible samples than
+            this fraction of its samples is reported as "unknown".
+        kinematic_fraction: kinematics-only selection: a model "explains" a segment when
+            at least this fraction of samples pass its position threshold.
+        rest_speed: below this speed (m/s) / angular speed (rad/s, same number) a sample is
+            at rest and no friction direction is removed.
+    """
+
+    gravity: bool = True
+    gravity_vector: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    moment_length_m: float | None = 0.1
+    fit_samples: int = 0
+    restarts: int = 2
+    optimizer: str = "least_squares"
+    seed: int = 0
+    min_eligible_fraction: float = 0.0
+    kinematic_fraction: float = 0.9
+    rest_speed: float = 1e-3
