@@ -30,6 +30,29 @@ class TopicInfo:
 
 
 @dataclass(frozen=True)
+class PoseSource:
+    """Where a tracked body's poses come from.
+
+    ``topic`` alone: a topic of PoseStamped, PoseWithCovarianceStamped, TransformStamped
+    or Odometry messages (the type is read from the file). With ``parent`` and ``child``:
+    a ``tf2_msgs/TFMessage`` topic (e.g. ``/tf``), the transform parent -> child, with
+    ``/tf_static`` honoured. Config syntax: ``object_pose_topic: /mocap/object/pose`` or
+    ``object_pose_topic: {topic: /tf, parent: world, child: object}``.
+    """
+
+    topic: str
+    parent: str | None = None
+    child: str | None = None
+
+    @property
+    def key(self) -> str:
+        """The key of this source in :attr:`RecordingStreams.poses`."""
+        if self.child is None:
+            return self.topic
+        return f"{self.topic}:{self.parent}->{self.child}"
+
+
+@dataclass(frozen=True)
 class PoseStream:
     """Poses of one tracked body: ``t_ns`` (n,), ``position`` (n, 3), ``quat_xyzw`` (n, 4).
 
