@@ -1,0 +1,25 @@
+"""Physically consistent synthetic demonstrations (ground truth for tests and samples)."""
+
+from cgi_infer.core.sim.segments import (
+    CONSTRAINT_TYPES,
+    DOF,
+    NoiseModel,
+    SimulatedSegment,
+    SimulationOptions,
+    friction_balance,
+    random_direction,
+    simulate_segment,
+    time_base_ns,
+)
+
+__all__ = [
+    "CONSTRAINT_TYPES",
+    "DOF",
+    "NoiseModel",
+    "SimulatedSegment",
+    "SimulationOptions",
+    "friction_balance",
+    "random_direction",
+    "simulate_segment",
+    "time_base_ns",
+]
