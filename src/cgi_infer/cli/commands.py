@@ -1,3 +1,5 @@
 """Imports every command module so each registers itself on the typer app."""
 
 from __future__ import annotations
+
+from cgi_infer.cli import eval as _eval  # noqa: F401

@@ -1,0 +1,72 @@
+"""``cgi eval TRUTH.json REPORTS_DIR [--out FILE]...``: score reports against truth.
+
+Reads the truth file (CONTRACT section 6) and ``REPORTS_DIR/<recording stem>.json`` for
+each of its entries, prints a readable summary on stdout and, with ``--out``, writes it
+as JSON (``.json``) or Markdown (``.md``); ``--out`` may be given several times.
+Warnings (missing reports) go to stderr.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cgi_infer.cli.main import app
+from cgi_infer.core.evaluate import evaluate
+from cgi_infer.io.evaluation import (
+    OUTPUT_SUFFIXES,
+    load_reports,
+    load_truth,
+    render_text,
+    write_outputs,
+)
+
+
+@app.command("eval")
+def eval_command(
+    truth: Annotated[
+        Path,
+        typer.Argument(help="Truth file (JSON list, CONTRACT section 6).", metavar="TRUTH.json"),
+    ],
+    reports_dir: Annotated[
+        Path,
+        typer.Argument(
+            help="Folder of reports, one <recording stem>.json per recording.",
+            metavar="REPORTS_DIR",
+        ),
+    ],
+    out: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--out",
+            help="Also write the scores to FILE: JSON (.json) or Markdown (.md). Repeatable.",
+            metavar="FILE",
+        ),
+    ] = None,
+    min_iou: Annotated[
+        float,
+        typer.Option(
+            "--min-iou",
+            help="Temporal IoU (0 < x <= 1) a reported segment needs to match a truth segment.",
+        ),
+    ] = 0.5,
+) -> None:
+    """Score reports against a truth file: accuracy, confusion, segmentation, errors."""
+    if not 0.0 < min_iou <= 1.0:
+        raise typer.BadParameter(f"{min_iou} is not in (0, 1]", param_hint="--min-iou")
+    outputs = list(out or [])
+    for path in outputs:
+        if path.suffix.lower() not in OUTPUT_SUFFIXES:
+            known = ", ".join(OUTPUT_SUFFIXES)
+            raise typer.BadParameter(
+                f"{path}: unsupported output suffix (use {known})", param_hint="--out"
+            )
+    entries = load_truth(truth)
+    reports = load_reports(reports_dir, entries)
+    result = evaluate(entries, reports, min_iou=min_iou)
+    for file in result.missing_reports:
+        typer.echo(f"cgi eval: warning: no report for {file} in {reports_dir}", err=True)
+    write_outputs(result, outputs, truth_path=str(truth), reports_dir=str(reports_dir))
+    typer.echo(render_text(result, truth_path=str(truth), reports_dir=str(reports_dir)), nl=False)

@@ -1,0 +1,474 @@
+"""Files of ``cgi eval``: reading the truth and report JSON, writing the scores.
+
+- :func:`load_truth` reads a truth file (CONTRACT section 6).
+- :func:`load_reports` reads ``REPORTS_DIR/<recording stem>.json`` for every truth
+  entry (CONTRACT section 5); a missing report maps to None (all its segments missed).
+- :func:`result_to_dict`, :func:`render_text`, :func:`render_markdown` present an
+  :class:`~cgi_infer.core.evaluate.EvaluationResult`.
+- :func:`write_outputs` writes JSON (``.json``) or Markdown (``.md``) files atomically
+  (temporary file in the same folder, then rename): a failed run leaves no partial file.
+
+Every failure raises :class:`EvaluationInputError` / :class:`EvaluationOutputError` (both
+:class:`~cgi_infer.io.errors.IoError`) with a one-line message naming the file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from cgi_infer import __version__
+from cgi_infer.core.evaluate import (
+    METRICS,
+    EvaluationDataError,
+    EvaluationResult,
+    Segment,
+    Statistics,
+    TruthEntry,
+    parse_report,
+    parse_truth,
+)
+from cgi_infer.io.errors import IoError
+
+#: Output formats by file suffix.
+OUTPUT_SUFFIXES: dict[str, str] = {".json": "json", ".md": "markdown"}
+
+#: Version of the JSON output's structure.
+EVAL_SCHEMA_VERSION = 1
+
+
+class EvaluationInputError(IoError):
+    """A truth file, report file or reports folder cannot be read or is malformed."""
+
+
+class EvaluationOutputError(IoError):
+    """An evaluation output file cannot be written."""
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def read_json(path: Path) -> Any:
+    """The parsed JSON document of ``path``.
+
+    Raises:
+        EvaluationInputError: missing/unreadable file, not UTF-8, or invalid JSON.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as err:
+        raise EvaluationInputError(f"{path}: no such file") from err
+    except IsADirectoryError as err:
+        raise EvaluationInputError(f"{path}: is a directory, expected a JSON file") from err
+    except UnicodeDecodeError as err:
+        raise EvaluationInputError(f"{path}: not UTF-8 text") from err
+    except OSError as err:
+        raise EvaluationInputError(f"{path}: cannot read ({err.strerror or err})") from err
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        msg = f"{path}: invalid JSON at line {err.lineno} column {err.colno}: {err.msg}"
+        raise EvaluationInputError(msg) from err
+
+
+def load_truth(path: Path) -> list[TruthEntry]:
+    """Read and parse a truth file.
+
+    Raises:
+        EvaluationInputError: unreadable, invalid JSON, or wrong structure (the message
+            names the file and the key path).
+    """
+    data = read_json(path)
+    try:
+        return parse_truth(data)
+    except EvaluationDataError as err:
+        raise EvaluationInputError(f"{path}: {err}") from err
+
+
+def report_path(reports_dir: Path, entry: TruthEntry) -> Path:
+    """Where the report of a truth entry is expected: ``reports_dir/<stem>.json``."""
+    return reports_dir / f"{entry.stem}.json"
+
+
+def load_reports(reports_dir: Path, truth: Sequence[TruthEntry]) -> dict[str, list[Segment] | None]:
+    """Reported segments by recording stem, None where the report file is absent.
+
+    Only the reports of truth entries are read; other files in the folder are ignored.
+
+    Raises:
+        EvaluationInputError: ``reports_dir`` is not a folder, or a report present is
+            unreadable, invalid JSON or malformed (the message names the report file).
+    """
+    if not reports_dir.exists():
+        raise EvaluationInputError(f"{reports_dir}: no such directory")
+    if not reports_dir.is_dir():
+        raise EvaluationInputError(f"{reports_dir}: not a directory")
+    reports: dict[str, list[Segment] | None] = {}
+    for entry in truth:
+        path = report_path(reports_dir, entry)
+        if not path.exists():
+            reports[entry.stem] = None
+            continue
+        data = read_json(path)
+        try:
+            reports[entry.stem] = parse_report(data)
+        except EvaluationDataError as err:
+            raise EvaluationInputError(f"{path}: {err}") from err
+    return reports
+
+
+# --------------------------------------------------------------------------- JSON
+
+
+def _stats(stats: Statistics | None) -> dict[str, Any] | None:
+    if stats is None:
+        return None
+    return {
+        "n": stats.n,
+        "mean": stats.mean,
+        "sd": stats.sd,
+        "min": stats.min,
+        "median": stats.median,
+        "max": stats.max,
+    }
+
+
+def result_to_dict(
+    result: EvaluationResult, truth_path: str | None = None, reports_dir: str | None = None
+) -> dict[str, Any]:
+    """The JSON document of an evaluation (plain dicts/lists/floats; None = null).
+
+    Units: times and boundary errors in seconds, distances in mm, angles in degrees,
+    ``fit_error`` statistics in metres (as in the reports). ``sd`` is the sample
+    standard deviation (N-1), null for a single value.
+    """
+    seg = result.segmentation
+    return {
+        "schema_version": EVAL_SCHEMA_VERSION,
+        "generated_by": f"cgi {__version__}",
+        "truth": truth_path,
+        "reports_dir": reports_dir,
+        "min_iou": result.min_iou,
+        "files": list(result.files),
+        "missing_reports": list(result.missing_reports),
+        "overall": {
+            "n_truth": result.n_truth,
+            "n_found": seg.found,
+            "n_correct": result.n_correct,
+            "accuracy": result.accuracy,
+            "accuracy_found": result.accuracy_found,
+        },
+        "per_type": {
+            t.type: {
+                "n_truth": t.n_truth,
+                "n_found": t.n_found,
+                "n_correct": t.n_correct,
+                "accuracy": t.accuracy,
+                "accuracy_found": t.accuracy_found,
+                "errors": {m: _stats(s) for m, s in t.errors.items()},
+                "fit_error": _stats(t.fit_error),
+            }
+            for t in result.per_type
+        },
+        "confusion": {
+            "rows": list(result.types),
+            "columns": list(result.reported_types),
+            "counts": {t: dict(row) for t, row in result.confusion.items()},
+        },
+        "segmentation": {
+            "n_truth": seg.n_truth,
+            "found": seg.found,
+            "missed": seg.missed,
+            "invented": seg.invented,
+            "iou": _stats(seg.iou),
+            "start_error_s": _stats(seg.start_error_s),
+            "end_error_s": _stats(seg.end_error_s),
+            "abs_start_error_s": _stats(seg.abs_start_error_s),
+            "abs_end_error_s": _stats(seg.abs_end_error_s),
+        },
+        "segments": [
+            {
+                "file": r.file,
+                "truth_index": r.truth_index,
+                "report_index": r.report_index,
+                "truth_type": r.truth_type,
+                "reported_type": r.reported_type,
+                "start": r.truth_start,
+                "end": r.truth_end,
+                "iou": r.iou,
+                "start_error_s": r.start_error_s,
+                "end_error_s": r.end_error_s,
+                "correct": r.correct,
+                "errors": dict(r.errors),
+                "fit_error_mean": r.fit_error_mean,
+            }
+            for r in result.segments
+        ],
+        "invented": [
+            {
+                "file": s.file,
+                "report_index": s.report_index,
+                "reported_type": s.reported_type,
+                "start": s.start,
+                "end": s.end,
+            }
+            for s in result.invented
+        ],
+    }
+
+
+# --------------------------------------------------------------------------- tables
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100.0 * x:.1f}%"
+
+
+def _num(x: float | None, fmt: str = ".3g") -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def _plain_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+
+    def line(cells: Sequence[str]) -> str:
+        first = cells[0].ljust(widths[0])
+        rest = [c.rjust(w) for c, w in zip(cells[1:], widths[1:], strict=True)]
+        return "  ".join([first, *rest]).rstrip()
+
+    return [line(headers), "  ".join("-" * w for w in widths), *(line(r) for r in rows)]
+
+
+def _md_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    def esc(c: str) -> str:
+        return c.replace("|", "\\|")
+
+    out = ["| " + " | ".join(esc(h) for h in headers) + " |"]
+    out.append("|" + "|".join([":---", *["---:"] * (len(headers) - 1)]) + "|")
+    out.extend("| " + " | ".join(esc(c) for c in r) + " |" for r in rows)
+    return out
+
+
+def _sections(result: EvaluationResult) -> list[tuple[str, list[str], list[list[str]]]]:
+    """(title, headers, rows) of every table, shared by the text and Markdown output."""
+    sections: list[tuple[str, list[str], list[list[str]]]] = []
+    seg = result.segmentation
+
+    rows = [
+        [t.type, str(t.n_truth), str(t.n_found), str(t.n_correct), _pct(t.accuracy),
+         _pct(t.accuracy_found)]
+        for t in result.per_type
+    ]  # fmt: skip
+    rows.append(
+        ["overall", str(result.n_truth), str(seg.found), str(result.n_correct),
+         _pct(result.accuracy), _pct(result.accuracy_found)]
+    )  # fmt: skip
+    sections.append(
+        (
+            "Classification (accuracy over all truth segments; 'of found' over matched ones)",
+            ["type", "truth", "found", "correct", "accuracy", "of found"],
+            rows,
+        )
+    )
+
+    columns = list(result.reported_types)
+    sections.append(
+        (
+            "Confusion matrix (rows: truth type, columns: reported type)",
+            ["truth \\ reported", *columns],
+            [[t, *(str(result.confusion[t][c]) for c in columns)] for t in result.types],
+        )
+    )
+
+    seg_rows = [
+        ["segments", f"truth {seg.n_truth}", f"found {seg.found}", f"missed {seg.missed}",
+         f"invented {seg.invented}"],
+    ]  # fmt: skip
+    for label, stats in (
+        ("IoU", seg.iou),
+        ("start error (s)", seg.start_error_s),
+        ("end error (s)", seg.end_error_s),
+        ("|start error| (s)", seg.abs_start_error_s),
+        ("|end error| (s)", seg.abs_end_error_s),
+    ):
+        if stats is not None:
+            seg_rows.append(
+                [label, f"mean {stats.mean:.3g}", f"min {stats.min:.3g}",
+                 f"median {stats.median:.3g}", f"max {stats.max:.3g}"]
+            )  # fmt: skip
+    sections.append(
+        (
+            f"Segmentation (match: temporal IoU >= {result.min_iou:g})",
+            ["", "", "", "", ""],
+            seg_rows,
+        )
+    )
+
+    geo_rows = [
+        [t.type, metric, str(s.n), _num(s.mean), _num(s.median), _num(s.max)]
+        for t in result.per_type
+        for metric in METRICS
+        if (s := t.errors.get(metric)) is not None
+    ]
+    if geo_rows:
+        sections.append(
+            (
+                "Geometric errors of correctly classified segments (deg / mm, axes up to sign)",
+                ["type", "metric", "n", "mean", "median", "max"],
+                geo_rows,
+            )
+        )
+
+    fit_rows = [
+        [t.type, str(f.n), _num(f.mean), _num(f.sd), _num(f.min), _num(f.max)]
+        for t in result.per_type
+        if (f := t.fit_error) is not None
+    ]
+    if fit_rows:
+        sections.append(
+            (
+                "Fit error (m) of correctly classified segments (paper Table 1)",
+                ["type", "n", "mean", "s.d.", "min", "max"],
+                fit_rows,
+            )
+        )
+
+    problems = [
+        [r.file, str(r.truth_index), f"{r.truth_start:.3f}", f"{r.truth_end:.3f}", r.truth_type,
+         r.reported_type]
+        for r in result.segments
+        if not r.correct
+    ]  # fmt: skip
+    problems += [
+        [s.file, f"report {s.report_index}", f"{s.start:.3f}", f"{s.end:.3f}", "invented",
+         s.reported_type]
+        for s in result.invented
+    ]  # fmt: skip
+    if problems:
+        sections.append(
+            (
+                "Missed, misclassified and invented segments",
+                ["file", "segment", "start (s)", "end (s)", "truth", "reported"],
+                problems,
+            )
+        )
+    return sections
+
+
+def _header_lines(
+    result: EvaluationResult, truth_path: str | None, reports_dir: str | None
+) -> list[str]:
+    lines = []
+    if truth_path is not None or reports_dir is not None:
+        lines.append(f"truth: {truth_path}   reports: {reports_dir}")
+    lines.append(
+        f"{len(result.files)} recordings, {result.n_truth} truth segments, "
+        f"overall accuracy {_pct(result.accuracy)}"
+    )
+    lines.extend(f"missing report: {f} (all its segments missed)" for f in result.missing_reports)
+    return lines
+
+
+def render_text(
+    result: EvaluationResult, truth_path: str | None = None, reports_dir: str | None = None
+) -> str:
+    """A readable plain-text summary (the stdout of ``cgi eval``)."""
+    lines = _header_lines(result, truth_path, reports_dir)
+    for title, headers, rows in _sections(result):
+        lines += ["", title]
+        if any(headers):
+            lines += _plain_table(headers, rows)
+        else:
+            lines += ["  ".join(r).rstrip() for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def render_markdown(
+    result: EvaluationResult, truth_path: str | None = None, reports_dir: str | None = None
+) -> str:
+    """The summary as a Markdown document (GitHub tables)."""
+    lines = ["# cgi eval", ""]
+    lines += [f"- {line}" for line in _header_lines(result, truth_path, reports_dir)]
+    for title, headers, rows in _sections(result):
+        lines += ["", f"## {title}", ""]
+        if any(headers):
+            lines += _md_table(headers, rows)
+        else:
+            lines += [f"- {' '.join(r)}" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def output_format(path: Path) -> str:
+    """``"json"`` or ``"markdown"`` from the suffix of ``path``.
+
+    Raises:
+        EvaluationOutputError: unsupported suffix.
+    """
+    fmt = OUTPUT_SUFFIXES.get(path.suffix.lower())
+    if fmt is None:
+        known = ", ".join(OUTPUT_SUFFIXES)
+        raise EvaluationOutputError(f"{path}: unsupported output suffix (use {known})")
+    return fmt
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename.
+
+    Raises:
+        EvaluationOutputError: the folder is missing or not writable; nothing is left
+            behind.
+    """
+    folder = path.parent
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    except OSError as err:
+        raise EvaluationOutputError(f"{path}: cannot write ({err.strerror or err})") from err
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        tmp.replace(path)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise EvaluationOutputError(f"{path}: cannot write ({err.strerror or err})") from err
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def write_outputs(
+    result: EvaluationResult,
+    paths: Sequence[Path],
+    truth_path: str | None = None,
+    reports_dir: str | None = None,
+) -> None:
+    """Write the result to each path, JSON or Markdown by suffix, each atomically.
+
+    All documents are rendered (and every suffix checked) before the first file is
+    written.
+
+    Raises:
+        EvaluationOutputError: unsupported suffix or a file cannot be written.
+    """
+    renderers: Mapping[str, Callable[[], str]] = {
+        "json": lambda: (
+            json.dumps(result_to_dict(result, truth_path, reports_dir), indent=2, allow_nan=False)
+            + "\n"
+        ),
+        "markdown": lambda: render_markdown(result, truth_path, reports_dir),
+    }
+    documents = [(path, renderers[output_format(path)]()) for path in paths]
+    for path, text in documents:
+        write_atomic(path, text)
