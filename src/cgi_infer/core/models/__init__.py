@@ -1,0 +1,26 @@
+"""The constraint model library: one model per module, registered in :data:`MODELS`.
+
+Adding a model is one module implementing :class:`ConstraintModel` and one line here.
+"""
+
+from __future__ import annotations
+
+from cgi_infer.core.models._terms import Evaluation, PoseBatch
+from cgi_infer.core.models.axial_rotation import AxialRotation
+from cgi_infer.core.models.base import ConstraintModel
+from cgi_infer.core.models.concentric_cylinder import ConcentricCylinder
+from cgi_infer.core.models.fixed_point import FixedPoint
+from cgi_infer.core.models.planar import Planar
+from cgi_infer.core.models.point_on_plane import PointOnPlane
+from cgi_infer.core.models.prismatic import Prismatic
+
+MODELS: dict[str, ConstraintModel] = {
+    "fixed_point": FixedPoint(),
+    "point_on_plane": PointOnPlane(),
+    "concentric_cylinder": ConcentricCylinder(),
+    "planar": Planar(),
+    "prismatic": Prismatic(),
+    "axial_rotation": AxialRotation(),
+}
+
+__all__ = ["MODELS", "ConstraintModel", "Evaluation", "PoseBatch"]

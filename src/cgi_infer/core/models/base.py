@@ -1,0 +1,170 @@
+"""The interface every constraint model implements, and data-driven initial guesses."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cgi_infer.core.models._terms import Evaluation, PoseBatch, unit
+from cgi_infer.core.rotations import rotvecs_from_matrices
+
+FloatArray = NDArray[np.float64]
+ReportParams = dict[str, Any]
+
+
+class ConstraintModel(ABC):
+    """A geometric constraint ``Phi(p, alpha) = 0`` on a rigid body (paper section 5).
+
+    ``alpha`` is the paper's parameter vector of the model (``n_params`` entries, laid
+    out as the model's docstring says). All batched arrays hold n samples.
+
+    Subclasses provide :meth:`evaluate` (the k pose constraint equations with their
+    pose and parameter derivatives), :meth:`parameter_equations` (the paper's
+    parameter equations such as ``t . t - 1 = 0``, which do not depend on the pose),
+    :meth:`kinematic_error` (paper Table 2, metres), :meth:`initial_guesses` and the
+    conversion to the report's parameters.
+    """
+
+    name: ClassVar[str]
+    dof: ClassVar[int]
+    n_rows: ClassVar[int]  # k: pose constraint equations
+    n_params: ClassVar[int]
+
+    @abstractmethod
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+        """The pose constraint equations and their derivatives at every sample."""
+
+    @abstractmethod
+    def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Residuals ``(m,)`` of the parameter equations and their Jacobian ``(m, p)``."""
+
+    @abstractmethod
+    def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
+        """The paper's kinematic error criterion (Table 2) per sample, metres ``(n,)``."""
+
+    @abstractmethod
+    def initial_guesses(self, batch: PoseBatch) -> list[FloatArray]:
+        """Data-driven starting points for the fit (best first)."""
+
+    @abstractmethod
+    def restart_guesses(
+        self, batch: PoseBatch, alpha: FloatArray, rng: np.random.Generator, count: int
+    ) -> list[FloatArray]:
+        """``count`` random restarts around ``alpha`` (directions rotated by tens of degrees)."""
+
+    @abstractmethod
+    def normalize(self, alpha: FloatArray, batch: PoseBatch) -> FloatArray:
+        """Canonical form of a fitted ``alpha`` (unit vectors, sign conventions)."""
+
+    @abstractmethod
+    def report_parameters(self, alpha: FloatArray, batch: PoseBatch) -> ReportParams:
+        """The report's semantic parameters (CONTRACT section 5) of ``alpha``."""
+
+    @abstractmethod
+    def alpha_from_report(
+        self, params: ReportParams, reference_pose: tuple[FloatArray, FloatArray] | None = None
+    ) -> FloatArray:
+        """``alpha`` from report parameters.
+
+        ``reference_pose`` = (position (3,), quat_xyzw (4,)) of one pose on the
+        constraint, for the models whose report omits body vectors (t_bar, s_bar).
+        """
+
+    # -- generic helpers -------------------------------------------------------------
+    def phi(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
+        """``Phi`` ``(n, k)``."""
+        return self.evaluate(batch, alpha).phi
+
+    def delta_phi(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
+        """``delta Phi = Phi_r v + Phi_pi omega`` ``(n, k)``."""
+        return self.evaluate(batch, alpha).delta_phi
+
+
+class DirectionalModel(ConstraintModel):
+    """A model whose geometry hangs on one world direction (a plane normal or an axis).
+
+    Its guesses are built by :meth:`guess_for_direction` from candidate directions
+    the data suggest, and its restarts from random rotations of the fitted direction.
+    """
+
+    @abstractmethod
+    def direction(self, alpha: FloatArray) -> FloatArray:
+        """The world direction (unit normal or axis) of ``alpha``."""
+
+    @abstractmethod
+    def guess_for_direction(self, batch: PoseBatch, direction: FloatArray) -> FloatArray:
+        """The best ``alpha`` for a given world direction, by linear least squares."""
+
+    @abstractmethod
+    def candidate_directions(self, batch: PoseBatch) -> list[FloatArray]:
+        """World directions suggested by the data (best first)."""
+
+    def initial_guesses(self, batch: PoseBatch) -> list[FloatArray]:
+        return [self.guess_for_direction(batch, d) for d in self.candidate_directions(batch)]
+
+    def restart_guesses(
+        self, batch: PoseBatch, alpha: FloatArray, rng: np.random.Generator, count: int
+    ) -> list[FloatArray]:
+        base = self.direction(alpha)
+        return [
+            self.guess_for_direction(batch, random_rotation_near(base, rng, 0.5))
+            for _ in range(count)
+        ]
+
+
+def upper(direction: FloatArray) -> FloatArray:
+    """The unit direction with a non-negative z component (sign is arbitrary, CONTRACT 1)."""
+    d = unit(direction)
+    return -d if d[2] < 0.0 else d
+
+
+# -- initial-guess helpers -----------------------------------------------------------
+
+
+def random_rotation_near(vec: FloatArray, rng: np.random.Generator, scale: float) -> FloatArray:
+    """``vec`` rotated about a random axis by a normal random angle of s.d. ``scale`` rad."""
+    from cgi_infer.core.rotations import matrices_from_rotvecs
+
+    axis = unit(rng.normal(size=3))
+    return matrices_from_rotvecs(axis * rng.normal(scale=scale)) @ vec
+
+
+def dominant_rotation_axis(batch: PoseBatch) -> tuple[FloatArray, float]:
+    """World axis of the rotations relative to the middle sample, and their rms angle (rad)."""
+    ref = batch.A[len(batch) // 2]
+    rel = batch.A @ ref.T
+    rv = rotvecs_from_matrices(rel)
+    _, s, vt = np.linalg.svd(rv, full_matrices=False)
+    return unit(vt[0]), float(s[0] / np.sqrt(len(batch)))
+
+
+def principal_directions(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Mean ``(3,)``, principal axes (rows, largest spread first) ``(3, 3)``, spreads ``(3,)``."""
+    mean = points.mean(axis=0)
+    _, s, vt = np.linalg.svd(points - mean, full_matrices=False)
+    spread = s / np.sqrt(max(len(points), 1))
+    if vt.shape[0] < 3:  # fewer than three samples
+        vt = np.linalg.qr(np.vstack([vt, np.eye(3)]).T)[0].T[:3]
+        spread = np.concatenate([spread, np.zeros(3 - len(spread))])
+    return mean, vt, spread
+
+
+def fixed_point_lstsq(batch: PoseBatch) -> tuple[FloatArray, FloatArray]:
+    """Least-squares body point ``s`` and world point ``P`` with ``r + A s = P``.
+
+    Solved through the 6 x 6 normal equations (minimum-norm where the motion leaves
+    them singular, e.g. a hinge, whose every axis point is fixed).
+    """
+    n = len(batch)
+    sum_a = batch.A.sum(axis=0)
+    normal = np.zeros((6, 6))
+    normal[:3, :3] = n * np.eye(3)
+    normal[:3, 3:] = -sum_a.T
+    normal[3:, :3] = -sum_a
+    normal[3:, 3:] = n * np.eye(3)
+    rhs = np.concatenate([-np.einsum("nji,nj->i", batch.A, batch.r), batch.r.sum(axis=0)])
+    sol = np.linalg.lstsq(normal, rhs, rcond=1e-10)[0]
+    return sol[:3], sol[3:]

@@ -1,0 +1,108 @@
+"""Point on plane (pen tip on paper): a body point s* = r + A s_bar on a world plane.
+
+``Phi_1 = (R [0 0 d]^T - r - A s_bar)^T R [0 0 1]^T = d - n . (r + A s_bar) = 0`` with
+``R = exp(skew([wx, wy, 0]))`` and normal ``n = R e_z`` (1 equation, 5 DOF left).
+``alpha = (s_bar (0:3), d (3), wx, wy (4:6))``.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from cgi_infer.core.models._terms import Evaluation, Frame, PoseBatch, TermStack
+from cgi_infer.core.models.base import (
+    DirectionalModel,
+    FloatArray,
+    ReportParams,
+    dominant_rotation_axis,
+    principal_directions,
+    upper,
+)
+from cgi_infer.core.rotations import exp_coords_from_axis
+
+S = slice(0, 3)
+D = 3
+W = slice(4, 6)
+
+
+def _hemisphere(count: int) -> FloatArray:
+    """``count`` roughly uniform unit vectors with z >= 0 (a Fibonacci lattice)."""
+    i = np.arange(count) + 0.5
+    z = i / count
+    phi = np.pi * (1.0 + 5.0**0.5) * i
+    rho = np.sqrt(1.0 - z * z)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+
+
+class PointOnPlane(DirectionalModel):
+    name: ClassVar[str] = "point_on_plane"
+    dof: ClassVar[int] = 5
+    n_rows: ClassVar[int] = 1
+    n_params: ClassVar[int] = 6
+
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+        frame = Frame.from_w(alpha[W])
+        stack = TermStack.empty(len(batch), self.n_params)
+        stack.offset(batch, alpha, frame, "z", c_index=D, w_slice=W, b_slice=S)
+        return stack.finish(batch)
+
+    def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return np.zeros(0), np.zeros((0, self.n_params))
+
+    def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
+        # Distance between the body point s* and the plane.
+        n = Frame.from_w(alpha[W]).col("z")
+        return np.abs(alpha[D] - (batch.r + batch.A @ alpha[S]) @ n)
+
+    def direction(self, alpha: FloatArray) -> FloatArray:
+        return Frame.from_w(alpha[W]).col("z")
+
+    def _solve(self, batch: PoseBatch, normals: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Best ``(s_bar, d)`` for each candidate normal ``(c, 3)``: ``(c, 4)`` and rms residual."""
+        # Rows [ (A_i^T n)^T, -1 ] x = -n . r_i, for all candidates at once.
+        an = np.einsum("nji,cj->cni", batch.A, normals)
+        design = np.concatenate([an, -np.ones((*an.shape[:2], 1))], axis=2)
+        rhs = -np.einsum("ni,ci->cn", batch.r, normals)
+        normal_eq = np.einsum("cni,cnj->cij", design, design)
+        ridge = 1e-9 * np.trace(normal_eq, axis1=1, axis2=2)[:, None, None] * np.eye(4)
+        sol = np.linalg.solve(normal_eq + ridge, np.einsum("cni,cn->ci", design, rhs)[..., None])
+        sol = sol[..., 0]
+        resid = np.einsum("cni,ci->cn", design, sol) - rhs
+        return sol, np.sqrt(np.mean(resid**2, axis=1))
+
+    def guess_for_direction(self, batch: PoseBatch, direction: FloatArray) -> FloatArray:
+        n = upper(direction)
+        sol, _ = self._solve(batch, n[None, :])
+        return np.concatenate([sol[0, :3], [sol[0, 3]], exp_coords_from_axis(n)])
+
+    def candidate_directions(self, batch: PoseBatch) -> list[FloatArray]:
+        _, axes, _ = principal_directions(batch.r)
+        rot_axis, _ = dominant_rotation_axis(batch)
+        cands = np.vstack([_hemisphere(96), upper(axes[2]), upper(rot_axis)])
+        _, rms = self._solve(batch, cands)
+        order = np.argsort(rms)
+        return [cands[i] for i in order[:3]]
+
+    def normalize(self, alpha: FloatArray, batch: PoseBatch) -> FloatArray:
+        return np.array(alpha, dtype=np.float64)
+
+    def report_parameters(self, alpha: FloatArray, batch: PoseBatch) -> ReportParams:
+        return {
+            "plane_normal_world": self.direction(alpha).tolist(),
+            "plane_offset": float(alpha[D]),
+            "point_body": alpha[S].tolist(),
+        }
+
+    def alpha_from_report(
+        self, params: ReportParams, reference_pose: tuple[FloatArray, FloatArray] | None = None
+    ) -> FloatArray:
+        n = np.asarray(params["plane_normal_world"], float)
+        return np.concatenate(
+            [
+                np.asarray(params["point_body"], float),
+                [float(params["plane_offset"]) / np.linalg.norm(n)],
+                exp_coords_from_axis(n),
+            ]
+        )

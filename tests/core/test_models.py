@@ -1,0 +1,154 @@
+"""Constraint models: analytic derivatives against finite differences, and the
+kinematic identities of the paper's appendix, at random configurations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cgi_infer.core.models import MODELS, PoseBatch
+from cgi_infer.core.rotations import (
+    g_matrices_xyzw,
+    matrices_from_quats_xyzw,
+    matrices_from_rotvecs,
+    normalize_quats_xyzw,
+    quats_xyzw_from_rotvecs,
+)
+
+NAMES = list(MODELS)
+
+
+def random_batch(rng: np.random.Generator, n: int = 7) -> tuple[PoseBatch, np.ndarray]:
+    q = normalize_quats_xyzw(rng.normal(size=(n, 4)))
+    batch = PoseBatch(
+        r=rng.normal(scale=0.5, size=(n, 3)),
+        A=matrices_from_quats_xyzw(q),
+        v=rng.normal(scale=0.2, size=(n, 3)),
+        omega=rng.normal(scale=1.0, size=(n, 3)),
+    )
+    return batch, q
+
+
+def random_alpha(name: str, rng: np.random.Generator) -> np.ndarray:
+    model = MODELS[name]
+    alpha = rng.normal(scale=0.3, size=model.n_params)
+    return alpha
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_phi_r_matches_finite_differences(name: str, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    model = MODELS[name]
+    batch, _ = random_batch(rng)
+    alpha = random_alpha(name, rng)
+    ev = model.evaluate(batch, alpha)
+    h = 1e-6
+    for i in range(3):
+        dr = np.zeros(3)
+        dr[i] = h
+        plus = model.phi(PoseBatch(batch.r + dr, batch.A, batch.v, batch.omega), alpha)
+        minus = model.phi(PoseBatch(batch.r - dr, batch.A, batch.v, batch.omega), alpha)
+        np.testing.assert_allclose(ev.phi_r[:, :, i], (plus - minus) / (2 * h), atol=1e-7)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_phi_pi_is_derivative_by_world_virtual_rotation(name: str, seed: int) -> None:
+    """A world-frame virtual rotation d_pi turns A into exp(skew(d_pi)) A."""
+    rng = np.random.default_rng(seed)
+    model = MODELS[name]
+    batch, _ = random_batch(rng)
+    alpha = random_alpha(name, rng)
+    ev = model.evaluate(batch, alpha)
+    h = 1e-6
+    for i in range(3):
+        dpi = np.zeros(3)
+        dpi[i] = h
+        plus = model.phi(PoseBatch(batch.r, matrices_from_rotvecs(dpi) @ batch.A, batch.v,
+                                   batch.omega), alpha)
+        minus = model.phi(PoseBatch(batch.r, matrices_from_rotvecs(-dpi) @ batch.A, batch.v,
+                                    batch.omega), alpha)
+        np.testing.assert_allclose(ev.phi_pi[:, :, i], (plus - minus) / (2 * h), atol=1e-7)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_appendix_identity_phi_pi_from_phi_q(name: str) -> None:
+    """Phi_pi = Phi_q (1/2) G^T A^T, with Phi_q the derivative by the quaternion of the
+    appendix's A(q) formula (taken by finite differences in each component)."""
+    rng = np.random.default_rng(5)
+    model = MODELS[name]
+    batch, q = random_batch(rng)
+    alpha = random_alpha(name, rng)
+    h = 1e-6
+    phi_q = np.zeros((len(batch), model.n_rows, 4))
+    for j in range(4):
+        dq = np.zeros(4)
+        dq[j] = h
+        plus = model.phi(PoseBatch(batch.r, matrices_from_quats_xyzw(q + dq), batch.v,
+                                   batch.omega), alpha)
+        minus = model.phi(PoseBatch(batch.r, matrices_from_quats_xyzw(q - dq), batch.v,
+                                    batch.omega), alpha)
+        phi_q[:, :, j] = (plus - minus) / (2 * h)
+    g = g_matrices_xyzw(q)
+    expected = 0.5 * np.einsum("nkj,nij,nli->nkl", phi_q, g, batch.A)
+    np.testing.assert_allclose(model.evaluate(batch, alpha).phi_pi, expected, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_parameter_jacobians_match_finite_differences(name: str, seed: int) -> None:
+    rng = np.random.default_rng(seed + 10)
+    model = MODELS[name]
+    batch, _ = random_batch(rng)
+    alpha = random_alpha(name, rng)
+    ev = model.evaluate(batch, alpha)
+    pres, pjac = model.parameter_equations(alpha)
+    h = 1e-6
+    for j in range(model.n_params):
+        da = np.zeros(model.n_params)
+        da[j] = h
+        ep, em = model.evaluate(batch, alpha + da), model.evaluate(batch, alpha - da)
+        np.testing.assert_allclose(ev.jac_phi[:, :, j], (ep.phi - em.phi) / (2 * h), atol=1e-7)
+        np.testing.assert_allclose(
+            ev.jac_delta_phi[:, :, j], (ep.delta_phi - em.delta_phi) / (2 * h), atol=1e-7
+        )
+        if pres.size:
+            fd = (model.parameter_equations(alpha + da)[0]
+                  - model.parameter_equations(alpha - da)[0]) / (2 * h)
+            np.testing.assert_allclose(pjac[:, j], fd, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_delta_phi_is_time_derivative_along_a_motion(name: str) -> None:
+    """delta_Phi = Phi_r v + Phi_pi omega is dPhi/dt along any smooth motion."""
+    rng = np.random.default_rng(3)
+    model = MODELS[name]
+    alpha = random_alpha(name, rng)
+    r0, v = rng.normal(size=3), rng.normal(scale=0.3, size=3)
+    omega = rng.normal(size=3)
+    a0 = matrices_from_quats_xyzw(quats_xyzw_from_rotvecs(rng.normal(size=3)))
+    h = 1e-6
+
+    def pose_at(t: float) -> PoseBatch:
+        return PoseBatch(
+            r=(r0 + v * t)[None, :],
+            A=(matrices_from_rotvecs(omega * t) @ a0)[None, :, :],
+            v=v[None, :],
+            omega=omega[None, :],
+        )
+
+    fd = (model.phi(pose_at(h), alpha) - model.phi(pose_at(-h), alpha)) / (2 * h)
+    np.testing.assert_allclose(model.delta_phi(pose_at(0.0), alpha), fd, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_registry_entry_is_consistent(name: str) -> None:
+    model = MODELS[name]
+    assert model.name == name
+    rng = np.random.default_rng(0)
+    batch, _ = random_batch(rng)
+    ev = model.evaluate(batch, random_alpha(name, rng))
+    assert ev.phi.shape == (len(batch), model.n_rows)
+    # Removed DOF = number of pose equations (the parameter equations remove none).
+    assert model.dof == 6 - model.n_rows
