@@ -233,13 +233,32 @@ def _num(x: float | None, fmt: str = ".3g") -> str:
     return "-" if x is None else format(x, fmt)
 
 
+def _is_numeric(cell: str) -> bool:
+    if cell == "-":
+        return True
+    try:
+        float(cell.removesuffix("%"))
+    except ValueError:
+        return False
+    return True
+
+
+def _right_aligned(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[bool]:
+    """Numeric columns (every cell a number, a percentage or '-') align right."""
+    return [
+        i > 0 and bool(rows) and all(_is_numeric(r[i]) for r in rows) for i in range(len(headers))
+    ]
+
+
 def _plain_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+    right = _right_aligned(headers, rows)
 
     def line(cells: Sequence[str]) -> str:
-        first = cells[0].ljust(widths[0])
-        rest = [c.rjust(w) for c, w in zip(cells[1:], widths[1:], strict=True)]
-        return "  ".join([first, *rest]).rstrip()
+        padded = [
+            c.rjust(w) if r else c.ljust(w) for c, w, r in zip(cells, widths, right, strict=True)
+        ]
+        return "  ".join(padded).rstrip()
 
     return [line(headers), "  ".join("-" * w for w in widths), *(line(r) for r in rows)]
 
@@ -248,8 +267,9 @@ def _md_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str
     def esc(c: str) -> str:
         return c.replace("|", "\\|")
 
+    align = ["---:" if r else ":---" for r in _right_aligned(headers, rows)]
     out = ["| " + " | ".join(esc(h) for h in headers) + " |"]
-    out.append("|" + "|".join([":---", *["---:"] * (len(headers) - 1)]) + "|")
+    out.append("|" + "|".join(align) + "|")
     out.extend("| " + " | ".join(esc(c) for c in r) + " |" for r in rows)
     return out
 
