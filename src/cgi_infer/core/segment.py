@@ -8,6 +8,23 @@ recognizer here needs no training; further recognizers register in
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cgi_infer.core.errors import CoreError
+from cgi_infer.core.rotations import (
+    conjugate_quats_xyzw,
+    continuous_quats_xyzw,
+    multiply_quats_xyzw,
+    rotvecs_from_quats_xyzw,
+)
+from cgi_infer.core.samples import Samples
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -53,6 +70,10 @@ class SegmentationParams:
             (kinematics-only recordings) and by ``trim_to_motion``.
         ransac_iterations: random hypotheses of the free-space weight fit.
         seed: seed of the random hypotheses (reproducible segmentations).
+        bias_max_n: an idle wrench bias (score units, N) larger than this is not
+            accepted as a bias (a resting object carried by a rigid tool is not idle).
+        inertia_window_s: half-width (s) of the second difference of the positions
+            giving the acceleration of the inertia model.
     """
 
     method: str = "threshold"
@@ -75,3 +96,439 @@ class SegmentationParams:
     motion_smoothing_s: float = 0.1
     ransac_iterations: int = 200
     seed: int = 0
+    bias_max_n: float = 1.0
+    inertia_window_s: float = 0.15
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One constrained segment of a recording.
+
+    Attributes:
+        start_index: index of its first sample.
+        end_index: one past its last sample: the segment is ``samples[start:end]``.
+        start_ns: stamp of its first sample (ns).
+        end_ns: stamp of its last sample (ns), i.e. ``t_ns[end_index - 1]``.
+    """
+
+    start_index: int
+    end_index: int
+    start_ns: int
+    end_ns: int
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples in the segment."""
+        return self.end_index - self.start_index
+
+
+class Recognizer(Protocol):
+    """A force-action recognizer: the constrained segments of a whole recording.
+
+    A trained recognizer (e.g. wavelet features and a classifier, as in the paper)
+    implements this signature and registers itself in :data:`RECOGNIZERS`.
+    """
+
+    def __call__(self, samples: Samples, params: SegmentationParams) -> list[Segment]: ...
+
+
+@dataclass(frozen=True)
+class WeightEstimate:
+    """The free-space wrench model ``f = m (a - g)``, ``n = (A c) x m (a - g)``.
+
+    Attributes:
+        mass_kg: mass m carried by the tool (kg).
+        mass_com_body: ``(3,)`` m times the centre of mass c in the body frame (kg m).
+        inlier_fraction: fraction of the non-idle samples the model explains.
+    """
+
+    mass_kg: float
+    mass_com_body: FloatArray
+    inlier_fraction: float
+
+
+@dataclass(frozen=True)
+class ContactScore:
+    """Diagnostics of the threshold recognizer (for plots and tuning).
+
+    Attributes:
+        score: ``(n,)`` contact score (N): the smaller of the distances of the smoothed
+            wrench from the idle bias and from the free-space model, or the smoothed
+            speed (m/s) for kinematics-only samples.
+        enter_threshold: the hysteresis high threshold actually used.
+        exit_threshold: the hysteresis low threshold actually used.
+        bias: ``(6,)`` idle bias (force N, moment / L N) removed, zeros if none.
+        weight: the free-space weight model, or None when not used.
+        bias_in_free_space: the free-space model is ``bias + weight`` (it was fitted to
+            the bias-removed wrench because that explained more samples).
+    """
+
+    score: FloatArray
+    enter_threshold: float
+    exit_threshold: float
+    bias: FloatArray
+    weight: WeightEstimate | None
+    bias_in_free_space: bool = False
+
+
+# ---------------------------------------------------------------------------
+# vectorised helpers
+
+
+def _blocks(t_ns: IntArray, max_gap_s: float) -> tuple[IntArray, IntArray]:
+    """Per-sample first index and one-past-last index of its gap-free block."""
+    n = t_ns.shape[0]
+    dt = np.diff(t_ns).astype(np.float64) * 1e-9
+    breaks = np.flatnonzero(dt > max_gap_s) + 1
+    edges = np.concatenate(([0], breaks, [n])).astype(np.int64)
+    block = np.repeat(np.arange(edges.shape[0] - 1), np.diff(edges))
+    return edges[block], edges[block + 1]
+
+
+def _moving_mean(x: FloatArray, half: int, lo_bound: IntArray, hi_bound: IntArray) -> FloatArray:
+    """Centred moving mean of ``(n, k)`` rows over ``2 half + 1`` samples within blocks."""
+    n = x.shape[0]
+    if half <= 0 or n == 0:
+        return x.copy()
+    csum = np.concatenate((np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)), axis=0)
+    idx = np.arange(n)
+    lo = np.maximum(idx - half, lo_bound)
+    hi = np.minimum(idx + half + 1, hi_bound)
+    out: FloatArray = (csum[hi] - csum[lo]) / (hi - lo)[:, None]
+    return out
+
+
+def _runs(mask: BoolArray, block_start: IntArray) -> tuple[IntArray, IntArray]:
+    """``[start, end)`` of the runs of True in ``mask``, split at block boundaries."""
+    n = mask.shape[0]
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    new_block = np.zeros(n, dtype=bool)
+    new_block[1:] = block_start[1:] != block_start[:-1]
+    prev = np.concatenate(([False], mask[:-1])) & ~new_block
+    nxt = np.concatenate((mask[1:], [False]))
+    nxt[:-1] &= ~new_block[1:]
+    starts = np.flatnonzero(mask & ~prev)
+    ends = np.flatnonzero(mask & ~nxt) + 1
+    return starts.astype(np.int64), ends.astype(np.int64)
+
+
+def _hysteresis(
+    score: FloatArray, enter: float, exit_: float, block_start: IntArray
+) -> tuple[IntArray, IntArray]:
+    """Runs where ``score > exit_`` that reach ``score > enter`` somewhere."""
+    starts, ends = _runs(score > exit_, block_start)
+    high = np.concatenate(([0], np.cumsum(score > enter)))
+    keep = high[ends] > high[starts]
+    return starts[keep], ends[keep]
+
+
+def _merge_and_filter(
+    starts: IntArray,
+    ends: IntArray,
+    t_ns: IntArray,
+    block_start: IntArray,
+    params: SegmentationParams,
+) -> tuple[IntArray, IntArray]:
+    """Merge runs closer than ``merge_gap_s`` in one block, drop those shorter than min."""
+    if starts.shape[0] == 0:
+        return starts, ends
+    gap_s = (t_ns[starts[1:]] - t_ns[ends[:-1] - 1]).astype(np.float64) * 1e-9
+    same_block = block_start[starts[1:]] == block_start[ends[:-1] - 1]
+    join = (gap_s <= params.merge_gap_s) & same_block
+    group = np.concatenate(([0], np.cumsum(~join)))
+    first = np.flatnonzero(np.concatenate(([True], ~join)))
+    last = np.concatenate((first[1:] - 1, [group.shape[0] - 1]))
+    starts, ends = starts[first], ends[last]
+    dur_s = (t_ns[ends - 1] - t_ns[starts]).astype(np.float64) * 1e-9
+    keep = dur_s >= params.min_duration_s
+    return starts[keep], ends[keep]
+
+
+def _window_offsets(
+    t_ns: IntArray, half_s: float, lo_bound: IntArray, hi_bound: IntArray
+) -> tuple[IntArray, IntArray]:
+    """Indices ``i - k`` and ``i + k`` (clipped to the block) for a half-width in seconds."""
+    n = t_ns.shape[0]
+    dt = np.diff(t_ns)
+    period_s = float(np.median(dt)) * 1e-9 if n > 1 else 1.0
+    k = max(1, round(half_s / max(period_s, 1e-12)))
+    idx = np.arange(n)
+    return np.maximum(idx - k, lo_bound), np.minimum(idx + k, hi_bound - 1)
+
+
+def _motion_speed(
+    samples: Samples, params: SegmentationParams, lo_bound: IntArray, hi_bound: IntArray
+) -> FloatArray:
+    """``(n,)`` speed from pose differences over ``motion_smoothing_s`` (robust to noise).
+
+    The larger of the body-origin speed (m/s) and the angular speed times
+    ``moment_length_m``; computed from the poses, not from the velocity field, so a
+    noisy differentiated velocity does not make an idle object look moving.
+    """
+    lo, hi = _window_offsets(samples.t_ns, 0.5 * params.motion_smoothing_s, lo_bound, hi_bound)
+    span_s = (samples.t_ns[hi] - samples.t_ns[lo]).astype(np.float64) * 1e-9
+    span_s = np.where(span_s > 0.0, span_s, np.inf)
+    lin = np.linalg.norm(samples.position[hi] - samples.position[lo], axis=1) / span_s
+    q = continuous_quats_xyzw(samples.quat_xyzw)
+    rel = multiply_quats_xyzw(conjugate_quats_xyzw(q[lo]), q[hi])
+    ang = np.linalg.norm(rotvecs_from_quats_xyzw(rel), axis=1) / span_s
+    speed: FloatArray = np.maximum(lin, ang * params.moment_length_m)
+    return speed
+
+
+def _acceleration(
+    samples: Samples, params: SegmentationParams, lo_bound: IntArray, hi_bound: IntArray
+) -> FloatArray:
+    """``(n, 3)`` acceleration of the body origin from a wide second difference of r."""
+    lo, hi = _window_offsets(samples.t_ns, params.inertia_window_s, lo_bound, hi_bound)
+    idx = np.arange(samples.t_ns.shape[0])
+    t = samples.t_ns.astype(np.float64) * 1e-9
+    r = samples.position
+    ok = (lo < idx) & (hi > idx)
+    dtm = np.where(ok, t - t[lo], 1.0)
+    dtp = np.where(ok, t[hi] - t, 1.0)
+    acc = 2.0 * ((r[hi] - r) / dtp[:, None] - (r - r[lo]) / dtm[:, None]) / (dtm + dtp)[:, None]
+    out: FloatArray = np.where(ok[:, None], acc, 0.0)
+    return out
+
+
+def _noise_sigma(w: FloatArray) -> float:
+    """RMS over columns of the white-noise s.d. estimated from first differences (MAD)."""
+    if w.shape[0] < 3:
+        return 0.0
+    d = np.diff(w, axis=0)
+    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    sigma = mad / (0.6745 * np.sqrt(2.0))
+    return float(np.sqrt(np.mean(sigma**2)))
+
+
+def _estimate_bias(
+    w: FloatArray, at_rest: BoolArray, tol: float, params: SegmentationParams
+) -> FloatArray:
+    """Idle bias ``(6,)``: the most agreed-on small wrench among samples at rest."""
+    cand_pool = np.flatnonzero(at_rest & (np.linalg.norm(w, axis=1) < params.bias_max_n))
+    if cand_pool.shape[0] == 0:
+        return np.zeros(6)
+    rng = np.random.default_rng(params.seed)
+    pool = cand_pool
+    if pool.shape[0] > 4000:
+        pool = np.sort(rng.choice(pool, 4000, replace=False))
+    cands = pool if pool.shape[0] <= 200 else rng.choice(pool, 200, replace=False)
+    dist = np.linalg.norm(w[cands][:, None, :] - w[pool][None, :, :], axis=2)  # (h, p)
+    votes = np.sum(dist < tol, axis=1)
+    best = int(np.argmax(votes))
+    inliers = pool[dist[best] < tol]
+    bias: FloatArray = np.median(w[inliers], axis=0)
+    return bias
+
+
+def _weight_matrices(
+    rot: FloatArray, accel: FloatArray, params: SegmentationParams, length: float
+) -> tuple[FloatArray, FloatArray]:
+    """``u = a - g`` ``(n, 3)`` and ``M (n, 3, 3)`` with ``n / L = M (m c_body)``."""
+    g = np.array([0.0, 0.0, -params.gravity_mps2])
+    u = (accel if params.inertia_compensation else np.zeros_like(accel)) - g
+    # n = (A mc) x u = -skew(u) A mc
+    ux, uy, uz = u[:, 0], u[:, 1], u[:, 2]
+    zero = np.zeros_like(ux)
+    skew_u = np.stack(
+        [np.stack([zero, -uz, uy], 1), np.stack([uz, zero, -ux], 1), np.stack([-uy, ux, zero], 1)],
+        axis=1,
+    )
+    m_mat = -np.einsum("nij,njk->nik", skew_u, rot) / length
+    return u, m_mat
+
+
+def _fit_weight(
+    w: FloatArray, u: FloatArray, m_mat: FloatArray, pool: IntArray, tol: float,
+    params: SegmentationParams,
+) -> WeightEstimate | None:
+    """RANSAC over pairs of samples, then least-squares refits on the consensus set."""
+    if pool.shape[0] < 2:
+        return None
+    rng = np.random.default_rng(params.seed + 1)
+    sub = pool if pool.shape[0] <= 3000 else np.sort(rng.choice(pool, 3000, replace=False))
+    h = max(1, params.ransac_iterations)
+    pairs = rng.choice(sub, size=(h, 2))
+    uu = np.einsum("ij,ij->i", u, u)
+    m_each = np.einsum("ij,ij->i", w[:, :3], u) / uu
+    mass = m_each[pairs].mean(axis=1)  # (h,)
+    big = m_mat[pairs].reshape(h, 6, 3)
+    rhs = w[pairs, 3:].reshape(h, 6)
+    normal = np.einsum("hki,hkj->hij", big, big) + 1e-9 * np.eye(3)
+    mc = np.linalg.solve(normal, np.einsum("hki,hk->hi", big, rhs)[..., None])[..., 0]
+
+    def residual(mass_: FloatArray, mc_: FloatArray, idx: IntArray) -> FloatArray:
+        rf = w[idx][None, :, :3] - mass_[:, None, None] * u[idx][None]
+        rn = w[idx][None, :, 3:] - np.einsum("pij,hj->hpi", m_mat[idx], mc_)
+        out: FloatArray = np.sqrt(np.sum(rf**2, axis=2) + np.sum(rn**2, axis=2))
+        return out
+
+    votes = np.sum(residual(mass, mc, sub) < tol, axis=1)
+    votes = np.where(mass >= params.min_mass_kg, votes, -1)
+    best = int(np.argmax(votes))
+    if votes[best] < 2:
+        return None
+    m_best, mc_best = mass[best : best + 1], mc[best : best + 1]
+    inl = pool[residual(m_best, mc_best, pool)[0] < tol]
+    for _ in range(2):
+        if inl.shape[0] < 2:
+            return None
+        design = np.zeros((inl.shape[0], 6, 4))
+        design[:, :3, 0] = u[inl]
+        design[:, 3:, 1:] = m_mat[inl]
+        sol, *_ = np.linalg.lstsq(design.reshape(-1, 4), w[inl].reshape(-1), rcond=None)
+        m_best, mc_best = sol[:1], sol[None, 1:]
+        inl = pool[residual(m_best, mc_best, pool)[0] < tol]
+    frac = inl.shape[0] / pool.shape[0]
+    if float(m_best[0]) < params.min_mass_kg or frac < params.min_free_space_fraction:
+        return None
+    return WeightEstimate(float(m_best[0]), np.asarray(mc_best[0], dtype=np.float64), frac)
+
+
+# ---------------------------------------------------------------------------
+# the training-free recognizer
+
+
+def contact_score(
+    samples: Samples, params: SegmentationParams = SegmentationParams()
+) -> ContactScore:
+    """The per-sample contact score of the threshold recognizer.
+
+    With a wrench, ``w = (f, n / L)`` (N) is compared with two explanations of a
+    sample that is *not* a constrained interaction:
+
+    * free space: the tool carries the object, ``f = m (a - g)``,
+      ``n = (A c) x m (a - g)`` with m and m c fitted by RANSAC and least squares to
+      the samples with a wrench above the enter threshold (``gravity_compensation``);
+    * idle: the tool does not touch the object, ``w = b``, a constant bias estimated by
+      consensus among samples at rest whose wrench is small (below ``bias_max_n``) and
+      not explained by the free-space model (``bias_removal``). When the bias is
+      significant the free-space model is refitted to ``w - b`` and kept if it
+      explains more samples.
+
+    The residuals of both are smoothed over ``smoothing_s`` and the score is the
+    smaller norm. Without a wrench the score is the pose-difference speed (m/s).
+    """
+    n = len(samples)
+    lo_b, hi_b = _blocks(samples.t_ns, params.max_gap_s)
+    period_s = float(np.median(np.diff(samples.t_ns))) * 1e-9 if n > 1 else 1.0
+    half = max(0, round(0.5 * params.smoothing_s / max(period_s, 1e-12)))
+    speed = _motion_speed(samples, params, lo_b, hi_b) if n else np.zeros(0)
+    if samples.force is None or samples.moment is None:
+        return ContactScore(
+            score=speed,
+            enter_threshold=2.0 * params.rest_speed_mps,
+            exit_threshold=params.rest_speed_mps,
+            bias=np.zeros(6),
+            weight=None,
+        )
+    length = params.moment_length_m
+    w = np.concatenate((samples.force, samples.moment / length), axis=1)
+    sigma = _noise_sigma(w) / np.sqrt(2 * half + 1)
+    enter = max(params.enter_threshold_n, params.noise_factor * sigma)
+    exit_ = min(enter, max(params.exit_threshold_n, 0.5 * params.noise_factor * sigma))
+    ws = _moving_mean(w, half, lo_b, hi_b)
+    at_rest = speed < params.rest_speed_mps
+    weight: WeightEstimate | None = None
+    fs_res = np.full(n, np.inf)
+    bias_in_fs = False
+    if params.gravity_compensation and n > 1:
+        accel = _acceleration(samples, params, lo_b, hi_b)
+        u, m_mat = _weight_matrices(samples.rotation, accel, params, length)
+
+        def fit(offset: FloatArray) -> tuple[WeightEstimate | None, FloatArray]:
+            """Weight model of ``w - offset`` and its smoothed residual norm."""
+            wo = ws - offset
+            pool = np.flatnonzero(np.linalg.norm(wo, axis=1) > enter).astype(np.int64)
+            est = _fit_weight(wo, u, m_mat, pool, exit_, params)
+            if est is None:
+                return None, np.full(n, np.inf)
+            model = np.concatenate(
+                (est.mass_kg * u, np.einsum("nij,j->ni", m_mat, est.mass_com_body)), axis=1
+            )
+            return est, np.linalg.norm(_moving_mean(w - offset - model, half, lo_b, hi_b), axis=1)
+
+        weight, fs_res = fit(np.zeros(6))
+    # The idle bias: consensus among resting samples the free-space model does not explain
+    # (a resting object carried by a rigid tool is not idle).
+    bias = np.zeros(6)
+    if params.bias_removal:
+        bias = _estimate_bias(ws, at_rest & (fs_res > enter), exit_, params)
+        if params.gravity_compensation and n > 1 and float(np.linalg.norm(bias)) > exit_:
+            weight_b, fs_res_b = fit(bias)
+            if weight_b is not None and (
+                weight is None or np.sum(fs_res_b < exit_) > np.sum(fs_res < exit_)
+            ):
+                weight, fs_res, bias_in_fs = weight_b, fs_res_b, True
+    idle_res = np.linalg.norm(_moving_mean(w - bias, half, lo_b, hi_b), axis=1)
+    return ContactScore(
+        score=np.minimum(idle_res, fs_res),
+        enter_threshold=enter,
+        exit_threshold=exit_,
+        bias=bias,
+        weight=weight,
+        bias_in_free_space=bias_in_fs,
+    )
+
+
+def threshold_recognizer(samples: Samples, params: SegmentationParams) -> list[Segment]:
+    """Training-free recognizer: hysteresis on :func:`contact_score`, merge, min duration.
+
+    A sample is in contact when its wrench is explained neither by the idle bias nor
+    by the free-space weight model. Contact runs (score above the exit threshold
+    that reach the enter threshold) are merged across gaps shorter than
+    ``merge_gap_s``, dropped when shorter than ``min_duration_s`` and never bridge a
+    mocap hole longer than ``max_gap_s``.
+
+    Kinematics-only samples (``force is None``): the motion rule — a segment is a run
+    in which the object moves (pose-difference speed above ``rest_speed_mps``, entering
+    at twice that). It cannot tell free-space transit from constrained motion; it
+    only separates periods of motion by periods of rest.
+    """
+    n = len(samples)
+    if n == 0:
+        return []
+    if np.any(np.diff(samples.t_ns) <= 0):
+        raise CoreError("sample stamps are not strictly increasing")
+    lo_b, hi_b = _blocks(samples.t_ns, params.max_gap_s)
+    cs = contact_score(samples, params)
+    starts, ends = _hysteresis(cs.score, cs.enter_threshold, cs.exit_threshold, lo_b)
+    starts, ends = _merge_and_filter(starts, ends, samples.t_ns, lo_b, params)
+    if params.trim_to_motion and starts.shape[0]:
+        moving = _motion_speed(samples, params, lo_b, hi_b) >= params.rest_speed_mps
+        cum = np.concatenate(([0], np.cumsum(moving)))
+        has = cum[ends] > cum[starts]
+        starts, ends = starts[has], ends[has]
+        idx = np.flatnonzero(moving)
+        first = idx[np.searchsorted(idx, starts)]
+        last = idx[np.searchsorted(idx, ends) - 1]
+        starts, ends = first, last + 1
+        dur_s = (samples.t_ns[ends - 1] - samples.t_ns[starts]).astype(np.float64) * 1e-9
+        keep = dur_s >= params.min_duration_s
+        starts, ends = starts[keep], ends[keep]
+    t = samples.t_ns
+    return [
+        Segment(int(s), int(e), int(t[s]), int(t[e - 1]))
+        for s, e in zip(starts.tolist(), ends.tolist(), strict=True)
+    ]
+
+
+#: Recognizers by name (``SegmentationParams.method``).
+RECOGNIZERS: dict[str, Recognizer] = {"threshold": threshold_recognizer}
+
+
+def segment(samples: Samples, params: SegmentationParams = SegmentationParams()) -> list[Segment]:
+    """The constrained segments of a whole recording, in time order, disjoint.
+
+    ``samples`` is the recording on the mocap time base with the summed wrench applied
+    to the object (about its origin, world axes), or without a wrench. The recognizer
+    is ``RECOGNIZERS[params.method]``; see :func:`threshold_recognizer` for the default.
+    Raises :class:`CoreError` for an unknown method or non-increasing stamps.
+    """
+    recognizer = RECOGNIZERS.get(params.method)
+    if recognizer is None:
+        known = ", ".join(sorted(RECOGNIZERS))
+        raise CoreError(f"unknown segmentation method {params.method!r} (known: {known})")
+    return recognizer(samples, params)

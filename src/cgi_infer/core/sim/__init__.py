@@ -23,3 +23,4 @@ __all__ = [
     "simulate_segment",
     "time_base_ns",
 ]
+from cgi_infer.core.sim.demonstration import *  # noqa: F403  (brief D: demonstrations)
