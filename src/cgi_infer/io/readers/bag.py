@@ -1,0 +1,107 @@
+"""ROS 1 ``.bag`` files and ROS 2 bag directories (sqlite3 or mcap storage).
+
+Both go through :class:`rosbags.highlevel.AnyReader`, which yields raw payload bytes
+(ROS 1 serialisation for ``.bag``, CDR for ROS 2 bags); only the connections of the
+requested topics are iterated and the payloads go to the structured views of
+:mod:`._decode` (library deserialisation for the other types).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cgi_infer.io.errors import RecordingError
+from cgi_infer.io.readers._base import MessageReader, check_path
+from cgi_infer.io.readers._decode import RawTopic, raw_from_payloads
+from cgi_infer.io.streams import TopicInfo
+
+
+class _AnyBagReader(MessageReader):
+    """Common code of the two bag readers."""
+
+    _encoding: Any = "cdr"
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path)
+        check_path(self.path)
+        self._topics: dict[str, TopicInfo] | None = None
+
+    def _bag_path(self) -> Path:
+        return self.path
+
+    def _open(self) -> Any:
+        from rosbags.highlevel import AnyReader
+
+        try:
+            reader = AnyReader([self._bag_path()])
+            reader.open()
+        except Exception as err:
+            raise RecordingError(f"{self.path}: not a readable {self.format}: {err}") from err
+        return reader
+
+    def topics(self) -> dict[str, TopicInfo]:
+        """Topics, types and counts from the bag's index / metadata."""
+        if self._topics is None:
+            reader = self._open()
+            try:
+                out: dict[str, TopicInfo] = {}
+                for c in reader.connections:
+                    prev = out.get(c.topic)
+                    n = int(c.msgcount) + (prev.count if prev else 0)
+                    out[c.topic] = TopicInfo(c.topic, c.msgtype, n)
+                self._topics = out
+            finally:
+                reader.close()
+        return self._topics
+
+    def raw_topics(self, topics: Sequence[str]) -> tuple[dict[str, RawTopic], list[str]]:
+        """Raw payloads of ``topics`` (only their connections are read)."""
+        reader = self._open()
+        payloads: dict[str, list[bytes]] = {t: [] for t in topics}
+        logs: dict[str, list[int]] = {t: [] for t in topics}
+        types: dict[str, str] = {}
+        try:
+            conns = [c for c in reader.connections if c.topic in payloads]
+            for c in conns:
+                types[c.topic] = c.msgtype
+            for conn, t, data in reader.messages(connections=conns):
+                payloads[conn.topic].append(bytes(data))
+                logs[conn.topic].append(t)
+        except Exception as err:
+            raise RecordingError(f"{self.path}: damaged {self.format}: {err}") from err
+        finally:
+            reader.close()
+        out = {
+            t: raw_from_payloads(t, types.get(t, ""), self._encoding, payloads[t], logs[t])
+            for t in topics
+        }
+        return out, []
+
+
+class Ros1BagReader(_AnyBagReader):
+    """A ROS 1 ``.bag`` file."""
+
+    format = "ros1bag"
+    _encoding = "ros1"
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path)
+        if self.path.is_dir():
+            raise RecordingError(f"{self.path}: is a directory, not a ROS 1 bag")
+
+
+class Ros2BagReader(_AnyBagReader):
+    """A ROS 2 bag directory (``metadata.yaml`` + ``.db3`` or ``.mcap`` files).
+
+    A path to the ``metadata.yaml`` or to a storage file inside the directory means the
+    directory.
+    """
+
+    format = "ros2bag"
+    _encoding = "cdr"
+
+    def _bag_path(self) -> Path:
+        p = self.path
+        return p if p.is_dir() else p.parent

@@ -1,0 +1,136 @@
+"""The wide CSV of CONTRACT section 2: already synchronised object samples.
+
+Header ``t,px,py,pz,qx,qy,qz,qw`` plus, optionally, all six of ``fx,fy,fz,mx,my,mz``
+(columns in any order, other columns ignored). ``t`` is seconds; it becomes int64 ns by
+exact decimal parsing of the text (rounded to the nearest ns, never truncated; exponent
+notation goes through float64 and ``rint``). The pose comes back under key ``"object"``
+whatever source is asked, the wrench (if any) as a WrenchStream under key ``"object"``
+with ``object_frame_wrench = True`` (world axes, about the object origin).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cgi_infer.io.errors import RecordingError
+from cgi_infer.io.readers._base import check_path
+from cgi_infer.io.streams import IntArray, PoseSource, PoseStream, RecordingStreams, TopicInfo
+from cgi_infer.io.streams import WrenchStream as _Wrench
+
+POSE_COLUMNS = ("px", "py", "pz", "qx", "qy", "qz", "qw")
+WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
+OBJECT = "object"
+WIDE_MSGTYPE = "cgi/WideCsvSample"
+
+
+def seconds_text_to_ns(text: np.ndarray[Any, Any]) -> IntArray:
+    """Decimal seconds (array of str) -> int64 ns, rounded half away from zero."""
+    s = np.char.strip(np.asarray(text, dtype=str))
+    if s.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    has_exp = np.char.find(np.char.lower(s), "e") >= 0
+    if bool(np.any(has_exp)):
+        return np.rint(s.astype(np.float64) * 1e9).astype(np.int64)
+    neg = np.char.startswith(s, "-")
+    body = np.char.lstrip(s, "+-")
+    parts = np.char.partition(body, ".")
+    ip_text, fp_text = parts[..., 0], parts[..., 2]
+    ip = np.where(np.char.str_len(ip_text) > 0, ip_text, "0").astype(np.int64)
+    fp10 = np.char.ljust(fp_text, 10, "0")
+    frac = np.array([x[:9] for x in fp10.tolist()], dtype=str).astype(np.int64) \
+        if fp10.shape[0] else np.zeros(0, np.int64)
+    tenth = np.array([x[9] for x in fp10.tolist()], dtype=str).astype(np.int64)
+    ns = ip * 1_000_000_000 + frac + (tenth >= 5)
+    return np.where(neg, -ns, ns)
+
+
+def read_csv_table(path: Path) -> tuple[list[str], np.ndarray[Any, Any]]:
+    """Header and the data rows (2-D array of str) of a comma-separated file."""
+    check_path(path)
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            rows = list(csv.reader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise RecordingError(f"{path}: cannot read CSV: {err}") from err
+    rows = [r for r in rows if r and any(c.strip() for c in r)]
+    if not rows:
+        raise RecordingError(f"{path}: empty CSV, no header")
+    header = [h.strip() for h in rows[0]]
+    width = len(header)
+    for i, r in enumerate(rows[1:], start=2):
+        if len(r) != width:
+            raise RecordingError(f"{path}: line {i}: {len(r)} fields, header has {width}")
+    table = np.array(rows[1:], dtype=str).reshape(len(rows) - 1, width)
+    return header, table
+
+
+def float_columns(path: Path, header: list[str], table: np.ndarray[Any, Any],
+                  names: Sequence[str]) -> np.ndarray[Any, np.dtype[np.float64]]:
+    """The named columns as float64 (n, len(names)); a bad value names its line."""
+    cols = [header.index(c) for c in names]
+    sub = table[:, cols]
+    try:
+        return sub.astype(np.float64)
+    except ValueError:
+        for i, row in enumerate(sub, start=2):
+            for name, v in zip(names, row, strict=True):
+                try:
+                    float(v)
+                except ValueError as err:
+                    raise RecordingError(
+                        f"{path}: line {i}: column {name}: not a number: {v!r}"
+                    ) from err
+        raise
+
+
+class WideCsvReader:
+    """Reader of the wide CSV (one file)."""
+
+    format = "csv"
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        check_path(self.path)
+        self._table: tuple[list[str], np.ndarray[Any, Any]] | None = None
+
+    def _load(self) -> tuple[list[str], np.ndarray[Any, Any]]:
+        if self._table is None:
+            header, table = read_csv_table(self.path)
+            missing = [c for c in ("t", *POSE_COLUMNS) if c not in header]
+            if missing:
+                raise RecordingError(
+                    f"{self.path}: not a wide CSV: missing column(s) {', '.join(missing)}"
+                )
+            some = [c for c in WRENCH_COLUMNS if c in header]
+            if some and len(some) != len(WRENCH_COLUMNS):
+                lack = [c for c in WRENCH_COLUMNS if c not in header]
+                raise RecordingError(f"{self.path}: wrench column(s) {', '.join(lack)} missing")
+            self._table = (header, table)
+        return self._table
+
+    def topics(self) -> dict[str, TopicInfo]:
+        _header, table = self._load()
+        return {OBJECT: TopicInfo(OBJECT, WIDE_MSGTYPE, int(table.shape[0]))}
+
+    def read(self, poses: Sequence[PoseSource], wrenches: Sequence[str]) -> RecordingStreams:
+        """The object pose (and wrench, when present) whatever is asked."""
+        header, table = self._load()
+        try:
+            t_ns = seconds_text_to_ns(table[:, header.index("t")])
+        except ValueError as err:
+            raise RecordingError(f"{self.path}: column t: not a time in seconds") from err
+        pose = float_columns(self.path, header, table, POSE_COLUMNS)
+        out = RecordingStreams(str(self.path), self.format, self.topics(),
+                               object_frame_wrench=True)
+        out.poses[OBJECT] = PoseStream(OBJECT, t_ns, pose[:, :3].copy(), pose[:, 3:].copy(),
+                                       frame_id="world")
+        if WRENCH_COLUMNS[0] in header:
+            w = float_columns(self.path, header, table, WRENCH_COLUMNS)
+            out.wrenches[OBJECT] = _Wrench(OBJECT, t_ns.copy(), w[:, :3].copy(),
+                                           w[:, 3:].copy(), frame_id="world")
+        return out
