@@ -1,0 +1,280 @@
+"""A recording and its tool config -> the core's :class:`~cgi_infer.core.samples.Samples`.
+
+Pipeline (CONTRACT sections 1-3): ask the reader for the config's topics only; clean
+every stream (stamps, finiteness, quaternion norm and sign, see :mod:`cgi_infer.io.sync`);
+the mocap stamps of the object pose are the time base; each sensor's wrench is moved to
+the object at the wrench stamps, low-passed, resampled onto the time base and summed
+(:mod:`cgi_infer.io.frames`); velocities come from Savitzky-Golay differentiation per
+contiguous run. A time-base sample is kept when it has velocities (its run is at least one
+window long) and, with sensors, a wrench from every sensor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cgi_infer.core.samples import Samples
+from cgi_infer.io.config import ToolConfig
+from cgi_infer.io.errors import RecordingError
+from cgi_infer.io.frames import sensor_object_wrench_on_mocap
+from cgi_infer.io.streams import (
+    PoseSource,
+    PoseStream,
+    RecordingStreams,
+    TopicInfo,
+    WrenchStream,
+)
+from cgi_infer.io.sync import (
+    StampRepair,
+    bracket,
+    clean_pose_stream,
+    clean_wrench_stream,
+    median_rate_hz,
+    pose_velocities,
+    steps_within,
+)
+
+_POSE_TYPES = frozenset({
+    "geometry_msgs/PoseStamped", "geometry_msgs/PoseWithCovarianceStamped",
+    "geometry_msgs/TransformStamped", "nav_msgs/Odometry",
+})
+_TF_TYPES = frozenset({"tf2_msgs/TFMessage"})
+_WRENCH_TYPES = frozenset({"geometry_msgs/WrenchStamped"})
+_DEFAULT_CUTOFF_FRACTION = 0.4  # wrench low-pass cutoff / mocap rate when not configured
+
+
+@dataclass(frozen=True)
+class StreamSummary:
+    """What the loader saw and kept; JSON-able via :meth:`to_dict` (goes into the report).
+
+    ``topics``: per topic (or pose-source key) its ``role``, ``type``, ``count``,
+    ``rate_hz``, ``duplicates``, ``reordered``, ``gaps``, ``largest_step_s``,
+    ``first_s``/``last_s``; wrench topics also ``lowpass_hz`` (None = not filtered)
+    and ``usable`` (samples with both poses available).
+    ``n_samples``: mocap samples on the time base; ``n_valid``: samples kept;
+    ``n_excluded`` = ``n_samples - n_valid`` (in gaps, without wrench, too-short runs).
+    """
+
+    topics: dict[str, dict[str, Any]]
+    n_samples: int
+    n_valid: int
+    n_excluded: int
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able mapping."""
+        return {
+            "topics": {k: dict(v) for k, v in self.topics.items()},
+            "n_samples": self.n_samples,
+            "n_valid": self.n_valid,
+            "n_excluded": self.n_excluded,
+            "warnings": list(self.warnings),
+        }
+
+
+@dataclass(frozen=True)
+class LoadedRecording:
+    """A recording read, synchronised and checked: valid samples on the mocap time base."""
+
+    path: Path
+    format: str
+    config: ToolConfig
+    samples: Samples
+    summary: StreamSummary
+
+
+def normalize_msgtype(msgtype: str) -> str:
+    """``pkg/msg/Type`` (ROS 2) -> ``pkg/Type`` (ROS 1 spelling)."""
+    return msgtype.replace("/msg/", "/")
+
+
+def requested_sources(config: ToolConfig) -> tuple[list[PoseSource], list[str]]:
+    """The pose sources and wrench topics a config needs, without repeats."""
+    poses = [config.object_pose]
+    for sensor in config.sensors:
+        if sensor.body_pose is not None and sensor.body_pose not in poses:
+            poses.append(sensor.body_pose)
+    wrenches = list(dict.fromkeys(s.wrench_topic for s in config.sensors))
+    return poses, wrenches
+
+
+def validate_topics(topics: dict[str, TopicInfo], config: ToolConfig, file: str) -> None:
+    """Raise :class:`RecordingError` when a topic the config needs is missing or mistyped.
+
+    The message names the file, the topic and (when missing) the topics the file has.
+    """
+    poses, wrenches = requested_sources(config)
+    wanted = [(p.topic, _TF_TYPES if p.child is not None else _POSE_TYPES, "pose")
+              for p in poses] + [(w, _WRENCH_TYPES, "wrench") for w in wrenches]
+    for topic, allowed, role in wanted:
+        info = topics.get(topic)
+        if info is None:
+            have = ", ".join(sorted(topics)) or "none"
+            raise RecordingError(
+                f"{file}: topic {topic} (from config {config.source}) not in the recording "
+                f"(topics: {have})"
+            )
+        if normalize_msgtype(info.msgtype) not in allowed:
+            raise RecordingError(
+                f"{file}: topic {topic} has type {info.msgtype}, not usable as a {role} "
+                f"source (expected {', '.join(sorted(allowed))})"
+            )
+
+
+def _stream_stats(t_ns: np.ndarray, count: int, rep: StampRepair, max_gap_ns: int
+                  ) -> dict[str, Any]:
+    steps = np.diff(t_ns)
+    return {
+        "count": count,
+        "rate_hz": median_rate_hz(t_ns),
+        "duplicates": rep.duplicates,
+        "reordered": rep.reordered,
+        "gaps": int(np.count_nonzero(steps > max_gap_ns)),
+        "largest_step_s": float(steps.max()) * 1e-9 if steps.size else None,
+        "first_s": int(t_ns[0]) * 1e-9 if t_ns.size else None,
+        "last_s": int(t_ns[-1]) * 1e-9 if t_ns.size else None,
+    }
+
+
+def _repair_warning(name: str, rep: StampRepair) -> list[str]:
+    if not (rep.reordered or rep.duplicates):
+        return []
+    return [f"{name}: {rep.reordered} backwards stamps sorted, "
+            f"{rep.duplicates} duplicate stamps dropped"]
+
+
+def _pick_pose(streams: RecordingStreams, source: PoseSource) -> PoseStream:
+    stream = streams.poses.get(source.key)
+    if stream is None and streams.object_frame_wrench and len(streams.poses) == 1:
+        stream = next(iter(streams.poses.values()))  # wide CSV: one pose, topic keys unused
+    if stream is None:
+        raise RecordingError(f"{streams.path}: pose source {source.key} was not read")
+    return stream
+
+
+def samples_from_streams(
+    streams: RecordingStreams, config: ToolConfig
+) -> tuple[Samples, StreamSummary]:
+    """Synchronise decoded streams into valid :class:`Samples` and a summary.
+
+    For ``streams.object_frame_wrench`` (the wide CSV) the one wrench stream, if any, is
+    already the object wrench at the pose stamps and is taken as is (no transform, no
+    filter); otherwise every sensor of ``config`` is transformed, filtered and summed.
+    ``config.sensors == ()`` (or a wrench-less CSV) gives kinematics-only samples.
+    Raises :class:`RecordingError` on bad data (naming the file and topic).
+    """
+    file = streams.path
+    opts = config.sync
+    max_gap = opts.max_gap_ns
+    warnings = list(streams.warnings)
+    topics: dict[str, dict[str, Any]] = {}
+    cleaned: dict[str, PoseStream] = {}
+
+    def pose(source: PoseSource, role: str) -> PoseStream:
+        if source.key not in cleaned:
+            raw = _pick_pose(streams, source)
+            stream, rep = clean_pose_stream(raw, opts.stamps, file)
+            if len(stream) == 0:
+                raise RecordingError(f"{file}: {source.key}: no pose messages")
+            info = streams.topics.get(source.topic)
+            topics[source.key] = {"role": role, "type": info.msgtype if info else "",
+                                  **_stream_stats(stream.t_ns, len(raw), rep, max_gap)}
+            warnings.extend(_repair_warning(source.key, rep))
+            cleaned[source.key] = stream
+        return cleaned[source.key]
+
+    obj = pose(config.object_pose, "object_pose")
+    t = obj.t_ns
+    n = t.size
+    velocity, omega, valid = pose_velocities(obj, opts)
+    force: np.ndarray | None = None
+    moment: np.ndarray | None = None
+
+    if streams.object_frame_wrench:
+        if streams.wrenches:
+            if len(streams.wrenches) > 1:
+                raise RecordingError(f"{file}: expected one object wrench stream, got "
+                                     f"{len(streams.wrenches)}")
+            raw_w = next(iter(streams.wrenches.values()))
+            wrench, rep = clean_wrench_stream(raw_w, opts.stamps, file)
+            topics[raw_w.topic] = {"role": "object_wrench", "type": "",
+                                   **_stream_stats(wrench.t_ns, len(raw_w), rep, max_gap)}
+            warnings.extend(_repair_warning(raw_w.topic, rep))
+            br = bracket(wrench.t_ns, t, steps_within(wrench.t_ns, max_gap))
+            force, moment = br.linear(wrench.force), br.linear(wrench.torque)
+            valid &= br.valid
+    elif config.sensors:
+        rate = median_rate_hz(t)
+        cutoff = opts.wrench_lowpass_hz
+        if cutoff is None:
+            cutoff = _DEFAULT_CUTOFF_FRACTION * rate if rate else np.inf
+        force = np.zeros((n, 3))
+        moment = np.zeros((n, 3))
+        wrench_cache: dict[str, WrenchStream] = {}
+        for sensor in config.sensors:
+            topic = sensor.wrench_topic
+            if topic not in wrench_cache:
+                if topic not in streams.wrenches:
+                    raise RecordingError(f"{file}: wrench topic {topic} was not read")
+                raw_w = streams.wrenches[topic]
+                wrench_cache[topic], rep = clean_wrench_stream(raw_w, opts.stamps, file)
+                info = streams.topics.get(topic)
+                topics[topic] = {"role": "wrench", "type": info.msgtype if info else "",
+                                 **_stream_stats(wrench_cache[topic].t_ns, len(raw_w), rep,
+                                                 max_gap)}
+                warnings.extend(_repair_warning(topic, rep))
+            body = None if sensor.body_pose is None else pose(sensor.body_pose, "body_pose")
+            part = sensor_object_wrench_on_mocap(
+                sensor, wrench_cache[topic], body, obj, t, opts, float(cutoff))
+            topics[topic]["lowpass_hz"] = float(cutoff) if part.filtered else None
+            topics[topic]["usable"] = part.wrench_valid
+            force += part.force
+            moment += part.moment
+            valid &= part.valid
+            missing = int(np.count_nonzero(~part.valid))
+            if missing:
+                warnings.append(f"sensor {sensor.name}: {missing} of {n} mocap samples "
+                                f"have no wrench from {topic}")
+
+    n_valid = int(np.count_nonzero(valid))
+    if n_valid < n:
+        warnings.append(f"{n - n_valid} of {n} samples excluded (gaps over "
+                        f"{opts.max_gap_s:g} s, runs shorter than the "
+                        f"{opts.velocity_window_s:g} s velocity window, or no wrench)")
+    samples = Samples(
+        t_ns=t[valid],
+        position=obj.position[valid],
+        quat_xyzw=obj.quat_xyzw[valid],
+        velocity=velocity[valid],
+        angular_velocity=omega[valid],
+        force=None if force is None else force[valid],
+        moment=None if moment is None else moment[valid],
+    )
+    summary = StreamSummary(topics=topics, n_samples=n, n_valid=n_valid,
+                            n_excluded=n - n_valid, warnings=warnings)
+    return samples, summary
+
+
+def load_recording(path: Path, config: ToolConfig, format: str | None = None) -> LoadedRecording:
+    """Read a recording with its tool config into valid samples.
+
+    Only the config's topics are read (object pose, each sensor's wrench and body pose);
+    each must exist with a suitable type (else :class:`RecordingError` naming the file,
+    the topic and the topics that exist). ``format`` overrides the reader's detection.
+    """
+    from cgi_infer.io.readers import open_recording  # brief B's readers
+
+    path = Path(path)
+    reader = open_recording(path, format=format)
+    reader_format = str(getattr(reader, "format", format or ""))
+    if reader_format != "csv":  # the wide CSV has no topics: its config topics are unused
+        validate_topics(reader.topics(), config, str(path))
+    poses, wrenches = requested_sources(config)
+    streams = reader.read(poses, wrenches)
+    samples, summary = samples_from_streams(streams, config)
+    return LoadedRecording(path=path, format=streams.format, config=config, samples=samples,
+                           summary=summary)
