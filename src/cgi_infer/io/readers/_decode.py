@@ -69,7 +69,9 @@ def ros2_msgtype(msgtype: str) -> str:
 class RawTopic:
     """All payloads of one topic: ``data`` concatenated, ``offsets`` (n + 1,) into it.
 
-    ``log_ns`` (n,) are the log / receive times, ``encoding`` the serialisation.
+    ``log_ns`` (n,) are the log / receive times, ``encoding`` the serialisation,
+    ``msgdef`` the message definition stored in the file (if any), ``store`` a rosbags
+    typestore that knows the type (None: the default store, extended from ``msgdef``).
     """
 
     topic: str
@@ -78,6 +80,8 @@ class RawTopic:
     data: bytes
     offsets: IntArray
     log_ns: IntArray
+    msgdef: str = ""
+    store: Any = None
 
     def __len__(self) -> int:
         return int(self.log_ns.shape[0])
@@ -91,14 +95,15 @@ class RawTopic:
 
 
 def raw_from_payloads(
-    topic: str, msgtype: str, encoding: Encoding, payloads: list[bytes], log_ns: list[int]
+    topic: str, msgtype: str, encoding: Encoding, payloads: list[bytes], log_ns: list[int],
+    msgdef: str = "", store: Any = None,
 ) -> RawTopic:
     """Pack a list of payload bytes (one per message) into a :class:`RawTopic`."""
     sizes = np.fromiter((len(p) for p in payloads), dtype=np.int64, count=len(payloads))
     offsets = np.zeros(len(payloads) + 1, dtype=np.int64)
     np.cumsum(sizes, out=offsets[1:])
     return RawTopic(topic, msgtype, encoding, b"".join(payloads), offsets,
-                    np.asarray(log_ns, dtype=np.int64).reshape(-1))
+                    np.asarray(log_ns, dtype=np.int64).reshape(-1), msgdef, store)
 
 
 @functools.cache
@@ -108,10 +113,25 @@ def _typestore(encoding: Encoding) -> Any:
     return get_typestore(Stores.ROS2_HUMBLE if encoding == "cdr" else Stores.ROS1_NOETIC)
 
 
+@functools.cache
+def _typestore_with(encoding: Encoding, name: str, msgdef: str) -> Any:
+    """A typestore that knows ``name``, registered from ``msgdef`` when the default lacks it."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    base = _typestore(encoding)
+    if name in base.fielddefs or not msgdef:
+        return base
+    store = get_typestore(Stores.ROS2_HUMBLE if encoding == "cdr" else Stores.ROS1_NOETIC)
+    store.register(get_types_from_msg(msgdef, name))
+    return store
+
+
 def deserialize(raw: RawTopic, i: int) -> Any:
     """Message ``i`` of ``raw`` deserialised by rosbags (the library path)."""
-    store = _typestore(raw.encoding)
     name = ros2_msgtype(raw.msgtype)
+    if raw.store is None:
+        raw.store = _typestore_with(raw.encoding, name, raw.msgdef)
+    store = raw.store
     data = raw.payload(i)
     if raw.encoding == "cdr":
         return store.deserialize_cdr(data, name)

@@ -62,6 +62,7 @@ class _AnyBagReader(MessageReader):
         payloads: dict[str, list[bytes]] = {t: [] for t in topics}
         logs: dict[str, list[int]] = {t: [] for t in topics}
         types: dict[str, str] = {}
+        store = reader.typestore
         try:
             conns = [c for c in reader.connections if c.topic in payloads]
             for c in conns:
@@ -74,7 +75,8 @@ class _AnyBagReader(MessageReader):
         finally:
             reader.close()
         out = {
-            t: raw_from_payloads(t, types.get(t, ""), self._encoding, payloads[t], logs[t])
+            t: raw_from_payloads(t, types.get(t, ""), self._encoding, payloads[t], logs[t],
+                                 store=store)
             for t in topics
         }
         return out, []

@@ -119,7 +119,8 @@ class McapReader(MessageReader):
             msgtype = schema.name if schema is not None else ""
             all_segs = [s for cid in cids for s in segs.get(cid, [])]
             data, offsets, log_ns = fast.payloads(all_segs, str(self.path), topic)
-            out[topic] = RawTopic(topic, msgtype, enc, data, offsets, log_ns)
+            text = schema.data.decode("utf-8", "replace") if schema is not None else ""
+            out[topic] = RawTopic(topic, msgtype, enc, data, offsets, log_ns, msgdef=text)
         return out, list(idx.warnings)
 
     # ------------------------------------------------------------------ library fallback
@@ -159,6 +160,7 @@ class McapReader(MessageReader):
         payloads: dict[str, list[bytes]] = {t: [] for t in topics}
         logs: dict[str, list[int]] = {t: [] for t in topics}
         meta: dict[str, tuple[str, str]] = {}
+        defs: dict[str, str] = {}
         try:
             with self.path.open("rb") as f:
                 reader = make_reader(f)
@@ -168,6 +170,8 @@ class McapReader(MessageReader):
                     logs[channel.topic].append(msg.log_time)
                     meta[channel.topic] = (schema.name if schema else "",
                                            channel.message_encoding)
+                    if schema is not None:
+                        defs[channel.topic] = schema.data.decode("utf-8", "replace")
         except Exception as err:
             raise RecordingError(f"{self.path}: damaged MCAP file: {err}") from err
         out: dict[str, RawTopic] = {}
@@ -177,6 +181,6 @@ class McapReader(MessageReader):
             if enc is None:
                 raise RecordingError(f"{self.path}: topic {t}: message encoding {menc!r} "
                                      "is not cdr or ros1")
-            out[t] = raw_from_payloads(t, name, enc, payloads[t], logs[t])
+            out[t] = raw_from_payloads(t, name, enc, payloads[t], logs[t], defs.get(t, ""))
         return out, []
 
