@@ -185,7 +185,7 @@ def test_each_rule_names_file_and_key(path: list[Any], value: Any, delete: bool,
 
 
 def test_top_level_must_be_a_mapping() -> None:
-    with pytest.raises(ConfigError, match="x.yaml: expected a mapping, got a list of 2"):
+    with pytest.raises(ConfigError, match=r"x\.yaml: expected a mapping, got a list of 2"):
         config_from_mapping([1, 2], "x.yaml")  # type: ignore[arg-type]
 
 
