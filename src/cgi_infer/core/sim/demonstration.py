@@ -511,9 +511,10 @@ def simulate_demonstration(
     )
     noise = options.noise
     obj_pos, obj_quat = _noisy_poses(rng, position, quat, noise)
-    t_ft = (np.int64(options.start_ns) + np.round(
-        np.arange(int(np.floor((t_ns[-1] - t_ns[0]) * 1e-9 * ft_rate_hz)) + 1)
-        * (1e9 / ft_rate_hz)).astype(np.int64)).astype(np.int64)
+    n_ft = int(np.floor(float(t_ns[-1] - t_ns[0]) * 1e-9 * ft_rate_hz + 1e-6)) + 1
+    t_ft = (np.int64(options.start_ns) + np.round(np.arange(n_ft) * (1e9 / ft_rate_hz))
+            .astype(np.int64)).astype(np.int64)
+    t_ft = t_ft[t_ft <= t_ns[-1]]
     t_s = (t_ns - t_ns[0]).astype(np.float64) * 1e-9
     a_obj = matrices_from_quats_xyzw(quat)
 
