@@ -3,3 +3,4 @@
 from __future__ import annotations
 
 from cgi_infer.cli import eval as _eval  # noqa: F401
+from cgi_infer.cli import inspect as _inspect  # noqa: F401
