@@ -14,6 +14,7 @@ checked against the field annotations, missing fields take the dataclass default
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib.resources
 import math
@@ -275,14 +276,11 @@ def _convert(chk: _Checker, value: Any, annotation: Any, path: str) -> Any:
         options = typing.get_args(annotation)
         if value is None and type(None) in options:
             return None
-        problems = []
         for option in options:
             if option is type(None):
                 continue
-            try:
+            with contextlib.suppress(ConfigError):
                 return _convert(chk, value, option, path)
-            except ConfigError as err:
-                problems.append(str(err))
         names = " or ".join(_annotation_name(o) for o in options)
         raise chk.error(path, f"expected {names}, got {_type_name(value)}")
     if origin is tuple:
