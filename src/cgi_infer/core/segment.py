@@ -213,33 +213,39 @@ def _runs(mask: BoolArray, block_start: IntArray) -> tuple[IntArray, IntArray]:
     return starts.astype(np.int64), ends.astype(np.int64)
 
 
-def _hysteresis(
-    score: FloatArray, enter: float, exit_: float, block_start: IntArray
+def _merge(
+    starts: IntArray, ends: IntArray, t_ns: IntArray, block_start: IntArray, gap_max_s: float
 ) -> tuple[IntArray, IntArray]:
-    """Runs where ``score > exit_`` that reach ``score > enter`` somewhere."""
-    starts, ends = _runs(score > exit_, block_start)
-    high = np.concatenate(([0], np.cumsum(score > enter)))
-    keep = high[ends] > high[starts]
-    return starts[keep], ends[keep]
-
-
-def _merge_and_filter(
-    starts: IntArray,
-    ends: IntArray,
-    t_ns: IntArray,
-    block_start: IntArray,
-    params: SegmentationParams,
-) -> tuple[IntArray, IntArray]:
-    """Merge runs closer than ``merge_gap_s`` in one block, drop those shorter than min."""
+    """Merge ``[start, end)`` runs separated by at most ``gap_max_s`` within one block."""
     if starts.shape[0] == 0:
         return starts, ends
     gap_s = (t_ns[starts[1:]] - t_ns[ends[:-1] - 1]).astype(np.float64) * 1e-9
     same_block = block_start[starts[1:]] == block_start[ends[:-1] - 1]
-    join = (gap_s <= params.merge_gap_s) & same_block
-    group = np.concatenate(([0], np.cumsum(~join)))
+    join = (gap_s <= gap_max_s) & same_block
     first = np.flatnonzero(np.concatenate(([True], ~join)))
-    last = np.concatenate((first[1:] - 1, [group.shape[0] - 1]))
-    starts, ends = starts[first], ends[last]
+    last = np.concatenate((first[1:] - 1, [starts.shape[0] - 1]))
+    return starts[first], ends[last]
+
+
+def _contact_runs(
+    score: FloatArray,
+    enter: float,
+    exit_: float,
+    t_ns: IntArray,
+    block_start: IntArray,
+    params: SegmentationParams,
+) -> tuple[IntArray, IntArray]:
+    """Hysteresis with gap merging and a minimum duration.
+
+    Runs where ``score > exit_`` are merged across gaps up to ``merge_gap_s`` (never
+    across a block boundary), kept when they reach ``score > enter`` somewhere and
+    when they last at least ``min_duration_s``.
+    """
+    starts, ends = _runs(score > exit_, block_start)
+    starts, ends = _merge(starts, ends, t_ns, block_start, params.merge_gap_s)
+    high = np.concatenate(([0], np.cumsum(score > enter)))
+    keep = high[ends] > high[starts]
+    starts, ends = starts[keep], ends[keep]
     dur_s = (t_ns[ends - 1] - t_ns[starts]).astype(np.float64) * 1e-9
     keep = dur_s >= params.min_duration_s
     return starts[keep], ends[keep]
@@ -477,10 +483,10 @@ def threshold_recognizer(samples: Samples, params: SegmentationParams) -> list[S
     """Training-free recognizer: hysteresis on :func:`contact_score`, merge, min duration.
 
     A sample is in contact when its wrench is explained neither by the idle bias nor
-    by the free-space weight model. Contact runs (score above the exit threshold
-    that reach the enter threshold) are merged across gaps shorter than
-    ``merge_gap_s``, dropped when shorter than ``min_duration_s`` and never bridge a
-    mocap hole longer than ``max_gap_s``.
+    by the free-space weight model. Runs with the score above the exit threshold are
+    merged across gaps up to ``merge_gap_s``; a merged run is a segment when it reaches
+    the enter threshold somewhere and lasts at least ``min_duration_s``. Segments never
+    bridge a mocap hole longer than ``max_gap_s``.
 
     Kinematics-only samples (``force is None``): the motion rule — a segment is a run
     in which the object moves (pose-difference speed above ``rest_speed_mps``, entering
@@ -494,8 +500,9 @@ def threshold_recognizer(samples: Samples, params: SegmentationParams) -> list[S
         raise CoreError("sample stamps are not strictly increasing")
     lo_b, hi_b = _blocks(samples.t_ns, params.max_gap_s)
     cs = contact_score(samples, params)
-    starts, ends = _hysteresis(cs.score, cs.enter_threshold, cs.exit_threshold, lo_b)
-    starts, ends = _merge_and_filter(starts, ends, samples.t_ns, lo_b, params)
+    starts, ends = _contact_runs(
+        cs.score, cs.enter_threshold, cs.exit_threshold, samples.t_ns, lo_b, params
+    )
     if params.trim_to_motion and starts.shape[0]:
         moving = _motion_speed(samples, params, lo_b, hi_b) >= params.rest_speed_mps
         cum = np.concatenate(([0], np.cumsum(moving)))
