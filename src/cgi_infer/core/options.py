@@ -16,7 +16,11 @@ class InferenceOptions:
         gravity_vector: gravitational acceleration in the world frame (m/s^2).
         moment_length_m: characteristic length L weighing moments in the multiplier fit,
             ``|f|^2 + |n / L|^2`` (departure (b)); None reproduces the paper (unweighted).
-        fit_samples: fit on this many random samples of the segment; 0 = all samples.
+        kinematic_orientation: add the orientation equations (scaled by
+            ``moment_length_m``, or 0.1 m when that is None) to the kinematic criterion,
+            which in the paper measures positions only (departure (c); False = paper).
+        fit_samples: fit on this many random samples of the segment (the paper's random
+            sampling); 0 = all samples.
         restarts: random restarts of the kinematic fit besides the data-driven guesses.
         optimizer: "least_squares" (Levenberg-Marquardt on the stacked residuals with the
             analytic Jacobian) or "bfgs" (the scalar objective, as the paper did).
@@ -25,6 +29,10 @@ class InferenceOptions:
             this fraction of its samples is reported as "unknown".
         kinematic_fraction: kinematics-only selection: a model "explains" a segment when
             at least this fraction of samples pass its position threshold.
+        selection: "auto" (force/moment voting when the recording has wrenches, else
+            kinematics-only), "force" (require wrenches), "kinematics" (least-DOF model
+            that explains the positions), or "position_votes" (the paper's voting on
+            the kinematic criterion alone: the ablation "without force and moment").
         rest_speed: below this speed (m/s) / angular speed (rad/s, same number) a sample is
             at rest and no friction direction is removed.
     """
@@ -32,10 +40,12 @@ class InferenceOptions:
     gravity: bool = True
     gravity_vector: tuple[float, float, float] = (0.0, 0.0, -9.81)
     moment_length_m: float | None = 0.1
-    fit_samples: int = 0
+    kinematic_orientation: bool = True
+    fit_samples: int = 500
     restarts: int = 2
     optimizer: str = "least_squares"
     seed: int = 0
     min_eligible_fraction: float = 0.0
     kinematic_fraction: float = 0.9
+    selection: str = "auto"
     rest_speed: float = 1e-3

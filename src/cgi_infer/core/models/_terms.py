@@ -33,6 +33,23 @@ FloatArray = NDArray[np.float64]
 AXES = {"x": 0, "y": 1, "z": 2}
 
 
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross products of ``(n, 3)`` (or ``(3,)``, broadcast) arrays.
+
+    Written out because ``np.cross`` costs several times more on these small shapes.
+    """
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _transpose_times(mats: FloatArray, vecs: FloatArray) -> FloatArray:
+    """``A_i^T x_i`` for ``(n, 3, 3)`` matrices and ``(n, 3)`` (or ``(3,)``) vectors."""
+    if vecs.ndim == 1:
+        return vecs @ mats
+    return (vecs[:, None, :] @ mats)[:, 0, :]
+
+
 @dataclass(frozen=True)
 class PoseBatch:
     """n poses with velocities: ``r`` (n, 3), ``A`` (n, 3, 3), ``v`` (n, 3), ``omega`` (n, 3)."""
@@ -50,6 +67,9 @@ class PoseBatch:
         return PoseBatch(self.r[index], self.A[index], self.v[index], self.omega[index])
 
 
+_UNIT_SKEWS = skew(np.eye(3))  # (3, 3, 3): skew(e_j)
+
+
 @dataclass(frozen=True)
 class Frame:
     """``R = exp(skew([wx, wy, 0]))`` and the derivatives of its columns by (wx, wy)."""
@@ -63,7 +83,7 @@ class Frame:
         rot = matrices_from_rotvecs(w3)
         jr = right_jacobians_so3(w3)[:, :2]
         # d(R u)/dw = -R skew(u) J_r(w); for u = e_j.
-        dcols = np.stack([-rot @ skew(np.eye(3)[j]) @ jr for j in range(3)], axis=1)
+        dcols = -np.einsum("ab,jbc,cw->ajw", rot, _UNIT_SKEWS, jr)
         return Frame(R=rot, dcols=dcols)
 
     def col(self, axis: str) -> FloatArray:
@@ -77,28 +97,24 @@ class Frame:
         return np.einsum("ijw,j->iw", self.dcols, vec)
 
 
-@dataclass
 class TermStack:
-    """Accumulates the rows of a model's pose constraint equations."""
+    """Fills the rows of a model's k pose constraint equations, in order.
 
-    n: int
-    p: int
-    phi: list[FloatArray]
-    phi_r: list[FloatArray]
-    phi_pi: list[FloatArray]
-    jac: list[FloatArray]
-    djac: list[FloatArray]
+    Arrays are allocated once for all k rows; each term writes its rows in place.
+    """
 
-    @staticmethod
-    def empty(n: int, p: int) -> TermStack:
-        return TermStack(n, p, [], [], [], [], [])
-
-    def _rows(self, k: int) -> tuple[FloatArray, FloatArray]:
-        return np.zeros((self.n, k, self.p)), np.zeros((self.n, k, self.p))
+    def __init__(self, batch: PoseBatch, p: int, k: int) -> None:
+        n = len(batch)
+        self.batch = batch
+        self.row = 0
+        self.phi = np.empty((n, k))
+        self.phi_r = np.zeros((n, k, 3))
+        self.phi_pi = np.zeros((n, k, 3))
+        self.jac = np.zeros((n, k, p))
+        self.djac = np.zeros((n, k, p))
 
     def offset(
         self,
-        batch: PoseBatch,
         alpha: FloatArray,
         frame: Frame,
         axis: str,
@@ -107,50 +123,43 @@ class TermStack:
         b_slice: slice | None,
     ) -> None:
         """``phi = alpha[c] - g . (r + A b)`` with ``g = R e_axis``; ``b`` = 0 when ``b_slice`` is None."""
+        batch, i = self.batch, self.row
         g = frame.col(axis)
         dg = frame.dcol(axis)  # (3, 2)
-        jac, djac = self._rows(1)
         if b_slice is None:
-            ab = np.zeros((self.n, 3))
-            wab = np.zeros((self.n, 3))
+            u, vel = batch.r, batch.v
         else:
             ab = batch.A @ alpha[b_slice]
-            wab = np.cross(batch.omega, ab)
-            jac[:, 0, b_slice] = -np.einsum("nji,j->ni", batch.A, g)
-            djac[:, 0, b_slice] = -np.einsum("nji,nj->ni", batch.A, np.cross(g, batch.omega))
-        u = batch.r + ab
-        vel = batch.v + wab
-        jac[:, 0, c_index] = 1.0
-        jac[:, 0, w_slice] = -u @ dg
-        djac[:, 0, w_slice] = -vel @ dg
-        self.phi.append((alpha[c_index] - u @ g)[:, None])
-        self.phi_r.append(np.broadcast_to(-g, (self.n, 1, 3)))
-        self.phi_pi.append(np.cross(g, ab)[:, None, :])
-        self.jac.append(jac)
-        self.djac.append(djac)
+            u = batch.r + ab
+            vel = batch.v + cross(batch.omega, ab)
+            self.jac[:, i, b_slice] = -(g @ batch.A)
+            self.djac[:, i, b_slice] = -_transpose_times(batch.A, cross(g, batch.omega))
+            self.phi_pi[:, i, :] = cross(g, ab)
+        self.jac[:, i, c_index] = 1.0
+        self.jac[:, i, w_slice] = -u @ dg
+        self.djac[:, i, w_slice] = -vel @ dg
+        self.phi[:, i] = alpha[c_index] - u @ g
+        self.phi_r[:, i, :] = -g
+        self.row += 1
 
     def align(
-        self, batch: PoseBatch, alpha: FloatArray, frame: Frame, axis: str, b_slice: slice,
-        w_slice: slice,
+        self, alpha: FloatArray, frame: Frame, axis: str, b_slice: slice, w_slice: slice
     ) -> None:
         """``phi = (A b) . g`` with ``g = R e_axis``."""
+        batch, i = self.batch, self.row
         g = frame.col(axis)
         dg = frame.dcol(axis)
         ab = batch.A @ alpha[b_slice]
-        jac, djac = self._rows(1)
-        jac[:, 0, b_slice] = np.einsum("nji,j->ni", batch.A, g)
-        jac[:, 0, w_slice] = ab @ dg
-        djac[:, 0, b_slice] = np.einsum("nji,nj->ni", batch.A, np.cross(g, batch.omega))
-        djac[:, 0, w_slice] = np.cross(batch.omega, ab) @ dg
-        self.phi.append((ab @ g)[:, None])
-        self.phi_r.append(np.zeros((self.n, 1, 3)))
-        self.phi_pi.append(np.cross(ab, g)[:, None, :])
-        self.jac.append(jac)
-        self.djac.append(djac)
+        self.jac[:, i, b_slice] = g @ batch.A
+        self.jac[:, i, w_slice] = ab @ dg
+        self.djac[:, i, b_slice] = _transpose_times(batch.A, cross(g, batch.omega))
+        self.djac[:, i, w_slice] = cross(batch.omega, ab) @ dg
+        self.phi[:, i] = ab @ g
+        self.phi_pi[:, i, :] = cross(ab, g)
+        self.row += 1
 
     def coincide(
         self,
-        batch: PoseBatch,
         alpha: FloatArray,
         b_slice: slice,
         point_slice: slice,
@@ -158,38 +167,38 @@ class TermStack:
         w_slice: slice | None = None,
     ) -> None:
         """``phi = r + A b - P`` (3 rows); ``P = alpha[point]`` or, with a frame, ``R alpha[point]``."""
+        batch, i = self.batch, self.row
+        rows = slice(i, i + 3)
         ab = batch.A @ alpha[b_slice]
-        jac, djac = self._rows(3)
-        jac[:, :, b_slice] = batch.A
-        djac[:, :, b_slice] = skew(batch.omega) @ batch.A
+        self.jac[:, rows, b_slice] = batch.A
+        self.djac[:, rows, b_slice] = skew(batch.omega) @ batch.A
         d = alpha[point_slice]
         if frame is None:
             point = d
-            jac[:, :, point_slice] = -np.eye(3)
+            self.jac[:, rows, point_slice] = -np.eye(3)
         else:
             assert w_slice is not None
             point = frame.R @ d
-            jac[:, :, point_slice] = -frame.R
-            jac[:, :, w_slice] = -frame.d_times(d)
-        self.phi.append(batch.r + ab - point)
-        self.phi_r.append(np.broadcast_to(np.eye(3), (self.n, 3, 3)))
-        self.phi_pi.append(-skew(ab))
-        self.jac.append(jac)
-        self.djac.append(djac)
+            self.jac[:, rows, point_slice] = -frame.R
+            self.jac[:, rows, w_slice] = -frame.d_times(d)
+        self.phi[:, rows] = batch.r + ab - point
+        self.phi_r[:, rows, :] = np.eye(3)
+        self.phi_pi[:, rows, :] = -skew(ab)
+        self.row += 3
 
-    def finish(self, batch: PoseBatch) -> Evaluation:
-        phi_r = np.concatenate(self.phi_r, axis=1)
-        phi_pi = np.concatenate(self.phi_pi, axis=1)
-        dphi = np.einsum("nki,ni->nk", phi_r, batch.v) + np.einsum(
-            "nki,ni->nk", phi_pi, batch.omega
-        )
+    def finish(self) -> Evaluation:
+        assert self.row == self.phi.shape[1], "constraint rows left unfilled"
+        batch = self.batch
+        dphi = (self.phi_r @ batch.v[:, :, None])[:, :, 0] + (
+            self.phi_pi @ batch.omega[:, :, None]
+        )[:, :, 0]
         return Evaluation(
-            phi=np.concatenate(self.phi, axis=1),
-            phi_r=phi_r,
-            phi_pi=phi_pi,
+            phi=self.phi,
+            phi_r=self.phi_r,
+            phi_pi=self.phi_pi,
             delta_phi=dphi,
-            jac_phi=np.concatenate(self.jac, axis=1),
-            jac_delta_phi=np.concatenate(self.djac, axis=1),
+            jac_phi=self.jac,
+            jac_delta_phi=self.djac,
         )
 
 

@@ -60,14 +60,15 @@ class AxialRotation(DirectionalModel):
     dof: ClassVar[int] = 1
     n_rows: ClassVar[int] = 5
     n_params: ClassVar[int] = 11
+    orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((3, True), (4, False))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack.empty(len(batch), self.n_params)
-        stack.coincide(batch, alpha, b_slice=S, point_slice=DP, frame=frame, w_slice=W)
-        stack.align(batch, alpha, frame, "z", b_slice=T, w_slice=W)
-        stack.align(batch, alpha, frame, "z", b_slice=S, w_slice=W)
-        return stack.finish(batch)
+        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack.coincide(alpha, b_slice=S, point_slice=DP, frame=frame, w_slice=W)
+        stack.align(alpha, frame, "z", b_slice=T, w_slice=W)
+        stack.align(alpha, frame, "z", b_slice=S, w_slice=W)
+        return stack.finish()
 
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
         r1, g1 = dot_residual(alpha, S, T, self.n_params)

@@ -32,6 +32,10 @@ class ConstraintModel(ABC):
     dof: ClassVar[int]
     n_rows: ClassVar[int]  # k: pose constraint equations
     n_params: ClassVar[int]
+    # Pose equations that hold the body's orientation, outside the paper's kinematic
+    # criterion: (row, True when the row is an angle (a unit body vector) rather
+    # than a length).
+    orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ()
 
     @abstractmethod
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
@@ -74,6 +78,23 @@ class ConstraintModel(ABC):
         """
 
     # -- generic helpers -------------------------------------------------------------
+    def orientation_error(
+        self, batch: PoseBatch, alpha: FloatArray, length: float, phi: FloatArray | None = None
+    ) -> FloatArray:
+        """Orientation part of the constraint as a distance ``(n,)`` (m).
+
+        The paper's kinematic criteria (Table 2) ignore orientation, so a hinge model
+        passes any ball-joint motion. This measures the orientation equations: angle
+        rows (``(A t) . g`` with unit t, the sine of a tilt) times the characteristic
+        ``length``, length rows as they are. Zero for models without such rows.
+        """
+        if not self.orientation_rows:
+            return np.zeros(len(batch))
+        values = self.phi(batch, alpha) if phi is None else phi
+        rows = [(length if is_angle else 1.0) * values[:, i] for i, is_angle in self.orientation_rows]
+        return np.sqrt(np.sum(np.square(rows), axis=0))
+
+
     def phi(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         """``Phi`` ``(n, k)``."""
         return self.evaluate(batch, alpha).phi

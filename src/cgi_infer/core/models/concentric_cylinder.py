@@ -80,15 +80,16 @@ class ConcentricCylinder(DirectionalModel):
     dof: ClassVar[int] = 2
     n_rows: ClassVar[int] = 4
     n_params: ClassVar[int] = 10
+    orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, False))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack.empty(len(batch), self.n_params)
-        stack.offset(batch, alpha, frame, "x", c_index=DX, w_slice=W, b_slice=S)
-        stack.offset(batch, alpha, frame, "y", c_index=DY, w_slice=W, b_slice=S)
-        stack.align(batch, alpha, frame, "z", b_slice=T, w_slice=W)
-        stack.align(batch, alpha, frame, "z", b_slice=S, w_slice=W)
-        return stack.finish(batch)
+        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack.offset(alpha, frame, "x", c_index=DX, w_slice=W, b_slice=S)
+        stack.offset(alpha, frame, "y", c_index=DY, w_slice=W, b_slice=S)
+        stack.align(alpha, frame, "z", b_slice=T, w_slice=W)
+        stack.align(alpha, frame, "z", b_slice=S, w_slice=W)
+        return stack.finish()
 
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
         r1, g1 = dot_residual(alpha, S, T, self.n_params)

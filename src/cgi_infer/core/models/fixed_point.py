@@ -29,9 +29,9 @@ class FixedPoint(ConstraintModel):
     n_params: ClassVar[int] = 6
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
-        stack = TermStack.empty(len(batch), self.n_params)
-        stack.coincide(batch, alpha, b_slice=S, point_slice=P)
-        return stack.finish(batch)
+        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack.coincide(alpha, b_slice=S, point_slice=P)
+        return stack.finish()
 
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
         return np.zeros(0), np.zeros((0, self.n_params))

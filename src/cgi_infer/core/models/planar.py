@@ -33,14 +33,15 @@ class Planar(DirectionalModel):
     dof: ClassVar[int] = 3
     n_rows: ClassVar[int] = 3
     n_params: ClassVar[int] = 6
+    orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((1, True), (2, True))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack.empty(len(batch), self.n_params)
-        stack.offset(batch, alpha, frame, "z", c_index=D, w_slice=W, b_slice=None)
-        stack.align(batch, alpha, frame, "x", b_slice=T, w_slice=W)
-        stack.align(batch, alpha, frame, "y", b_slice=T, w_slice=W)
-        return stack.finish(batch)
+        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack.offset(alpha, frame, "z", c_index=D, w_slice=W, b_slice=None)
+        stack.align(alpha, frame, "x", b_slice=T, w_slice=W)
+        stack.align(alpha, frame, "y", b_slice=T, w_slice=W)
+        return stack.finish()
 
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
         res, grad = unit_residual(alpha, T, self.n_params)

@@ -44,9 +44,9 @@ class PointOnPlane(DirectionalModel):
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack.empty(len(batch), self.n_params)
-        stack.offset(batch, alpha, frame, "z", c_index=D, w_slice=W, b_slice=S)
-        return stack.finish(batch)
+        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack.offset(alpha, frame, "z", c_index=D, w_slice=W, b_slice=S)
+        return stack.finish()
 
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
         return np.zeros(0), np.zeros((0, self.n_params))

@@ -1,0 +1,200 @@
+"""Force and moment criteria (paper "Evaluating fit quality using Force and Moment
+information").
+
+At every sample the permissible constraint wrenches are the columns of
+``J = [Phi_r^T; Phi_pi^T]`` (6 x k), from the virtual-work equations
+``Phi_r^T lambda + f = 0``, ``Phi_pi^T lambda + n = 0``. The multipliers are the
+least-squares solution for all samples at once (batched pseudo-inverse of the
+(n, 6, k) stack, no per-sample optimiser).
+
+Sign convention. The paper writes ``lambda = argmin |Phi_r^T lambda + f|^2 + ...`` and then
+``f_residual = f - Phi_r^T lambda``; with its own sign of lambda that residual is
+``f + (carried force)``, i.e. about 2 f, not the unexplained force. Here lambda solves
+``J lambda ~ (f, n)``, so ``f_react = Phi_r^T lambda`` is the part of the applied force
+the constraint carries (the constraint's reaction on the body is its negative), and
+``f_residual = f - f_react`` is what the constraint cannot explain, as the paper intends.
+
+Then friction is removed along the unit velocity and unit angular velocity (after the
+reaction, as the paper insists), ``f_error = |f_res - (f_res . v_hat) v_hat|`` and
+``n_error`` likewise; samples at rest (speed below ``rest_speed``) have no direction
+of motion, so nothing is removed there (no division by zero).
+
+Two departures from the paper, both switchable off to reproduce it:
+
+(a) gravity: the object's weight (objects of 20-300 g weigh up to 3 N, ten times the
+    force thresholds) is modelled by four parameters constant over the segment,
+    theta = (m, m c_bar) with c_bar the centre of mass in the body frame. The tool
+    supports the weight with the wrench ``G_i theta``, ``G_i = [[-g, 0], [0, skew(g) A_i]]``.
+    theta is estimated jointly with the multipliers and friction: every sample's
+    error vector (after reaction and friction removal) is linear in theta, so theta
+    minimises the sum of the weighted squared errors through 4 x 4 normal equations
+    (see :func:`estimate_gravity`). A prior estimate (from free-space motion) can be
+    passed instead.
+(b) moment weighting: the multiplier fit minimises ``|f|^2 + |n / L|^2`` with a
+    characteristic length L (m), so large moments do not bias the forces (the paper
+    names that bias as the cause of its fixed-point errors). L = None is the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cgi_infer.core.models import ConstraintModel, PoseBatch
+from cgi_infer.core.models._terms import Evaluation
+from cgi_infer.core.rotations import check_finite, skew
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class GravityEstimate:
+    """Mass (kg) and centre of mass in the body frame (m) of the carried object."""
+
+    mass_kg: float
+    com_body: FloatArray
+
+    @property
+    def theta(self) -> FloatArray:
+        """The linear parameters ``(m, m c_bar)`` ``(4,)``."""
+        return np.concatenate([[self.mass_kg], self.mass_kg * self.com_body])
+
+    @staticmethod
+    def from_theta(theta: FloatArray) -> GravityEstimate:
+        m = float(theta[0])
+        com = theta[1:] / m if abs(m) > 1e-9 else np.zeros(3)
+        return GravityEstimate(mass_kg=m, com_body=np.asarray(com, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class WrenchCriteria:
+    """Per-sample force/moment analysis of one model, all ``(n, ...)`` arrays.
+
+    ``multipliers`` (n, k); ``f_react``, ``n_react`` the constraint-carried wrench;
+    ``f_residual``, ``n_residual`` after removing it; ``f_friction``, ``n_friction`` the
+    parts along the motion; ``f_error`` (N), ``n_error`` (N m) ``(n,)``.
+    """
+
+    multipliers: FloatArray
+    f_react: FloatArray
+    n_react: FloatArray
+    f_residual: FloatArray
+    n_residual: FloatArray
+    f_friction: FloatArray
+    n_friction: FloatArray
+    f_error: FloatArray
+    n_error: FloatArray
+    gravity: GravityEstimate | None
+
+
+def constraint_wrench_basis(ev: Evaluation) -> FloatArray:
+    """``J = [Phi_r^T; Phi_pi^T]`` per sample: ``(n, 6, k)``."""
+    return np.concatenate([np.swapaxes(ev.phi_r, 1, 2), np.swapaxes(ev.phi_pi, 1, 2)], axis=1)
+
+
+def unit_or_zero(vec: FloatArray, threshold: float) -> FloatArray:
+    """Rows of ``vec`` (n, 3) scaled to unit length; zero rows where ``|vec| <= threshold``."""
+    norm = np.linalg.norm(vec, axis=1, keepdims=True)
+    moving = norm > threshold
+    return np.where(moving, vec / np.where(moving, norm, 1.0), 0.0)
+
+
+def gravity_wrench_matrix(batch: PoseBatch, gravity_vector: FloatArray) -> FloatArray:
+    """``G_i`` ``(n, 6, 4)``: the tool's wrench supporting the weight is ``G_i theta``."""
+    n = len(batch)
+    g = np.asarray(gravity_vector, dtype=np.float64)
+    out = np.zeros((n, 6, 4))
+    out[:, :3, 0] = -g
+    out[:, 3:, 1:] = skew(g) @ batch.A
+    return out
+
+
+def _weights(moment_length: float | None) -> FloatArray:
+    scale = 1.0 if moment_length is None else 1.0 / moment_length
+    return np.array([1.0, 1.0, 1.0, scale, scale, scale])
+
+
+def estimate_gravity(error_maps: FloatArray, wrench: FloatArray, gmat: FloatArray) -> GravityEstimate:
+    """Least-squares theta minimising the weighted criteria errors of all samples.
+
+    The (weighted) error vector of sample i is linear in the applied wrench,
+    ``e_i = K_i (w_i - G_i theta)`` with ``K_i`` = weights x friction removal x
+    reaction removal (``error_maps`` (n, 6, 6)), so theta solves the 4 x 4 normal
+    equations ``sum (K_i G_i)^T (K_i G_i) theta = sum (K_i G_i)^T K_i w_i``
+    (minimum norm where the constraint leaves part of theta unobservable).
+    """
+    kg = error_maps @ gmat
+    kw = np.einsum("nij,nj->ni", error_maps, wrench)
+    normal = np.einsum("nia,nib->ab", kg, kg)
+    rhs = np.einsum("nia,ni->a", kg, kw)
+    theta = np.linalg.lstsq(normal, rhs, rcond=1e-9)[0]
+    return GravityEstimate.from_theta(theta)
+
+
+def wrench_criteria(
+    model: ConstraintModel,
+    batch: PoseBatch,
+    alpha: FloatArray,
+    force: FloatArray,
+    moment: FloatArray,
+    *,
+    gravity: bool = True,
+    gravity_vector: FloatArray | tuple[float, float, float] = (0.0, 0.0, -9.81),
+    moment_length: float | None = 0.1,
+    rest_speed: float = 1e-3,
+    gravity_prior: GravityEstimate | None = None,
+    evaluation: Evaluation | None = None,
+) -> WrenchCriteria:
+    """Force and moment errors of ``model`` with parameters ``alpha`` at every sample.
+
+    ``force``, ``moment``: ``(n, 3)`` applied by the tool to the object, moment about the
+    body origin, world axes. See the module docstring for the method and departures.
+    """
+    check_finite("force", force)
+    check_finite("moment", moment)
+    ev = model.evaluate(batch, alpha) if evaluation is None else evaluation
+    basis = constraint_wrench_basis(ev)  # (n, 6, k)
+    weights = _weights(moment_length)
+    wrench = np.concatenate([force, moment], axis=1)
+    v_hat = unit_or_zero(batch.v, rest_speed)
+    w_hat = unit_or_zero(batch.omega, rest_speed)
+
+    # lambda = (W J)^+ W w; the residual r = w - J lambda = (I - J (W J)^+ W) w.
+    bw = basis * weights[None, :, None]
+    pinv = np.linalg.pinv(bw, rcond=1e-9)  # (n, k, 6)
+
+    estimate: GravityEstimate | None = None
+    if gravity:
+        gmat = gravity_wrench_matrix(batch, np.asarray(gravity_vector, dtype=np.float64))
+        if gravity_prior is None:
+            residual_map = np.eye(6) - (basis @ pinv) * weights[None, None, :]
+            friction_map = np.zeros((len(batch), 6, 6))
+            friction_map[:, :3, :3] = np.eye(3) - v_hat[:, :, None] * v_hat[:, None, :]
+            friction_map[:, 3:, 3:] = np.eye(3) - w_hat[:, :, None] * w_hat[:, None, :]
+            error_maps = weights[None, :, None] * (friction_map @ residual_map)
+            estimate = estimate_gravity(error_maps, wrench, gmat)
+        else:
+            estimate = gravity_prior
+        wrench = wrench - gmat @ estimate.theta
+
+    lam = np.einsum("nkj,nj->nk", pinv, wrench * weights)
+    react = np.einsum("nik,nk->ni", basis, lam)
+    f_react, n_react = react[:, :3], react[:, 3:]
+    f_res = wrench[:, :3] - f_react
+    n_res = wrench[:, 3:] - n_react
+    f_fric = np.einsum("ni,ni->n", f_res, v_hat)[:, None] * v_hat
+    n_fric = np.einsum("ni,ni->n", n_res, w_hat)[:, None] * w_hat
+    return WrenchCriteria(
+        multipliers=lam,
+        f_react=f_react,
+        n_react=n_react,
+        f_residual=f_res,
+        n_residual=n_res,
+        f_friction=f_fric,
+        n_friction=n_fric,
+        f_error=np.linalg.norm(f_res - f_fric, axis=1),
+        n_error=np.linalg.norm(n_res - n_fric, axis=1),
+        gravity=estimate,
+    )
