@@ -22,7 +22,7 @@ from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.readers._base import check_path
 from cgi_infer.io.readers.bag import Ros1BagReader, Ros2BagReader
 from cgi_infer.io.readers.csv_topics import TopicsCsvReader
-from cgi_infer.io.readers.csv_wide import WideCsvReader
+from cgi_infer.io.readers.csv_wide import POSE_COLUMNS, WideCsvReader
 from cgi_infer.io.readers.mcap import McapReader
 from cgi_infer.io.streams import PoseSource, RecordingStreams, TopicInfo
 
@@ -74,8 +74,8 @@ def _csv_format(path: Path) -> str:
             first = f.readline()
     except OSError as err:
         raise RecordingError(f"{path}: cannot read: {err.strerror}") from err
-    cols = [c.strip() for c in first.split(",")]
-    return "csv" if cols and cols[0] == "t" and "px" in cols else "csv-topics"
+    cols = {c.strip() for c in first.split(",")}
+    return "csv" if {"t", *POSE_COLUMNS} <= cols else "csv-topics"
 
 
 def detect_format(path: Path) -> str:

@@ -211,13 +211,16 @@ class Walker:
                 idx.counts = {int(c): int(n) for c, n in zip(entries["c"], entries["n"],
                                                               strict=True)}
             pos = body + ln
-        if not idx.chunks and not have_stats:
-            return None  # an unchunked file: scan it
+        if not idx.chunks:
+            return None  # an unchunked file (messages outside chunks): scan it
         if not have_stats:
             for ci in idx.chunks:
                 for cid, off in ci.msg_index.items():
                     (rl,) = struct.unpack_from("<I", d, off + 11)
                     idx.counts[cid] = idx.counts.get(cid, 0) + rl // 16
+        indexed = {c for ci in idx.chunks for c in ci.msg_index} | set(idx.counts)
+        if not indexed <= set(idx.channels):
+            return None  # the summary does not repeat the channels: scan for them
         for cid in idx.channels:
             idx.counts.setdefault(cid, 0)
         return idx

@@ -29,24 +29,32 @@ WIDE_MSGTYPE = "cgi/WideCsvSample"
 
 
 def seconds_text_to_ns(text: np.ndarray[Any, Any]) -> IntArray:
-    """Decimal seconds (array of str) -> int64 ns, rounded half away from zero."""
-    s = np.char.strip(np.asarray(text, dtype=str))
+    """Decimal seconds (array of str) -> int64 ns, rounded half away from zero.
+
+    Plain decimals are parsed exactly; values in exponent notation go through float64.
+    """
+    s = np.char.strip(np.asarray(text, dtype=str)).reshape(-1)
+    out = np.zeros(s.shape[0], dtype=np.int64)
     if s.shape[0] == 0:
-        return np.zeros(0, dtype=np.int64)
+        return out
     has_exp = np.char.find(np.char.lower(s), "e") >= 0
     if bool(np.any(has_exp)):
-        return np.rint(s.astype(np.float64) * 1e9).astype(np.int64)
-    neg = np.char.startswith(s, "-")
-    body = np.char.lstrip(s, "+-")
-    parts = np.char.partition(body, ".")
-    ip_text, fp_text = parts[..., 0], parts[..., 2]
-    ip = np.where(np.char.str_len(ip_text) > 0, ip_text, "0").astype(np.int64)
-    fp10 = np.char.ljust(fp_text, 10, "0")
-    frac = np.array([x[:9] for x in fp10.tolist()], dtype=str).astype(np.int64) \
-        if fp10.shape[0] else np.zeros(0, np.int64)
-    tenth = np.array([x[9] for x in fp10.tolist()], dtype=str).astype(np.int64)
-    ns = ip * 1_000_000_000 + frac + (tenth >= 5)
-    return np.where(neg, -ns, ns)
+        out[has_exp] = np.rint(s[has_exp].astype(np.float64) * 1e9).astype(np.int64)
+    plain = s[~has_exp]
+    if plain.shape[0]:
+        neg = np.char.startswith(plain, "-")
+        parts = np.char.partition(np.char.lstrip(plain, "+-"), ".")
+        ip_text, fp_text = parts[..., 0], parts[..., 2]
+        ip = np.where(np.char.str_len(ip_text) > 0, ip_text, "0").astype(np.int64)
+        fp10 = np.char.ljust(fp_text, 10, "0").astype("U10")  # first 10 fraction digits
+        digits = fp10.view("U1").reshape(-1, 10)
+        if not bool(np.all(np.char.isdigit(digits))):
+            raise ValueError("not a decimal number")
+        d = digits.astype(np.int64)
+        frac = d[:, :9] @ (10 ** np.arange(8, -1, -1, dtype=np.int64))
+        ns = ip * 1_000_000_000 + frac + (d[:, 9] >= 5)
+        out[~has_exp] = np.where(neg, -ns, ns)
+    return out
 
 
 def read_csv_table(path: Path) -> tuple[list[str], np.ndarray[Any, Any]]:
