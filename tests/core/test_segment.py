@@ -130,15 +130,28 @@ def test_gravity_fit_recovers_the_mass() -> None:
                                atol=2e-3)
 
 
-def test_constant_wrench_bias_is_ignored() -> None:
-    demo = _demo("instrumented_tongs", 7, False)
+@pytest.mark.parametrize("tool", ["instrumented_tongs", "constraint_sabre"])
+def test_constant_body_frame_bias_is_ignored(tool: str) -> None:
+    """A sensor bias seen through a rigid mount is constant in the object frame."""
+    demo = _demo(tool, 7, False)
     s = _noisy(demo.truth, 7)
     assert s.force is not None and s.moment is not None
-    biased = replace(s, force=s.force + np.array([0.4, -0.3, 0.5]),
-                     moment=s.moment + np.array([0.01, 0.02, -0.01]))
+    b_f, b_n = np.array([0.4, -0.3, 0.5]), np.array([0.01, 0.02, -0.01])
+    rot = Rotation.from_quat(s.quat_xyzw)
+    biased = replace(s, force=s.force + rot.apply(b_f), moment=s.moment + rot.apply(b_n))
     cs = contact_score(biased)
-    np.testing.assert_allclose(cs.bias[:3], [0.4, -0.3, 0.5], atol=0.02)
+    if tool == "instrumented_tongs":  # seen while idle
+        np.testing.assert_allclose(cs.bias_body, np.concatenate((b_f, b_n)), atol=0.01)
+    assert cs.weight is not None  # and fitted with the free-space model
+    np.testing.assert_allclose(cs.weight.bias_body[:3], b_f, atol=0.05)
     _assert_matches(segment(biased), demo)
+
+
+def test_summed_streams_with_sensor_bias() -> None:
+    rng = np.random.default_rng(15)
+    demo = simulate_demonstration(["prismatic", "fixed_point", "planar"], rng,
+                                  tool="constraint_sabre", sensor_bias_n=0.3)
+    _assert_matches(segment(_from_sensor_streams(demo)), demo)
 
 
 def test_idle_and_free_space_alone_give_no_segment() -> None:

@@ -7,7 +7,7 @@ recognizer here needs no training; further recognizers register in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -74,6 +74,8 @@ class SegmentationParams:
             accepted as a bias (a resting object carried by a rigid tool is not idle).
         inertia_window_s: half-width (s) of the second difference of the positions
             giving the acceleration of the inertia model.
+        min_idle_s: an idle bias is accepted only when at least this much time (s) of
+            resting samples agree on it.
     """
 
     method: str = "threshold"
@@ -98,6 +100,7 @@ class SegmentationParams:
     seed: int = 0
     bias_max_n: float = 1.0
     inertia_window_s: float = 0.15
+    min_idle_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -140,11 +143,14 @@ class WeightEstimate:
         mass_kg: mass m carried by the tool (kg).
         mass_com_body: ``(3,)`` m times the centre of mass c in the body frame (kg m).
         inlier_fraction: fraction of the non-idle samples the model explains.
+        bias_body: ``(6,)`` constant body-frame wrench bias of the free-space model
+            (force N, moment N m about the body origin), zeros without ``bias_removal``.
     """
 
     mass_kg: float
     mass_com_body: FloatArray
     inlier_fraction: float
+    bias_body: FloatArray = field(default_factory=lambda: np.zeros(6))
 
 
 @dataclass(frozen=True)
@@ -157,18 +163,16 @@ class ContactScore:
             speed (m/s) for kinematics-only samples.
         enter_threshold: the hysteresis high threshold actually used.
         exit_threshold: the hysteresis low threshold actually used.
-        bias: ``(6,)`` idle bias (force N, moment / L N) removed, zeros if none.
+        bias_body: ``(6,)`` idle bias in the body axes (force N, moment N m about the
+            body origin), zeros if none was found.
         weight: the free-space weight model, or None when not used.
-        bias_in_free_space: the free-space model is ``bias + weight`` (it was fitted to
-            the bias-removed wrench because that explained more samples).
     """
 
     score: FloatArray
     enter_threshold: float
     exit_threshold: float
-    bias: FloatArray
+    bias_body: FloatArray
     weight: WeightEstimate | None
-    bias_in_free_space: bool = False
 
 
 # ---------------------------------------------------------------------------
@@ -309,23 +313,38 @@ def _noise_sigma(w: FloatArray) -> float:
     return float(np.sqrt(np.mean(sigma**2)))
 
 
+def _body_frame(rot: FloatArray, w: FloatArray) -> FloatArray:
+    """``(n, 6)`` world wrenches ``(f, n / L)`` expressed in the body axes."""
+    out: FloatArray = np.concatenate(
+        (np.einsum("nji,nj->ni", rot, w[:, :3]), np.einsum("nji,nj->ni", rot, w[:, 3:])), axis=1
+    )
+    return out
+
+
 def _estimate_bias(
-    w: FloatArray, at_rest: BoolArray, tol: float, params: SegmentationParams
+    v_body: FloatArray,
+    at_rest: BoolArray,
+    tol: float,
+    min_count: int,
+    params: SegmentationParams,
 ) -> FloatArray:
-    """Idle bias ``(6,)``: the most agreed-on small wrench among samples at rest."""
-    cand_pool = np.flatnonzero(at_rest & (np.linalg.norm(w, axis=1) < params.bias_max_n))
-    if cand_pool.shape[0] == 0:
+    """Idle bias ``(6,)`` in body axes: the most agreed-on small body-frame wrench among
+    samples at rest, or zeros when fewer than ``min_count`` samples agree."""
+    cand_pool = np.flatnonzero(at_rest & (np.linalg.norm(v_body, axis=1) < params.bias_max_n))
+    if cand_pool.shape[0] < max(1, min_count):
         return np.zeros(6)
     rng = np.random.default_rng(params.seed)
     pool = cand_pool
     if pool.shape[0] > 4000:
         pool = np.sort(rng.choice(pool, 4000, replace=False))
     cands = pool if pool.shape[0] <= 200 else rng.choice(pool, 200, replace=False)
-    dist = np.linalg.norm(w[cands][:, None, :] - w[pool][None, :, :], axis=2)  # (h, p)
+    dist = np.linalg.norm(v_body[cands][:, None, :] - v_body[pool][None, :, :], axis=2)
     votes = np.sum(dist < tol, axis=1)
     best = int(np.argmax(votes))
+    if votes[best] * cand_pool.shape[0] < min_count * pool.shape[0]:
+        return np.zeros(6)
     inliers = pool[dist[best] < tol]
-    bias: FloatArray = np.median(w[inliers], axis=0)
+    bias: FloatArray = np.median(v_body[inliers], axis=0)
     return bias
 
 
@@ -346,51 +365,67 @@ def _weight_matrices(
     return u, m_mat
 
 
+def _free_space_design(
+    u: FloatArray, m_mat: FloatArray, rot: FloatArray, with_bias: bool
+) -> FloatArray:
+    """``(n, 6, k)`` design of the free-space model, unknowns ``(m, m c_body[, bias])``.
+
+    Rows are ``(f, n / L)``; ``k = 4`` without and ``k = 10`` with a constant body-frame
+    bias ``(b_f, b_n / L)`` (a sensor bias seen through a rigid mount or grasp).
+    """
+    n = u.shape[0]
+    k = 10 if with_bias else 4
+    design = np.zeros((n, 6, k))
+    design[:, :3, 0] = u
+    design[:, 3:, 1:4] = m_mat
+    if with_bias:
+        design[:, :3, 4:7] = rot
+        design[:, 3:, 7:10] = rot
+    return design
+
+
 def _fit_weight(
-    w: FloatArray, u: FloatArray, m_mat: FloatArray, pool: IntArray, tol: float,
-    params: SegmentationParams,
-) -> WeightEstimate | None:
-    """RANSAC over pairs of samples, then least-squares refits on the consensus set."""
-    if pool.shape[0] < 2:
+    w: FloatArray, design: FloatArray, pool: IntArray, tol: float, params: SegmentationParams
+) -> tuple[FloatArray, float] | None:
+    """RANSAC over small sample sets, then least-squares refits on the consensus set.
+
+    Returns the unknowns ``(k,)`` and the fraction of ``pool`` they explain, or None.
+    """
+    k = design.shape[2]
+    size = 2 if k <= 4 else 3
+    if pool.shape[0] < size:
         return None
     rng = np.random.default_rng(params.seed + 1)
     sub = pool if pool.shape[0] <= 3000 else np.sort(rng.choice(pool, 3000, replace=False))
     h = max(1, params.ransac_iterations)
-    pairs = rng.choice(sub, size=(h, 2))
-    uu = np.einsum("ij,ij->i", u, u)
-    m_each = np.einsum("ij,ij->i", w[:, :3], u) / uu
-    mass = m_each[pairs].mean(axis=1)  # (h,)
-    big = m_mat[pairs].reshape(h, 6, 3)
-    rhs = w[pairs, 3:].reshape(h, 6)
-    normal = np.einsum("hki,hkj->hij", big, big) + 1e-9 * np.eye(3)
-    mc = np.linalg.solve(normal, np.einsum("hki,hk->hi", big, rhs)[..., None])[..., 0]
+    picks = rng.choice(sub, size=(h, size))
+    big = design[picks].reshape(h, 6 * size, k)
+    rhs = w[picks].reshape(h, 6 * size)
+    normal = np.einsum("hri,hrj->hij", big, big)
+    ridge = 1e-9 * np.einsum("hii->h", normal)[:, None, None] * np.eye(k) + 1e-12 * np.eye(k)
+    sol = np.linalg.solve(normal + ridge, np.einsum("hri,hr->hi", big, rhs)[..., None])[..., 0]
 
-    def residual(mass_: FloatArray, mc_: FloatArray, idx: IntArray) -> FloatArray:
-        rf = w[idx][None, :, :3] - mass_[:, None, None] * u[idx][None]
-        rn = w[idx][None, :, 3:] - np.einsum("pij,hj->hpi", m_mat[idx], mc_)
-        out: FloatArray = np.sqrt(np.sum(rf**2, axis=2) + np.sum(rn**2, axis=2))
+    def residual(x: FloatArray, idx: IntArray) -> FloatArray:
+        pred = np.einsum("prk,hk->hpr", design[idx], x)
+        out: FloatArray = np.linalg.norm(w[idx][None] - pred, axis=2)
         return out
 
-    votes = np.sum(residual(mass, mc, sub) < tol, axis=1)
-    votes = np.where(mass >= params.min_mass_kg, votes, -1)
+    votes = np.sum(residual(sol, sub) < tol, axis=1)
+    votes = np.where(sol[:, 0] >= params.min_mass_kg, votes, -1)
     best = int(np.argmax(votes))
-    if votes[best] < 2:
+    if votes[best] < size:
         return None
-    m_best, mc_best = mass[best : best + 1], mc[best : best + 1]
-    inl = pool[residual(m_best, mc_best, pool)[0] < tol]
+    x = sol[best]
+    inl = pool[residual(x[None], pool)[0] < tol]
     for _ in range(2):
-        if inl.shape[0] < 2:
+        if inl.shape[0] < size:
             return None
-        design = np.zeros((inl.shape[0], 6, 4))
-        design[:, :3, 0] = u[inl]
-        design[:, 3:, 1:] = m_mat[inl]
-        sol, *_ = np.linalg.lstsq(design.reshape(-1, 4), w[inl].reshape(-1), rcond=None)
-        m_best, mc_best = sol[:1], sol[None, 1:]
-        inl = pool[residual(m_best, mc_best, pool)[0] < tol]
+        x, *_ = np.linalg.lstsq(design[inl].reshape(-1, k), w[inl].reshape(-1), rcond=None)
+        inl = pool[residual(x[None], pool)[0] < tol]
     frac = inl.shape[0] / pool.shape[0]
-    if float(m_best[0]) < params.min_mass_kg or frac < params.min_free_space_fraction:
+    if float(x[0]) < params.min_mass_kg or frac < params.min_free_space_fraction:
         return None
-    return WeightEstimate(float(m_best[0]), np.asarray(mc_best[0], dtype=np.float64), frac)
+    return np.asarray(x, dtype=np.float64), frac
 
 
 # ---------------------------------------------------------------------------
@@ -405,14 +440,15 @@ def contact_score(
     With a wrench, ``w = (f, n / L)`` (N) is compared with two explanations of a
     sample that is *not* a constrained interaction:
 
-    * free space: the tool carries the object, ``f = m (a - g)``,
-      ``n = (A c) x m (a - g)`` with m and m c fitted by RANSAC and least squares to
-      the samples with a wrench above the enter threshold (``gravity_compensation``);
-    * idle: the tool does not touch the object, ``w = b``, a constant bias estimated by
-      consensus among samples at rest whose wrench is small (below ``bias_max_n``) and
-      not explained by the free-space model (``bias_removal``). When the bias is
-      significant the free-space model is refitted to ``w - b`` and kept if it
-      explains more samples.
+    * idle: the tool does not touch the object, ``w = A b`` with ``b`` a constant
+      body-frame bias: the body-frame wrench that at least ``min_idle_s`` of samples at
+      rest agree on, if it is small (below ``bias_max_n``), else zero
+      (``bias_removal``);
+    * free space: the tool carries the object, ``f = m (a - g) + A b_f``,
+      ``n = (A c) x m (a - g) + A b_n`` with m, m c (and, with ``bias_removal``, a
+      body-frame bias ``b``: a sensor bias seen through a rigid mount or grasp) fitted by
+      RANSAC and least squares to the samples the idle model does not explain
+      (``gravity_compensation``).
 
     The residuals of both are smoothed over ``smoothing_s`` and the score is the
     smaller norm. Without a wrench the score is the pose-difference speed (m/s).
@@ -427,7 +463,7 @@ def contact_score(
             score=speed,
             enter_threshold=2.0 * params.rest_speed_mps,
             exit_threshold=params.rest_speed_mps,
-            bias=np.zeros(6),
+            bias_body=np.zeros(6),
             weight=None,
         )
     length = params.moment_length_m
@@ -436,46 +472,39 @@ def contact_score(
     enter = max(params.enter_threshold_n, params.noise_factor * sigma)
     exit_ = min(enter, max(params.exit_threshold_n, 0.5 * params.noise_factor * sigma))
     ws = _moving_mean(w, half, lo_b, hi_b)
+    rot = samples.rotation
     at_rest = speed < params.rest_speed_mps
+    # The idle bias: a body-frame wrench many resting samples agree on.
+    bias_body = np.zeros(6)
+    if params.bias_removal:
+        min_count = round(params.min_idle_s / max(period_s, 1e-12))
+        bias_body = _estimate_bias(_body_frame(rot, ws), at_rest, exit_, min_count, params)
+    idle_model = np.concatenate(
+        (rot @ bias_body[:3], rot @ bias_body[3:]), axis=1
+    ) if np.any(bias_body) else np.zeros_like(w)
+    idle_res = np.linalg.norm(_moving_mean(w - idle_model, half, lo_b, hi_b), axis=1)
     weight: WeightEstimate | None = None
     fs_res = np.full(n, np.inf)
-    bias_in_fs = False
     if params.gravity_compensation and n > 1:
         accel = _acceleration(samples, params, lo_b, hi_b)
-        u, m_mat = _weight_matrices(samples.rotation, accel, params, length)
-
-        def fit(offset: FloatArray) -> tuple[WeightEstimate | None, FloatArray]:
-            """Weight model of ``w - offset`` and its smoothed residual norm."""
-            wo = ws - offset
-            pool = np.flatnonzero(np.linalg.norm(wo, axis=1) > enter).astype(np.int64)
-            est = _fit_weight(wo, u, m_mat, pool, exit_, params)
-            if est is None:
-                return None, np.full(n, np.inf)
-            model = np.concatenate(
-                (est.mass_kg * u, np.einsum("nij,j->ni", m_mat, est.mass_com_body)), axis=1
-            )
-            return est, np.linalg.norm(_moving_mean(w - offset - model, half, lo_b, hi_b), axis=1)
-
-        weight, fs_res = fit(np.zeros(6))
-    # The idle bias: consensus among resting samples the free-space model does not explain
-    # (a resting object carried by a rigid tool is not idle).
-    bias = np.zeros(6)
-    if params.bias_removal:
-        bias = _estimate_bias(ws, at_rest & (fs_res > enter), exit_, params)
-        if params.gravity_compensation and n > 1 and float(np.linalg.norm(bias)) > exit_:
-            weight_b, fs_res_b = fit(bias)
-            if weight_b is not None and (
-                weight is None or np.sum(fs_res_b < exit_) > np.sum(fs_res < exit_)
-            ):
-                weight, fs_res, bias_in_fs = weight_b, fs_res_b, True
-    idle_res = np.linalg.norm(_moving_mean(w - bias, half, lo_b, hi_b), axis=1)
+        u, m_mat = _weight_matrices(rot, accel, params, length)
+        design = _free_space_design(u, m_mat, rot, params.bias_removal)
+        pool = np.flatnonzero(idle_res > enter).astype(np.int64)
+        fitted = _fit_weight(ws, design, pool, exit_, params)
+        if fitted is not None:
+            x, frac = fitted
+            bias_fs = np.zeros(6)
+            if x.shape[0] == 10:
+                bias_fs = np.concatenate((x[4:7], x[7:10] * length))
+            weight = WeightEstimate(float(x[0]), x[1:4].copy(), frac, bias_fs)
+            model = np.einsum("nrk,k->nr", design, x)
+            fs_res = np.linalg.norm(_moving_mean(w - model, half, lo_b, hi_b), axis=1)
     return ContactScore(
         score=np.minimum(idle_res, fs_res),
         enter_threshold=enter,
         exit_threshold=exit_,
-        bias=bias,
+        bias_body=np.concatenate((bias_body[:3], bias_body[3:] * length)),
         weight=weight,
-        bias_in_free_space=bias_in_fs,
     )
 
 
