@@ -15,3 +15,7 @@ class RecordingError(IoError):
 
 class ConfigError(IoError):
     """A tool configuration is invalid (unknown or missing key, wrong type, ...)."""
+
+
+class OutputError(IoError):
+    """An output file (report, summary, figure) cannot be written."""

@@ -14,10 +14,7 @@ Every failure raises :class:`EvaluationInputError` / :class:`EvaluationOutputErr
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,7 +30,8 @@ from cgi_infer.core.evaluate import (
     parse_report,
     parse_truth,
 )
-from cgi_infer.io.errors import IoError
+from cgi_infer.io.atomic import write_text_atomic
+from cgi_infer.io.errors import IoError, OutputError
 
 #: Output formats by file suffix.
 OUTPUT_SUFFIXES: dict[str, str] = {".json": "json", ".md": "markdown"}
@@ -46,7 +44,7 @@ class EvaluationInputError(IoError):
     """A truth file, report file or reports folder cannot be read or is malformed."""
 
 
-class EvaluationOutputError(IoError):
+class EvaluationOutputError(OutputError):
     """An evaluation output file cannot be written."""
 
 
@@ -440,32 +438,8 @@ def output_format(path: Path) -> str:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename.
-
-    Raises:
-        EvaluationOutputError: the folder is missing or not writable; nothing is left
-            behind.
-    """
-    folder = path.parent
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    except OSError as err:
-        raise EvaluationOutputError(f"{path}: cannot write ({err.strerror or err})") from err
-    tmp = Path(tmp_name)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        tmp.replace(path)
-    except OSError as err:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise EvaluationOutputError(f"{path}: cannot write ({err.strerror or err})") from err
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
+    """Write ``text`` to ``path`` atomically (:func:`cgi_infer.io.atomic.write_text_atomic`)."""
+    write_text_atomic(path, text, EvaluationOutputError)
 
 
 def write_outputs(

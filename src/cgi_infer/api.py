@@ -1,0 +1,177 @@
+"""The pipeline as a library: recording -> samples -> segments -> inference -> report.
+
+``cgi infer`` and ``cgi batch`` are thin wrappers around :func:`infer`::
+
+    import cgi_infer
+    report = cgi_infer.infer("take_07.mcap", tool="sabre")
+    for seg in report.segments:
+        print(seg.start, seg.end, seg.constraint, seg.parameters)
+    report.to_json()
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from cgi_infer.core.infer import SegmentResult, infer_segment
+from cgi_infer.core.segment import Segment, segment
+from cgi_infer.errors import CgiError
+from cgi_infer.io.config import ToolConfig, resolve_config
+from cgi_infer.io.loading import LoadedRecording, load_recording
+from cgi_infer.report import Report, SegmentReport
+
+MIN_SEGMENT_SAMPLES = 10
+
+#: A window (start, end) in seconds on the recording's clock; ``relative=True``
+#: counts from the recording's first sample instead.
+Window = tuple[float, float]
+
+
+class PipelineError(CgiError):
+    """The request cannot be carried out on this recording (e.g. an empty window)."""
+
+
+@dataclass(frozen=True)
+class InferenceRun:
+    """Everything one inference produced: the report plus the in-memory results
+    (samples, segments, per-candidate per-sample errors) for plots and notebooks."""
+
+    report: Report
+    loaded: LoadedRecording
+    segments: tuple[Segment, ...]
+    results: tuple[SegmentResult, ...]
+
+
+def _window_segments(
+    t_ns: np.ndarray, windows: Sequence[Window], relative: bool, path: str
+) -> list[Segment]:
+    out = []
+    origin = int(t_ns[0]) if relative else 0
+    for start_s, end_s in windows:
+        if not end_s > start_s:
+            raise PipelineError(f"{path}: window {start_s}:{end_s}: end must be after start")
+        lo_ns = origin + round(start_s * 1e9)
+        hi_ns = origin + round(end_s * 1e9)
+        lo = int(np.searchsorted(t_ns, lo_ns, side="left"))
+        hi = int(np.searchsorted(t_ns, hi_ns, side="right"))
+        if hi - lo < MIN_SEGMENT_SAMPLES:
+            raise PipelineError(
+                f"{path}: window {start_s}:{end_s} holds {hi - lo} valid samples "
+                f"(at least {MIN_SEGMENT_SAMPLES} needed)"
+            )
+        out.append(Segment(lo, hi, int(t_ns[lo]), int(t_ns[hi - 1])))
+    return sorted(out, key=lambda s: s.start_ns)
+
+
+def run_inference(
+    loaded: LoadedRecording,
+    *,
+    whole: bool = False,
+    windows: Sequence[Window] | None = None,
+    relative_windows: bool = False,
+    recording_name: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> InferenceRun:
+    """Segment ``loaded`` (or take the whole recording / the given windows) and infer
+    each segment with the config's thresholds and inference options."""
+    config = loaded.config
+    samples = loaded.samples
+    name = recording_name if recording_name is not None else str(loaded.path)
+    if len(samples) < MIN_SEGMENT_SAMPLES:
+        raise PipelineError(f"{name}: only {len(samples)} valid samples")
+    if windows:
+        segs = _window_segments(samples.t_ns, windows, relative_windows, name)
+        how = {
+            "method": "windows",
+            "windows": [list(w) for w in windows],
+            "relative": relative_windows,
+        }
+    elif whole:
+        segs = [Segment(0, len(samples), int(samples.t_ns[0]), int(samples.t_ns[-1]))]
+        how = {"method": "whole"}
+    else:
+        segs = [
+            s for s in segment(samples, config.segmentation) if s.n_samples >= MIN_SEGMENT_SAMPLES
+        ]
+        how = {"method": config.segmentation.method}
+    results = []
+    for i, seg in enumerate(segs):
+        if progress is not None:
+            progress(i, len(segs))
+        sub = samples.select(slice(seg.start_index, seg.end_index))
+        results.append(infer_segment(sub, config.thresholds, config.inference))
+    if progress is not None:
+        progress(len(segs), len(segs))
+    mode = results[0].mode if results else ("force" if samples.has_wrench else "kinematics")
+    report = Report(
+        recording=name,
+        config=config.source,
+        tool=config.tool,
+        segments=tuple(SegmentReport.from_dict(r.to_report()) for r in results),
+        selection=mode,
+        thresholds={
+            k: {"position": t.position, "force": t.force, "moment": t.moment}
+            for k, t in config.thresholds.items()
+        },
+        streams={"format": loaded.format, **loaded.summary.to_dict()},
+        segmentation={**how, "n_segments": len(segs)},
+        warnings=tuple(loaded.summary.warnings),
+    )
+    return InferenceRun(report=report, loaded=loaded, segments=tuple(segs), results=tuple(results))
+
+
+def load(
+    recording: str | Path,
+    config: str | Path | ToolConfig | None = None,
+    *,
+    tool: str | None = None,
+    format: str | None = None,
+) -> LoadedRecording:
+    """Read and synchronise a recording with its tool config (CONTRACT section 3 rules)."""
+    path = Path(recording)
+    if isinstance(config, ToolConfig):
+        cfg = config
+    else:
+        cfg = resolve_config(path, None if config is None else Path(config), tool)
+    return load_recording(path, cfg, format)
+
+
+def infer(
+    recording: str | Path,
+    config: str | Path | ToolConfig | None = None,
+    *,
+    tool: str | None = None,
+    whole: bool = False,
+    windows: Sequence[Window] | None = None,
+    relative_windows: bool = False,
+    format: str | None = None,
+    options_override: dict[str, object] | None = None,
+) -> Report:
+    """Infer the constraints of one recording and return its :class:`Report`.
+
+    ``config``: a YAML path or a :class:`ToolConfig`; default: ``<stem>.yaml`` beside the
+    recording, else the built-in tongs config (``tool=`` picks a built-in by name).
+    ``whole``: one segment, no segmentation. ``windows``: ``[(start_s, end_s), ...]``
+    on the recording's clock (from its first sample with ``relative_windows``).
+    ``options_override``: fields of :class:`~cgi_infer.core.options.InferenceOptions`
+    to change, e.g. ``{"gravity": False}``.
+    """
+    loaded = load(recording, config, tool=tool, format=format)
+    if options_override:
+        loaded = replace(
+            loaded,
+            config=replace(
+                loaded.config, inference=replace(loaded.config.inference, **options_override)
+            ),
+        )
+    return run_inference(
+        loaded,
+        whole=whole,
+        windows=windows,
+        relative_windows=relative_windows,
+        recording_name=str(recording),
+    ).report

@@ -1,0 +1,135 @@
+"""``cgi infer RECORDING``: one recording in, one report out (CONTRACT section 4)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cgi_infer.api import Window, load, run_inference
+from cgi_infer.cli.main import app
+from cgi_infer.io.report import render_report, report_format, summary_table, write_report
+
+
+def parse_window(text: str) -> tuple[Window, bool]:
+    """``A:B`` (seconds on the recording's clock) or ``+A:+B`` (from its first sample)."""
+    parts = text.split(":")
+    if len(parts) != 2:
+        raise typer.BadParameter(f"{text!r}: expected START:END (seconds), e.g. 3.5:9 or +3.5:+9")
+    relative = [p.strip().startswith("+") for p in parts]
+    if relative[0] != relative[1]:
+        raise typer.BadParameter(f"{text!r}: mark both ends relative (+A:+B) or neither")
+    try:
+        start, end = (float(p.strip().lstrip("+")) for p in parts)
+    except ValueError as err:
+        raise typer.BadParameter(f"{text!r}: START and END must be numbers") from err
+    return (start, end), relative[0]
+
+
+def note(message: str, quiet: bool) -> None:
+    """A line on stderr unless ``--quiet``."""
+    if not quiet:
+        print(message, file=sys.stderr)
+
+
+@app.command("infer")
+def infer_command(
+    recording: Annotated[
+        Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or CSV.")
+    ],
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config",
+            "-c",
+            help="Tool config YAML (default: <stem>.yaml beside the recording, else the tongs config).",
+        ),
+    ] = None,
+    tool: Annotated[
+        str | None,
+        typer.Option(
+            "--tool",
+            help="Built-in tool config by name (instrumented_tongs/tongs, constraint_sabre/sabre) or a YAML path.",
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            "-o",
+            help="Write the report here (.json, .yaml or .yml); default: JSON on stdout.",
+        ),
+    ] = None,
+    fmt: Annotated[
+        str | None,
+        typer.Option(
+            "--format", help="json or yaml (default: from the --out suffix; json on stdout)."
+        ),
+    ] = None,
+    whole: Annotated[
+        bool, typer.Option("--whole", help="No segmentation: the whole recording is one segment.")
+    ] = False,
+    window: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--window",
+            help="Infer this window only, START:END seconds on the recording's clock or +START:+END from its first sample; repeatable.",
+        ),
+    ] = None,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="Nothing on stderr but errors.")
+    ] = False,
+    verbose: Annotated[
+        bool, typer.Option("--verbose", "-v", help="Also every candidate's votes on stderr.")
+    ] = False,
+) -> None:
+    """Infer the constraints of one recording and write its report."""
+    if whole and window:
+        raise typer.BadParameter("--whole and --window exclude each other")
+    if fmt is not None and fmt not in ("json", "yaml"):
+        raise typer.BadParameter(f"--format {fmt!r}: use json or yaml")
+    windows: list[Window] = []
+    relative_flags = set()
+    for text in window or []:
+        w, rel = parse_window(text)
+        windows.append(w)
+        relative_flags.add(rel)
+    if len(relative_flags) > 1:
+        raise typer.BadParameter("--window: use absolute or relative (+A:+B) windows, not both")
+    out_fmt = report_format(out, fmt) if out is not None else (fmt or "json")
+
+    loaded = load(recording, config, tool=tool)
+    note(f"cgi: {recording}: config {loaded.config.source}", quiet)
+    for warning in loaded.summary.warnings:
+        note(f"cgi: warning: {warning}", quiet)
+
+    def progress(done: int, total: int) -> None:
+        if verbose and total:
+            note(f"cgi: segment {min(done + 1, total)}/{total}", quiet)
+
+    run = run_inference(
+        loaded,
+        whole=whole,
+        windows=windows or None,
+        relative_windows=bool(relative_flags and relative_flags.pop()),
+        recording_name=str(recording),
+        progress=progress,
+    )
+    report = run.report
+    if out is None:
+        sys.stdout.write(render_report(report, out_fmt))
+        sys.stdout.flush()
+    else:
+        write_report(report, out, out_fmt)
+        note(f"cgi: wrote {out}", quiet)
+    note(summary_table(report), quiet)
+    if verbose and not quiet:
+        for i, seg in enumerate(report.segments):
+            counts = ", ".join(
+                f"{c['constraint']} {c['eligible']} (p {c['position_ok']}, f {c['force_ok']}, "
+                f"n {c['moment_ok']})"
+                for c in seg.candidates
+            )
+            note(f"  segment {i} votes: {counts}", quiet)

@@ -1,0 +1,135 @@
+"""``cgi simulate``: synthetic demonstrations with their configs and a truth file."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from cgi_infer.cli.main import app
+from cgi_infer.core.sim import CONSTRAINT_TYPES, NoiseModel, SimulationOptions
+from cgi_infer.core.sim.demonstration import TOOLS, simulate_demonstration
+from cgi_infer.io.atomic import write_text_atomic
+from cgi_infer.io.config import canonical_tool_name
+from cgi_infer.io.demonstrations import RECORDING_FORMATS, write_demonstration
+from cgi_infer.io.errors import OutputError
+
+
+def _scaled_noise(scale: float) -> NoiseModel:
+    base = NoiseModel()
+    return NoiseModel(*(scale * getattr(base, f) for f in base.__dataclass_fields__))
+
+
+def merge_truth(path: Path, entries: list[dict[str, object]]) -> None:
+    """Add ``entries`` to the truth file at ``path`` (replacing entries of the same file)."""
+    existing: list[dict[str, object]] = []
+    if path.is_file():
+        try:
+            existing = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as err:
+            raise OutputError(f"{path}: existing truth file is not valid JSON ({err})") from err
+        if not isinstance(existing, list):
+            raise OutputError(f"{path}: existing truth file is not a list")
+    new_files = {e["file"] for e in entries}
+    merged = [e for e in existing if e.get("file") not in new_files] + entries
+    write_text_atomic(path, json.dumps(merged, indent=2) + "\n")
+
+
+@app.command("simulate")
+def simulate_command(
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out", "-o", help="Folder for the recordings, their configs and truth.json."
+        ),
+    ],
+    types: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--type",
+            "-t",
+            help="Constraint type of an interaction; repeat for a sequence in one recording (default: all six).",
+        ),
+    ] = None,
+    tool: Annotated[
+        str, typer.Option("--tool", help="instrumented_tongs (tongs) or constraint_sabre (sabre).")
+    ] = "instrumented_tongs",
+    fmt: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--format", "-f", help=f"Recording format, repeatable: {', '.join(RECORDING_FORMATS)}."
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the first recording.")] = 0,
+    count: Annotated[
+        int,
+        typer.Option(
+            "--count", "-n", min=1, help="Number of recordings (seeds seed, seed+1, ...)."
+        ),
+    ] = 1,
+    name: Annotated[
+        str,
+        typer.Option(
+            "--name", help="Stem of the recordings (a _<seed> suffix is added when --count > 1)."
+        ),
+    ] = "demo",
+    noise_scale: Annotated[
+        float,
+        typer.Option(
+            "--noise-scale", min=0.0, help="Multiply every default noise level (0 = noise-free)."
+        ),
+    ] = 1.0,
+    gentle: Annotated[
+        bool, typer.Option("--gentle", help="Short (1.5 s) interactions with small forces.")
+    ] = False,
+    rate_hz: Annotated[float, typer.Option("--rate", help="Mocap rate (Hz).")] = 120.0,
+    ft_rate_hz: Annotated[
+        float, typer.Option("--ft-rate", help="Force/torque sensor rate (Hz).")
+    ] = 1000.0,
+    truth: Annotated[
+        Path | None,
+        typer.Option("--truth", help="Truth file to write or update (default: OUT/truth.json)."),
+    ] = None,
+) -> None:
+    """Write simulated demonstrations (CONTRACT section 6 truth file beside them)."""
+    tool_name = canonical_tool_name(tool)
+    if tool_name not in TOOLS:
+        raise typer.BadParameter(
+            f"--tool {tool!r}: use one of {', '.join(TOOLS)} (or tongs, sabre)"
+        )
+    interactions = list(types) if types else list(CONSTRAINT_TYPES)
+    for t in interactions:
+        if t not in CONSTRAINT_TYPES:
+            raise typer.BadParameter(f"--type {t!r}: use one of {', '.join(CONSTRAINT_TYPES)}")
+    formats = list(fmt) if fmt else ["mcap"]
+    for f in formats:
+        if f not in RECORDING_FORMATS:
+            raise typer.BadParameter(f"--format {f!r}: use one of {', '.join(RECORDING_FORMATS)}")
+    out.mkdir(parents=True, exist_ok=True)
+    options = replace(SimulationOptions(), rate_hz=rate_hz, noise=_scaled_noise(noise_scale))
+    entries = []
+    for k in range(count):
+        s = seed + k
+        demo = simulate_demonstration(
+            interactions,
+            np.random.default_rng(s),
+            tool=tool_name,
+            options=options,
+            ft_rate_hz=ft_rate_hz,
+            gentle=gentle,
+        )
+        stem = name if count == 1 else f"{name}_{s}"
+        for f in formats:
+            path = write_demonstration(demo, out, stem, f)
+            entries.append(
+                demo.truth_entry(path.name, f"{path.stem if path.suffix else path.name}.yaml")
+            )
+            print(f"cgi: wrote {path}", file=sys.stderr)
+    truth_path = truth if truth is not None else out / "truth.json"
+    merge_truth(truth_path, entries)
+    print(f"cgi: wrote {truth_path}", file=sys.stderr)

@@ -1,0 +1,66 @@
+"""Writing reports: JSON or YAML by suffix, atomically, and the human summary table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cgi_infer.io.atomic import write_text_atomic
+from cgi_infer.io.errors import OutputError
+from cgi_infer.report import Report
+
+REPORT_FORMATS = {".json": "json", ".yaml": "yaml", ".yml": "yaml"}
+
+
+def report_format(path: Path, explicit: str | None = None) -> str:
+    """``"json"`` or ``"yaml"``: ``explicit`` if given, else from the suffix of ``path``."""
+    if explicit is not None:
+        if explicit not in ("json", "yaml"):
+            raise OutputError(f"unknown report format {explicit!r} (use json or yaml)")
+        return explicit
+    fmt = REPORT_FORMATS.get(Path(path).suffix.lower())
+    if fmt is None:
+        raise OutputError(f"{path}: unknown report suffix (use .json, .yaml or .yml)")
+    return fmt
+
+
+def render_report(report: Report, fmt: str) -> str:
+    """The report as JSON or YAML text."""
+    return report.to_json() if fmt == "json" else report.to_yaml()
+
+
+def write_report(report: Report, path: Path, fmt: str | None = None) -> None:
+    """Write ``report`` to ``path`` (temporary file, then rename: never a partial file)."""
+    write_text_atomic(Path(path), render_report(report, report_format(path, fmt)))
+
+
+def _fmt_vec(values: object) -> str:
+    if isinstance(values, list):
+        return "[" + ", ".join(f"{float(v):.4f}" for v in values) + "]"
+    if isinstance(values, float | int):
+        return f"{float(values):.4f}"
+    return str(values)
+
+
+def summary_table(report: Report) -> str:
+    """A few lines a person reads on stderr: one line per segment, then its geometry."""
+    lines = [
+        f"{report.recording}: {len(report.segments)} segment(s), "
+        f"selection {report.selection}, config {report.config}"
+    ]
+    if report.segments:
+        lines.append(
+            f"  {'#':>2}  {'start':>14}  {'end':>14}  {'samples':>7}  "
+            f"{'constraint':<20} {'votes':>6}  fit error mean (mm)"
+        )
+    for i, seg in enumerate(report.segments):
+        votes = seg.votes.get(seg.constraint, 0)
+        fit = "-" if seg.fit_error is None else f"{seg.fit_error['mean'] * 1e3:.3f}"
+        lines.append(
+            f"  {i:>2}  {seg.start:>14.3f}  {seg.end:>14.3f}  {seg.n_samples:>7}  "
+            f"{seg.constraint:<20} {votes:>6}  {fit}"
+        )
+        for key, value in seg.parameters.items():
+            lines.append(f"        {key}: {_fmt_vec(value)}")
+    for warning in report.warnings:
+        lines.append(f"  warning: {warning}")
+    return "\n".join(lines)

@@ -1,0 +1,135 @@
+"""The typed report of one recording (CONTRACT section 5) and its serialisation."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from cgi_infer import __version__
+
+SCHEMA_VERSION = 1
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain Python values (numpy scalars and arrays turned into floats and lists)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _jsonable(value.tolist())
+    if isinstance(value, float) and value != value:  # NaN is not JSON
+        return None
+    return value
+
+
+@dataclass(frozen=True)
+class SegmentReport:
+    """One constrained segment: its times (float s on the recording's clock), the
+    selected constraint with its parameters, and every candidate's votes."""
+
+    start: float
+    end: float
+    n_samples: int
+    constraint: str
+    dof: int | None
+    parameters: dict[str, Any]
+    fit_error: dict[str, float] | None
+    votes: dict[str, int]
+    selection: str
+    candidates: list[dict[str, Any]]
+
+    def to_dict(self) -> dict[str, Any]:
+        return _jsonable(
+            {
+                "start": self.start,
+                "end": self.end,
+                "n_samples": self.n_samples,
+                "constraint": self.constraint,
+                "dof": self.dof,
+                "parameters": self.parameters,
+                "fit_error": self.fit_error,
+                "votes": self.votes,
+                "selection": self.selection,
+                "candidates": self.candidates,
+            }
+        )
+
+    @staticmethod
+    def from_dict(data: dict[str, Any]) -> SegmentReport:
+        return SegmentReport(
+            start=float(data["start"]),
+            end=float(data["end"]),
+            n_samples=int(data["n_samples"]),
+            constraint=str(data["constraint"]),
+            dof=data.get("dof"),
+            parameters=dict(data.get("parameters") or {}),
+            fit_error=data.get("fit_error"),
+            votes=dict(data.get("votes") or {}),
+            selection=str(data.get("selection", "")),
+            candidates=list(data.get("candidates") or []),
+        )
+
+
+@dataclass(frozen=True)
+class Report:
+    """The report of one recording. ``to_dict`` is the CONTRACT's JSON document.
+
+    Beyond the CONTRACT's keys it carries ``selection`` (force or kinematics-only),
+    ``thresholds`` used, ``streams`` (topics, counts, rates, dropped/gap samples),
+    ``segmentation`` (how segments were found) and ``warnings``.
+    """
+
+    recording: str
+    config: str
+    tool: str
+    segments: tuple[SegmentReport, ...]
+    selection: str
+    thresholds: dict[str, dict[str, float]]
+    streams: dict[str, Any]
+    segmentation: dict[str, Any]
+    warnings: tuple[str, ...] = ()
+    generated_by: str = field(default=f"cgi {__version__}")
+    schema_version: int = SCHEMA_VERSION
+
+    def to_dict(self) -> dict[str, Any]:
+        return _jsonable(
+            {
+                "schema_version": self.schema_version,
+                "generated_by": self.generated_by,
+                "recording": self.recording,
+                "config": self.config,
+                "tool": self.tool,
+                "selection": self.selection,
+                "segments": [s.to_dict() for s in self.segments],
+                "thresholds": self.thresholds,
+                "segmentation": self.segmentation,
+                "streams": self.streams,
+                "warnings": list(self.warnings),
+            }
+        )
+
+    def to_json(self, indent: int | None = 2) -> str:
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False) + "\n"
+
+    def to_yaml(self) -> str:
+        import yaml
+
+        return str(yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None))
+
+    @staticmethod
+    def from_dict(data: dict[str, Any]) -> Report:
+        return Report(
+            recording=str(data["recording"]),
+            config=str(data["config"]),
+            tool=str(data.get("tool", "")),
+            segments=tuple(SegmentReport.from_dict(s) for s in data.get("segments", [])),
+            selection=str(data.get("selection", "")),
+            thresholds=dict(data.get("thresholds") or {}),
+            streams=dict(data.get("streams") or {}),
+            segmentation=dict(data.get("segmentation") or {}),
+            warnings=tuple(data.get("warnings") or ()),
+            generated_by=str(data.get("generated_by", "")),
+            schema_version=int(data.get("schema_version", SCHEMA_VERSION)),
+        )
