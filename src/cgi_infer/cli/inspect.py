@@ -49,9 +49,11 @@ def stamp_stats(t_ns: IntArray) -> dict[str, Any]:
     return out
 
 
-def _topic_stamps(reader: Any, topics: dict[str, TopicInfo]) -> dict[str, IntArray]:
+def _topic_stamps(reader: Any, topics: dict[str, TopicInfo], warnings: list[str]
+                  ) -> dict[str, IntArray]:
     if isinstance(reader, MessageReader):
-        raw, _ = reader.raw_topics(list(topics))
+        raw, warn = reader.raw_topics(list(topics))
+        warnings += warn
         return {t: header_stamps(r) for t, r in raw.items()}
     out: dict[str, IntArray] = {}
     for topic, info in topics.items():
@@ -70,7 +72,8 @@ def describe(path: Path, format: str | None = None, config: Path | None = None
     """What ``cgi inspect`` reports, as a JSON-ready dict."""
     reader = open_recording(path, format)
     topics = reader.topics()
-    stamps = _topic_stamps(reader, topics)
+    warnings: list[str] = []
+    stamps = _topic_stamps(reader, topics, warnings)
     rows = []
     spans: list[tuple[int, int]] = []
     for topic, info in topics.items():
@@ -88,6 +91,7 @@ def describe(path: Path, format: str | None = None, config: Path | None = None
         "end": None if hi is None else hi * 1e-9,
         "duration": 0.0 if lo is None or hi is None else (hi - lo) * 1e-9,
         "topics": rows,
+        "warnings": warnings,
     }
     if config is not None:
         from cgi_infer.io.config import load_config
@@ -128,6 +132,7 @@ def render_table(desc: dict[str, Any]) -> str:
             f"{_fmt(r['rate_hz'], '.2f'):>9}  {_fmt(r['duration'], '.3f'):>10}  "
             f"{_fmt(r['max_gap'], '.4f'):>9}  {r['gaps_over_3x_median']:>7d}"
         )
+    lines += [f"warning: {w}" for w in desc.get("warnings", [])]
     if "missing_topics" in desc:
         missing = desc["missing_topics"]
         lines.append(f"config {desc['config']}: "

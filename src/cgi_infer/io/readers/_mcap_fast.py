@@ -276,6 +276,9 @@ class Walker:
         top: dict[int, list[int]] = {}
         stop = self._walk(d, len(MAGIC), len(d), idx, wanted, top, top=True)
         self._add_segments(idx, d, top)
+        if stop == len(MAGIC):
+            raise RecordingError(f"{self.path}: damaged or empty MCAP: no complete record "
+                                 "after the magic bytes")
         if stop < len(d):
             lost = len(d) - stop
             idx.warnings.append(
