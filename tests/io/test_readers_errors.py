@@ -176,3 +176,15 @@ def test_bad_wide_csv(tmp_path: Path) -> None:
     with pytest.raises(RecordingError) as err:
         open_recording(path).read([], [])
     _one_line(err, str(path), "line 2")
+
+
+def test_damaged_summary_falls_back_to_scan(tmp_path: Path, big_mcap: Path) -> None:
+    data = bytearray(big_mcap.read_bytes())
+    foot = len(data) - len(MAGIC) - 29
+    (sum_start,) = struct.unpack_from("<Q", data, foot + 9)
+    data[sum_start : sum_start + 1] = b"\x08"  # first summary record now a bogus chunk index
+    data[sum_start + 1 : sum_start + 9] = struct.pack("<Q", 2**40)
+    path = tmp_path / "s.mcap"
+    path.write_bytes(bytes(data))
+    got = open_recording(path).read([PoseSource("/mocap/object/pose")], [])
+    np.testing.assert_array_equal(got.poses["/mocap/object/pose"].t_ns, make_pose(400).t_ns)

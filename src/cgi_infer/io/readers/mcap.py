@@ -55,13 +55,16 @@ class McapReader(MessageReader):
             raise RecordingError(f"{self.path}: cannot read: {err.strerror}") from err
         walker = fast.Walker(data, str(self.path))
         try:
-            idx = walker.summary()
+            try:
+                idx = walker.summary()
+            except (fast.Unusual, struct.error, ValueError, UnicodeDecodeError):
+                idx = None  # a damaged summary section: the data section may still be fine
             if idx is None:
                 idx = walker.scan(None)
         except fast.Unusual:
             self._library = True
             return None
-        except struct.error as err:
+        except (struct.error, ValueError, UnicodeDecodeError) as err:
             raise RecordingError(f"{self.path}: damaged MCAP records: {err}") from err
         self._walker, self._idx = walker, idx
         return idx
