@@ -248,10 +248,11 @@ def test_library_fallback_gives_same_arrays(tmp_path: Path, monkeypatch: pytest.
     writers.write_mcap_ros2(path, [p], [w], chunk_size=1024)
     ours = open_recording(path).read([PoseSource(p.topic)], [w.topic])
 
-    def unusual(self: fast.Walker) -> None:
+    def unusual(self: fast.Walker, *args: Any) -> None:
         raise fast.Unusual("pretend the walk met something new")
 
     monkeypatch.setattr(fast.Walker, "summary", unusual)
+    monkeypatch.setattr(fast.Walker, "scan", unusual)
     reader = open_recording(path)
     lib = reader.read([PoseSource(p.topic)], [w.topic])
     assert reader._library  # type: ignore[attr-defined]
