@@ -166,8 +166,10 @@ def test_fit_recovers_parameters_without_noise(constraint: str, seed: int) -> No
 # velocity noise (1e-3 m/s, ten times the 0.1 mm position noise) the delta_Phi rows
 # dominate, and the pen-tip contact point / plane offset of point_on_plane come out
 # 1-1.6 mm off on some seeds although the fit beats the truth's objective (it is the
-# optimum of that objective, not an optimiser failure). With velocity noise set to 0 the
-# same seeds give < 0.03 mm. Seed 0 (simulator seed 100): offset 1.47 mm, point 0.87 mm.
+# optimum of that objective, not an optimiser failure). Seed 0 (simulator seed 100):
+# offset 1.47 mm, contact point 0.87 mm; the same segment with velocity noise 0: offset
+# 0.42 mm (the 0.04 deg normal error times the 0.67 m lever to the world origin), contact
+# point 0.06 mm.
 VELOCITY_NOISE_DOMINATES = pytest.mark.xfail(
     strict=True,
     reason="point_on_plane: velocity noise dominates the Phi + dPhi objective; "
