@@ -1,0 +1,109 @@
+"""End-to-end benchmark of ``cgi infer`` and ``cgi batch`` (issue 4 targets).
+
+* ``cgi infer`` on a 10-minute tongs recording (object + 2 tongs arms at 120 Hz, two F/T
+  streams at 1 kHz, about 1.4 M messages, 20 interactions): wall time (target < 5 s)
+  and peak memory (target < 1 GiB), with a per-stage breakdown from the library.
+* ``cgi batch`` on 2 cores against ``--jobs 1`` (target >= 1.7x).
+
+Run: ``python benchmarks/bench_pipeline.py [--keep DIR]``. Prints figures and ratios;
+asserts nothing (these machines are noisy: compare the ratios of one run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cgi_infer.core.sim import CONSTRAINT_TYPES
+from cgi_infer.core.sim.demonstration import simulate_demonstration
+from cgi_infer.io.demonstrations import write_demonstration
+
+
+def make_long_recording(folder: Path) -> Path:
+    rng = np.random.default_rng(7)
+    types = [CONSTRAINT_TYPES[i % 6] for i in range(20)]
+    demo = simulate_demonstration(types, rng, idle_s=(8.0, 12.0), free_space_s=(6.0, 9.0))
+    return write_demonstration(demo, folder, "long_tongs", "mcap")
+
+
+def run_cli(args: list[str]) -> tuple[float, float]:
+    """Wall time (s) and peak RSS (MiB) of one ``cgi`` run in a fresh process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "cgi_infer.cli.main", *args], check=False,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return wall, max(peak, before) / 1024.0
+
+
+def stages(path: Path) -> None:
+    from cgi_infer.api import run_inference
+    from cgi_infer.core.segment import segment
+    from cgi_infer.io.config import resolve_config
+    from cgi_infer.io.loading import load_recording
+    from cgi_infer.io.readers import open_recording
+    from cgi_infer.io.loading import requested_sources
+
+    cfg = resolve_config(path)
+    t0 = time.perf_counter()
+    reader = open_recording(path)
+    poses, wrenches = requested_sources(cfg)
+    streams = reader.read(poses, wrenches)
+    t1 = time.perf_counter()
+    loaded = load_recording(path, cfg)
+    t2 = time.perf_counter()
+    segs = segment(loaded.samples, cfg.segmentation)
+    t3 = time.perf_counter()
+    run = run_inference(loaded)
+    t4 = time.perf_counter()
+    n_msgs = sum(len(s) for s in streams.poses.values()) + sum(
+        len(s) for s in streams.wrenches.values())
+    print(f"  read {n_msgs:,} messages      {t1 - t0:6.2f} s  ({n_msgs / (t1 - t0) / 1e6:.2f} M msg/s)")
+    print(f"  read + synchronise         {t2 - t1:6.2f} s  ({len(loaded.samples):,} samples)")
+    print(f"  segment                    {t3 - t2:6.2f} s  ({len(segs)} segments)")
+    print(f"  segment + infer            {t4 - t3:6.2f} s  "
+          f"({len(run.results)} segments, {(t4 - t3) / max(len(run.results), 1):.3f} s each)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--keep", type=Path, help="Folder to keep the generated recordings in.")
+    args = parser.parse_args()
+    folder = args.keep or Path(tempfile.mkdtemp(prefix="cgi-bench-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "long_tongs.mcap"
+    if not path.exists():
+        t = time.perf_counter()
+        path = make_long_recording(folder)
+        print(f"generated {path} ({path.stat().st_size / 2**20:.1f} MiB) in "
+              f"{time.perf_counter() - t:.1f} s")
+
+    print("cgi infer, 10-minute tongs recording (20 interactions):")
+    wall, peak = run_cli(["infer", str(path), "--out", str(folder / "long_tongs.json"), "-q"])
+    print(f"  wall {wall:.2f} s (target 5 s, ratio {wall / 5.0:.2f}); "
+          f"peak RSS {peak:.0f} MiB (target 1024 MiB, ratio {peak / 1024:.2f})")
+    stages(path)
+
+    batch_dir = folder / "batch"
+    batch_dir.mkdir(exist_ok=True)
+    for seed in range(6):
+        if not (batch_dir / f"b{seed}.mcap").exists():
+            demo = simulate_demonstration(["axial_rotation", "planar", "prismatic"],
+                                          np.random.default_rng(100 + seed))
+            write_demonstration(demo, batch_dir, f"b{seed}", "mcap")
+    one, _ = run_cli(["batch", str(batch_dir), "--out", str(folder / "r1"), "--jobs", "1", "-q"])
+    two, _ = run_cli(["batch", str(batch_dir), "--out", str(folder / "r2"), "--jobs", "2", "-q"])
+    print(f"cgi batch, 6 recordings: --jobs 1 {one:.2f} s, --jobs 2 {two:.2f} s, "
+          f"speed-up {one / two:.2f}x (target 1.7x)")
+
+
+if __name__ == "__main__":
+    main()

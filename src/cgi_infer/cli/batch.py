@@ -1,0 +1,119 @@
+"""``cgi batch INPUT... --out DIR``: one report per recording plus ``summary.json``."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cgi_infer.batch import (
+    TaskResult,
+    find_recordings,
+    report_stem,
+    run_dask,
+    run_local,
+    summary_document,
+    write_summary,
+)
+from cgi_infer.cli.main import app
+
+
+class Progress:
+    """A progress bar on stderr (a line per recording when stderr is not a terminal)."""
+
+    def __init__(self, total: int, quiet: bool) -> None:
+        self.total = total
+        self.done = 0
+        self.failed = 0
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
+        self.start = time.perf_counter()
+
+    def __call__(self, result: TaskResult) -> None:
+        self.done += 1
+        self.failed += result.status == "failed"
+        if self.quiet:
+            return
+        name = Path(result.recording).name
+        status = result.status if result.error is None else f"failed: {result.error}"
+        if self.tty:
+            width = 30
+            filled = int(width * self.done / max(self.total, 1))
+            bar = "#" * filled + "-" * (width - filled)
+            elapsed = time.perf_counter() - self.start
+            sys.stderr.write(
+                f"\r[{bar}] {self.done}/{self.total} ({self.failed} failed) {elapsed:5.1f}s"
+            )
+            if result.status == "failed":
+                sys.stderr.write(f"\n{name}: {status}\n")
+            if self.done == self.total:
+                sys.stderr.write("\n")
+        else:
+            sys.stderr.write(f"cgi: [{self.done}/{self.total}] {name}: {status}\n")
+        sys.stderr.flush()
+
+
+def summary_lines(document: dict[str, object]) -> list[str]:
+    rows = document["recordings"]
+    assert isinstance(rows, list)
+    lines = [f"  {'recording':<32} {'status':<8} {'segments':>8}  constraints"]
+    for row in rows:
+        cons = ", ".join(row["constraints"]) if row["constraints"] else (row["error"] or "")
+        seg = "" if row["n_segments"] is None else str(row["n_segments"])
+        lines.append(f"  {Path(row['recording']).name:<32} {row['status']:<8} {seg:>8}  {cons}")
+    lines.append(
+        f"  {document['n_ok']} ok, {document['n_failed']} failed, {document['n_skipped']} skipped"
+    )
+    return lines
+
+
+@app.command("batch")
+def batch_command(
+    inputs: Annotated[list[str], typer.Argument(help="Recordings, folders of recordings, or glob patterns.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the reports (<stem>.json) and summary.json.")],
+    config: Annotated[Path | None, typer.Option("--config", "-c", help="One tool config for all (default: each recording's <stem>.yaml, else the tongs config).")] = None,
+    tool: Annotated[str | None, typer.Option("--tool", help="Built-in tool config by name, or a YAML path.")] = None,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Parallel processes (default: all cores).")] = os.cpu_count() or 1,
+    skip_existing: Annotated[bool, typer.Option("--skip-existing", help="Keep reports already in --out (resume an interrupted batch).")] = False,
+    scheduler: Annotated[str | None, typer.Option("--scheduler", help="Dask distributed scheduler address (needs cgi-infer[dask]); workers must share the file system.")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary on stderr.")] = False,
+) -> None:
+    """Infer many recordings; keeps going past bad ones (exit 1 if any failed)."""
+    recordings = find_recordings(inputs)
+    out.mkdir(parents=True, exist_ok=True)
+    if any(report_stem(p) == "summary" for p in recordings):
+        raise typer.BadParameter("a recording named 'summary' would overwrite summary.json")
+    progress = Progress(len(recordings), quiet)
+    cfg = None if config is None else str(config)
+    results: list[TaskResult] = []
+
+    def on_result(result: TaskResult) -> None:
+        results.append(result)
+        progress(result)
+
+    interrupted = False
+    try:
+        if scheduler is not None:
+            run_dask(recordings, out, scheduler=scheduler, config=cfg, tool=tool,
+                     skip_existing=skip_existing, on_result=on_result)
+        else:
+            run_local(recordings, out, config=cfg, tool=tool, skip_existing=skip_existing,
+                      jobs=jobs, on_result=on_result)
+    except KeyboardInterrupt:
+        interrupted = True
+    document = summary_document(results, out, config=cfg, interrupted=interrupted)
+    path = write_summary(document, out)
+    if not quiet:
+        for line in summary_lines(document):
+            print(line, file=sys.stderr)
+        print(f"cgi: wrote {path}", file=sys.stderr)
+    if interrupted:
+        print("cgi: interrupted; finished reports are kept, rerun with --skip-existing",
+              file=sys.stderr)
+        raise typer.Exit(130)
+    if document["n_failed"]:
+        raise typer.Exit(1)
