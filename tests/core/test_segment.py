@@ -121,6 +121,16 @@ def test_finds_every_interaction_from_summed_sensor_streams(tool: str, seed: int
     _assert_matches(segment(_from_sensor_streams(demo)), demo)
 
 
+@pytest.mark.parametrize("tool", ["instrumented_tongs", "constraint_sabre"])
+@pytest.mark.parametrize("seed", [60, 61, 63])
+def test_single_gentle_interaction(tool: str, seed: int) -> None:
+    """One interaction only: for the tongs there is no free space to learn the weight
+    from, and part of the interaction must not be taken for it."""
+    rng = np.random.default_rng(seed)
+    demo = simulate_demonstration([TYPES[seed % 6]], rng, tool=tool, gentle=True)
+    _assert_matches(segment(_noisy(demo.truth, seed)), demo)
+
+
 def test_gravity_fit_recovers_the_mass() -> None:
     demo = _demo("constraint_sabre", 6, False)
     cs = contact_score(_noisy(demo.truth, 6))

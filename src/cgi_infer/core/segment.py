@@ -82,7 +82,7 @@ class SegmentationParams:
     smoothing_s: float = 0.05
     moment_length_m: float = 0.1
     enter_threshold_n: float = 0.15
-    exit_threshold_n: float = 0.08
+    exit_threshold_n: float = 0.065
     noise_factor: float = 6.0
     gravity_compensation: bool = True
     gravity_mps2: float = 9.81
@@ -99,7 +99,7 @@ class SegmentationParams:
     ransac_iterations: int = 200
     seed: int = 0
     bias_max_n: float = 1.0
-    inertia_window_s: float = 0.15
+    inertia_window_s: float = 0.1
     min_idle_s: float = 0.5
 
 
@@ -327,12 +327,12 @@ def _estimate_bias(
     tol: float,
     min_count: int,
     params: SegmentationParams,
-) -> FloatArray:
+) -> FloatArray | None:
     """Idle bias ``(6,)`` in body axes: the most agreed-on small body-frame wrench among
-    samples at rest, or zeros when fewer than ``min_count`` samples agree."""
+    samples at rest, or None when fewer than ``min_count`` samples agree (no idle)."""
     cand_pool = np.flatnonzero(at_rest & (np.linalg.norm(v_body, axis=1) < params.bias_max_n))
     if cand_pool.shape[0] < max(1, min_count):
-        return np.zeros(6)
+        return None
     rng = np.random.default_rng(params.seed)
     pool = cand_pool
     if pool.shape[0] > 4000:
@@ -342,7 +342,7 @@ def _estimate_bias(
     votes = np.sum(dist < tol, axis=1)
     best = int(np.argmax(votes))
     if votes[best] * cand_pool.shape[0] < min_count * pool.shape[0]:
-        return np.zeros(6)
+        return None
     inliers = pool[dist[best] < tol]
     bias: FloatArray = np.median(v_body[inliers], axis=0)
     return bias
@@ -448,10 +448,14 @@ def contact_score(
       ``n = (A c) x m (a - g) + A b_n`` with m, m c (and, with ``bias_removal``, a
       body-frame bias ``b``: a sensor bias seen through a rigid mount or grasp) fitted by
       RANSAC and least squares to the samples the idle model does not explain
-      (``gravity_compensation``).
+      (``gravity_compensation``). When an idle period was found, its bias is used and
+      only m and m c are fitted (a stiffer model that cannot mistake part of an
+      interaction for free space as easily); else the bias is fitted too.
 
     The residuals of both are smoothed over ``smoothing_s`` and the score is the
-    smaller norm. Without a wrench the score is the pose-difference speed (m/s).
+    smaller norm (or, when smaller, the smoothed per-sample smaller norm, which follows
+    a switch between the two explanations, as at a grasp). Without a wrench the score is
+    the pose-difference speed (m/s).
     """
     n = len(samples)
     lo_b, hi_b = _blocks(samples.t_ns, params.max_gap_s)
@@ -475,32 +479,42 @@ def contact_score(
     rot = samples.rotation
     at_rest = speed < params.rest_speed_mps
     # The idle bias: a body-frame wrench many resting samples agree on.
-    bias_body = np.zeros(6)
-    if params.bias_removal:
-        min_count = round(params.min_idle_s / max(period_s, 1e-12))
-        bias_body = _estimate_bias(_body_frame(rot, ws), at_rest, exit_, min_count, params)
+    min_count = round(params.min_idle_s / max(period_s, 1e-12))
+    idle_bias = _estimate_bias(
+        _body_frame(rot, ws), at_rest, exit_ if params.bias_removal else 0.0, min_count, params
+    )
+    # Without bias removal an idle period still counts, but its bias is taken as zero.
+    bias_body = np.zeros(6) if idle_bias is None or not params.bias_removal else idle_bias
     idle_model = np.concatenate(
         (rot @ bias_body[:3], rot @ bias_body[3:]), axis=1
     ) if np.any(bias_body) else np.zeros_like(w)
     idle_res = np.linalg.norm(_moving_mean(w - idle_model, half, lo_b, hi_b), axis=1)
     weight: WeightEstimate | None = None
     fs_res = np.full(n, np.inf)
+    raw_min = np.linalg.norm(w - idle_model, axis=1)
     if params.gravity_compensation and n > 1:
         accel = _acceleration(samples, params, lo_b, hi_b)
         u, m_mat = _weight_matrices(rot, accel, params, length)
-        design = _free_space_design(u, m_mat, rot, params.bias_removal)
+        # With an idle period the sensor bias is known: the stiff 4-unknown model of
+        # w - A b; without one (a rigid tool) the bias is fitted with the weight.
+        with_bias = params.bias_removal and idle_bias is None
+        design = _free_space_design(u, m_mat, rot, with_bias)
         pool = np.flatnonzero(idle_res > enter).astype(np.int64)
-        fitted = _fit_weight(ws, design, pool, exit_, params)
+        idle_s = _moving_mean(idle_model, half, lo_b, hi_b)
+        fitted = _fit_weight(ws - idle_s, design, pool, exit_, params)
         if fitted is not None:
             x, frac = fitted
-            bias_fs = np.zeros(6)
-            if x.shape[0] == 10:
-                bias_fs = np.concatenate((x[4:7], x[7:10] * length))
+            b = x[4:10] if with_bias else bias_body  # (f, n / L) body axes
+            bias_fs = np.concatenate((b[:3], b[3:] * length))
             weight = WeightEstimate(float(x[0]), x[1:4].copy(), frac, bias_fs)
-            model = np.einsum("nrk,k->nr", design, x)
+            model = np.einsum("nrk,k->nr", design, x) + idle_model
             fs_res = np.linalg.norm(_moving_mean(w - model, half, lo_b, hi_b), axis=1)
+            raw_min = np.minimum(raw_min, np.linalg.norm(w - model, axis=1))
+    # A window straddling a grasp (idle -> carried) is explained by neither smoothed
+    # model; the smoothed per-sample best explanation covers it.
+    switch_res = _moving_mean(raw_min[:, None], half, lo_b, hi_b)[:, 0]
     return ContactScore(
-        score=np.minimum(idle_res, fs_res),
+        score=np.minimum(np.minimum(idle_res, fs_res), switch_res),
         enter_threshold=enter,
         exit_threshold=exit_,
         bias_body=np.concatenate((bias_body[:3], bias_body[3:] * length)),
