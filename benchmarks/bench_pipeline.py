@@ -37,8 +37,10 @@ def run_cli(args: list[str]) -> tuple[float, float]:
     """Wall time (s) and peak RSS (MiB) of one ``cgi`` run in a fresh process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "cgi_infer.cli.main", *args], check=False,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.run([sys.executable, "-m", "cgi_infer", *args], check=False,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if proc.returncode not in (0, 1):
+        raise SystemExit(f"cgi {' '.join(args)} failed ({proc.returncode}): {proc.stderr}")
     wall = time.perf_counter() - start
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     return wall, max(peak, before) / 1024.0
