@@ -164,6 +164,16 @@ def test_summed_streams_with_sensor_bias() -> None:
     _assert_matches(segment(_from_sensor_streams(demo)), demo)
 
 
+def test_without_gravity_compensation_the_carried_weight_looks_like_contact() -> None:
+    demo = _demo("constraint_sabre", 16, False)
+    s = _noisy(demo.truth, 16)
+    plain = segment(s, SegmentationParams(gravity_compensation=False))
+    assert len(plain) == 1  # the whole carried recording
+    assert plain[0].start_ns < demo.segments[0].start_ns
+    assert plain[0].end_ns > demo.segments[-1].end_ns
+    _assert_matches(segment(s), demo)
+
+
 def test_idle_and_free_space_alone_give_no_segment() -> None:
     for tool in ("instrumented_tongs", "constraint_sabre"):
         demo = _demo(tool, 8, False)

@@ -480,11 +480,12 @@ def contact_score(
     at_rest = speed < params.rest_speed_mps
     # The idle bias: a body-frame wrench many resting samples agree on.
     min_count = round(params.min_idle_s / max(period_s, 1e-12))
-    idle_bias = _estimate_bias(
-        _body_frame(rot, ws), at_rest, exit_ if params.bias_removal else 0.0, min_count, params
+    idle_bias = (
+        _estimate_bias(_body_frame(rot, ws), at_rest, exit_, min_count, params)
+        if params.bias_removal
+        else None
     )
-    # Without bias removal an idle period still counts, but its bias is taken as zero.
-    bias_body = np.zeros(6) if idle_bias is None or not params.bias_removal else idle_bias
+    bias_body = np.zeros(6) if idle_bias is None else idle_bias
     idle_model = np.concatenate(
         (rot @ bias_body[:3], rot @ bias_body[3:]), axis=1
     ) if np.any(bias_body) else np.zeros_like(w)
