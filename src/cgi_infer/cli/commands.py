@@ -6,4 +6,5 @@ from cgi_infer.cli import batch as _batch  # noqa: F401
 from cgi_infer.cli import eval as _eval  # noqa: F401
 from cgi_infer.cli import infer as _infer  # noqa: F401
 from cgi_infer.cli import inspect as _inspect  # noqa: F401
+from cgi_infer.cli import plot as _plot  # noqa: F401
 from cgi_infer.cli import simulate as _simulate  # noqa: F401
