@@ -187,8 +187,10 @@ def test_voting_winner_properties(table: list[Votes], order: list[int]) -> None:
     best = [v for v in table if v.eligible == most]
     assert winner in {v.constraint for v in best}
     assert DOF[winner] == min(v.dof for v in best)
-    shuffled = [table[i] for i in order if i < len(table)]
-    assert select_by_votes(shuffled, N, 0.0) == winner
+    keys = [(v.eligible, v.dof, v.fit_error_mean) for v in table]
+    if len(set(keys)) == len(keys):  # no exact tie on every key: order must not matter
+        shuffled = [table[i] for i in order if i < len(table)]
+        assert select_by_votes(shuffled, N, 0.0) == winner
 
 
 @settings(max_examples=200, deadline=None)
