@@ -25,6 +25,8 @@ FloatArray = NDArray[np.float64]
 
 # Below this angle (rad) Rodrigues coefficients use their Taylor series.
 _SMALL_ANGLE = 1e-4
+# (t - sin t) / t^3 loses ~eps / t^3 to cancellation: its series is used below this.
+_SERIES_ANGLE = 1e-2
 
 
 def skew(v: FloatArray) -> FloatArray:
@@ -65,16 +67,25 @@ def matrices_from_quats_xyzw(quat_xyzw: FloatArray) -> FloatArray:
     """Rotation matrices A(q) of unit quaternions: ``(..., 4) -> (..., 3, 3)``.
 
     This is the paper's appendix formula ``A = (e0^2 - e.e) I + 2 e e^T + 2 e0 skew(e)``,
-    which is a quadratic polynomial in q (so it is also defined, and differentiable,
-    for non-unit q).
+    a quadratic polynomial in q (so it is also defined, and differentiable, for non-unit
+    q), written out element by element.
     """
     q = np.asarray(quat_xyzw, dtype=np.float64)
-    e = q[..., :3]
-    e0 = q[..., 3]
-    eye = np.eye(3)
-    a = (e0**2 - np.einsum("...i,...i->...", e, e))[..., None, None] * eye
-    a = a + 2.0 * np.einsum("...i,...j->...ij", e, e) + 2.0 * e0[..., None, None] * skew(e)
-    return a
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    diag = w * w - (x * x + y * y + z * z)
+    out = np.empty((*q.shape[:-1], 3, 3))
+    out[..., 0, 0] = diag + 2.0 * x * x
+    out[..., 1, 1] = diag + 2.0 * y * y
+    out[..., 2, 2] = diag + 2.0 * z * z
+    xy, xz, yz = 2.0 * x * y, 2.0 * x * z, 2.0 * y * z
+    wx, wy, wz = 2.0 * w * x, 2.0 * w * y, 2.0 * w * z
+    out[..., 0, 1] = xy - wz
+    out[..., 1, 0] = xy + wz
+    out[..., 0, 2] = xz + wy
+    out[..., 2, 0] = xz - wy
+    out[..., 1, 2] = yz - wx
+    out[..., 2, 1] = yz + wx
+    return out
 
 
 def quats_xyzw_from_matrices(matrices: FloatArray) -> FloatArray:
@@ -113,7 +124,7 @@ def multiply_quats_xyzw(q1: FloatArray, q2: FloatArray) -> FloatArray:
     b = np.asarray(q2, dtype=np.float64)
     av, aw = a[..., :3], a[..., 3:4]
     bv, bw = b[..., :3], b[..., 3:4]
-    vec = aw * bv + bw * av + np.cross(av, bv)
+    vec = aw * bv + bw * av + cross3(av, bv)
     w = aw * bw - np.sum(av * bv, axis=-1, keepdims=True)
     return np.concatenate([vec, w], axis=-1)
 
@@ -126,13 +137,24 @@ def conjugate_quats_xyzw(quat_xyzw: FloatArray) -> FloatArray:
 
 
 def _sinc_terms(theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``sin t / t``, ``(1 - cos t) / t^2`` and ``(t - sin t) / t^3`` with small-angle series."""
+    """``sin t / t``, ``(1 - cos t) / t^2`` and ``(t - sin t) / t^3``, free of cancellation.
+
+    The second is evaluated as ``2 sin^2(t/2) / t^2``; below 1e-4 rad the first two, and
+    below 1e-2 rad the third (whose closed form cancels badly), use Taylor series.
+    """
     small = theta < _SMALL_ANGLE
     t = np.where(small, 1.0, theta)
     t2 = theta * theta
     a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(t) / t)
-    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - np.cos(t)) / (t * t))
-    c = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - np.sin(t)) / (t * t * t))
+    half_sin = np.sin(0.5 * t)
+    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 2.0 * half_sin * half_sin / (t * t))
+    smallish = theta < _SERIES_ANGLE
+    tc = np.where(smallish, 1.0, theta)
+    c = np.where(
+        smallish,
+        1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0 - t2 * t2 * t2 / 362880.0,
+        (tc - np.sin(tc)) / (tc * tc * tc),
+    )
     return a, b, c
 
 
@@ -189,17 +211,38 @@ def quats_xyzw_from_rotvecs(rotvecs: FloatArray) -> FloatArray:
 def slerp_quats_xyzw(q0: FloatArray, q1: FloatArray, fraction: FloatArray) -> FloatArray:
     """Spherical linear interpolation between unit quaternions, elementwise.
 
-    ``q0``, ``q1``: ``(n, 4)``; ``fraction``: ``(n,)`` in [0, 1]. Takes the shorter arc.
+    ``q0``, ``q1``: ``(n, 4)``; ``fraction``: ``(n,)`` in [0, 1]. Takes the shorter arc:
+    ``(sin((1 - f) W) q0 + sin(f W) q1) / sin W`` with ``cos W = |q0 . q1|``; below
+    ``W = 1e-4`` the weights use their Taylor series (no division by a small sine).
     """
     a = np.asarray(q0, dtype=np.float64)
     b = np.asarray(q1, dtype=np.float64)
-    f = np.asarray(fraction, dtype=np.float64)[..., None]
-    dot = np.sum(a * b, axis=-1, keepdims=True)
-    b = np.where(dot < 0.0, -b, b)
-    dot = np.abs(dot)
-    rel = multiply_quats_xyzw(conjugate_quats_xyzw(a), b)
-    out = multiply_quats_xyzw(a, quats_xyzw_from_rotvecs(f * rotvecs_from_quats_xyzw(rel)))
+    f = np.asarray(fraction, dtype=np.float64)
+    dot = np.einsum("...i,...i->...", a, b)
+    b = np.where((dot < 0.0)[..., None], -b, b)
+    dot = np.minimum(np.abs(dot), 1.0)
+    # W from the chord, accurate also for nearly equal quaternions.
+    half_chord = 0.5 * np.linalg.norm(a - b, axis=-1)
+    omega = 2.0 * np.arcsin(np.minimum(half_chord, 1.0))
+    small = omega < _SMALL_ANGLE
+    w_safe = np.where(small, 1.0, omega)
+    sin_w = np.sin(w_safe)
+    g = 1.0 - f
+    o2 = omega * omega
+    wa = np.where(small, g * (1.0 + (1.0 - g * g) * o2 / 6.0), np.sin(g * w_safe) / sin_w)
+    wb = np.where(small, f * (1.0 + (1.0 - f * f) * o2 / 6.0), np.sin(f * w_safe) / sin_w)
+    out = wa[..., None] * a + wb[..., None] * b
     return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross products along the last axis of ``(..., 3)`` arrays (broadcast).
+
+    Written out: ``np.cross`` costs several times more on these shapes.
+    """
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def g_matrices_xyzw(quat_xyzw: FloatArray) -> FloatArray:

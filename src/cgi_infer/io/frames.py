@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from cgi_infer.core.rotations import matrices_from_quats_xyzw
+from cgi_infer.core.rotations import cross3, matrices_from_quats_xyzw
 from cgi_infer.io.config import SensorConfig
 from cgi_infer.io.streams import PoseStream, WrenchStream
 from cgi_infer.io.sync import (
@@ -64,7 +64,7 @@ def sensor_wrench_to_object(
     origin = body_position + a_body @ np.asarray(mount_translation, dtype=np.float64)
     force = np.einsum("nij,nj->ni", a_sensor, force_sensor)
     torque = np.einsum("nij,nj->ni", a_sensor, torque_sensor)
-    moment = torque + np.cross(origin - object_position, force)
+    moment = torque + cross3(origin - object_position, force)
     return wrench_sign * force, wrench_sign * moment
 
 

@@ -26,21 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.rotations import cross3 as cross
 from cgi_infer.core.rotations import matrices_from_rotvecs, right_jacobians_so3, skew
 
 FloatArray = NDArray[np.float64]
 
 AXES = {"x": 0, "y": 1, "z": 2}
-
-
-def cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Row-wise cross products of ``(n, 3)`` (or ``(3,)``, broadcast) arrays.
-
-    Written out because ``np.cross`` costs several times more on these small shapes.
-    """
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _transpose_times(mats: FloatArray, vecs: FloatArray) -> FloatArray:
