@@ -1,0 +1,178 @@
+"""Smoke run of experiments/reproduce_paper.py: every piece on the smallest inputs.
+
+The script is not a package module; it is loaded from its path. Scores are checked
+against counts made here from the trials' own truth and reports, not hard-coded.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "reproduce_paper.py"
+
+
+@pytest.fixture(scope="module")
+def rp() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["reproduce_paper"] = module  # picklable work functions for the pool
+    spec.loader.exec_module(module)
+    return module
+
+
+def _manual_accuracy(outcomes: list, config: str) -> tuple[int, int]:
+    """Correct / total by comparing each truth segment with the reported segment that
+    overlaps it most (independent of the evaluation module's matching)."""
+    correct = total = 0
+    for o in outcomes:
+        reported = o.reports[config]["segments"]
+        for seg in o.truth["segments"]:
+            total += 1
+            overlaps = [
+                (min(seg["end"], r["end"]) - max(seg["start"], r["start"]), r["constraint"])
+                for r in reported
+            ]
+            if not overlaps:
+                continue
+            best = max(overlaps)
+            if best[0] > 0.5 * (seg["end"] - seg["start"]) and best[1] == seg["type"]:
+                correct += 1
+    return correct, total
+
+
+def test_configs_match_the_brief(rp: ModuleType) -> None:
+    paper = rp.CONFIGS["paper"]
+    assert (paper.gravity, paper.moment_length_m, paper.kinematic_orientation) == (
+        False, None, False)
+    assert rp.CONFIGS["position_votes"].selection == "position_votes"
+    assert rp.CONFIGS["kinematics"].selection == "kinematics"
+    assert set(rp.CONFIG_NOTES) == set(rp.CONFIGS)
+    override = rp.options_override(rp.CONFIGS["paper"])
+    assert override["gravity"] is False and override["selection"] == "auto"
+
+
+def test_trial_seeds_are_independent_of_order(rp: ModuleType) -> None:
+    a = rp.trial_rng(3, "tongs", 1, 2).normal(size=4)
+    b = rp.trial_rng(3, "tongs", 1, 2).normal(size=4)
+    c = rp.trial_rng(3, "tongs", 1, 3).normal(size=4)
+    d = rp.trial_rng(3, "sabre", 1, 2).normal(size=4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c) and not np.allclose(a, d)
+
+
+def test_tongs_trial_and_score(rp: ModuleType) -> None:
+    tasks = [
+        rp.TrialTask("tongs", 0, k, (c,), 5, ("cgi_default", "position_votes"))
+        for k, c in enumerate(("prismatic", "planar"))
+    ]
+    outcomes = rp.run_tasks(tasks, jobs=1)
+    for task, out in zip(tasks, outcomes, strict=True):
+        assert out.truth["segments"][0]["type"] == task.types[0]
+        assert set(out.reports) == {"cgi_default", "position_votes"}
+        seg = out.reports["cgi_default"]["segments"][0]
+        assert "candidates" not in seg
+        assert seg["constraint"] in (*rp.TONGS_TYPES, "concentric_cylinder", "unknown")
+        assert seg["n_samples"] > 100
+    for cfg in ("cgi_default", "position_votes"):
+        result = rp.score(outcomes, cfg)
+        correct, total = _manual_accuracy(outcomes, cfg)
+        assert (result.n_correct, result.n_truth) == (correct, total)
+        fits = [o.reports[cfg]["segments"][0]["fit_error"]["mean"] for o in outcomes
+                if o.reports[cfg]["segments"][0]["constraint"] == o.truth["segments"][0]["type"]]
+        stats = [t.fit_error for t in result.per_type if t.fit_error is not None]
+        assert sorted(s.mean for s in stats) == pytest.approx(sorted(fits))
+    # same seed, same trial -> the same report; and a pool gives the same as in-process
+    again = rp.run_tasks(tasks[:1], jobs=2)
+    assert again[0].reports == outcomes[0].reports
+    assert again[0].truth == outcomes[0].truth
+
+
+def test_study_tasks(rp: ModuleType) -> None:
+    for study in ("tongs", "tongs_weightless"):
+        tasks = rp.study_tasks(study, 3, 7)
+        assert len(tasks) == 3 * len(rp.TONGS_TYPES)
+        assert {t.types for t in tasks} == {(c,) for c in rp.TONGS_TYPES}
+        assert all(t.configs == tuple(rp.CONFIGS) for t in tasks)
+    sabre = rp.study_tasks("sabre", 2, 7, ["paper"])
+    assert [t.trial for t in sabre] == [0, 1]
+    assert all(t.types == rp.SABRE_TYPES and t.configs == ("paper",) for t in sabre)
+
+
+def test_sabre_trial_runs_the_pipeline(rp: ModuleType) -> None:
+    out = rp.run_sabre_trial(rp.TrialTask("sabre", 0, 0, rp.SABRE_TYPES, 2, ("cgi_default",)))
+    truth_types = [s["type"] for s in out.truth["segments"]]
+    assert sorted(truth_types) == sorted(rp.SABRE_TYPES)  # all four, random order
+    assert out.errors == {}
+    reported = out.reports["cgi_default"]["segments"]
+    assert len(reported) >= 1
+    starts = [s["start"] for s in reported]
+    assert starts == sorted(starts)
+    result = rp.score([out], "cgi_default")
+    assert result.n_truth == 4
+    correct, total = _manual_accuracy([out], "cgi_default")
+    assert (result.n_correct, result.n_truth) == (correct, total)
+
+
+def test_sampling_experiment(rp: ModuleType) -> None:
+    points, info = rp.sampling_experiment(0, sizes=(6, 40, 10_000), repeats=2, duration_s=3.0)
+    n = info["n_samples"]
+    assert n == 360
+    cont = {p.n_samples: p for p in points if p.selection == "contiguous"}
+    rand = {p.n_samples: p for p in points if p.selection == "random"}
+    assert sorted(cont) == sorted(rand) == [6, 40, n]
+    # all samples: both selections fit the same batch -> the same fit
+    assert cont[n].fit_error_m == pytest.approx(rand[n].fit_error_m)
+    assert rand[n].repeats == 1 and rand[6].repeats == 2
+    # with every sample the fit is within the paper's point-on-plane position threshold
+    assert cont[n].fit_error_m < rp.PAPER_THRESHOLDS["point_on_plane"].position
+    assert rand[6].fit_error_min_m <= rand[6].fit_error_m <= rand[6].fit_error_max_m
+    # the paper's point: few contiguous samples from the (resting) start fit badly
+    assert cont[6].fit_error_m > 10 * cont[n].fit_error_m
+    text = rp.sampling_csv(points)
+    lines = text.strip().splitlines()
+    assert lines[0].split(",")[:2] == ["selection", "n_samples"]
+    assert len(lines) == 1 + len(points)
+
+
+def test_run_all_writes_markdown_and_json(rp: ModuleType, tmp_path: Path) -> None:
+    out_dir = tmp_path / "out"
+    doc = rp.run_all(out_dir, trials=1, seed=4, jobs=1, studies=["tongs"],
+                     configs=["kinematics"], sampling=True,
+                     sampling_repeats=1, sampling_sizes=(8, 10_000), figures=False)
+    names = sorted(p.name for p in out_dir.iterdir())
+    assert names == ["results.json", "results.md", "sampling.csv"]
+    data = json.loads((out_dir / "results.json").read_text())
+    assert data["summary"]["trials"] == 1
+    trials = data["trials"]["tongs"]
+    assert len(trials) == len(rp.TONGS_TYPES)
+    assert set(data["studies"]["tongs"]) == {"kinematics"}
+    for cfg in ("kinematics",):
+        per_type = data["studies"]["tongs"][cfg]["per_type"]
+        assert set(per_type) == set(rp.TONGS_TYPES)
+        for t, entry in per_type.items():
+            hits = [tr for tr in trials if tr["truth"]["segments"][0]["type"] == t]
+            ok = sum(tr["reports"][cfg]["segments"][0]["constraint"] == t for tr in hits)
+            assert entry["n_correct"] == ok and entry["n_truth"] == len(hits)
+    md = (out_dir / "results.md").read_text()
+    assert "| Constraint | Accuracy | Fit error mean | S.D. | Min | Max |" in md
+    assert "### `kinematics`" in md and "## Sampling" in md
+    for t in rp.TONGS_TYPES:
+        assert f"| {t} |" in md
+    assert doc["summary"]["seed"] == 4
+
+
+def test_bad_arguments_are_usage_errors(rp: ModuleType) -> None:
+    with pytest.raises(SystemExit):
+        rp.parse_args(["--trials", "0"])
+    with pytest.raises(SystemExit):
+        rp.parse_args(["--configs", "nonsense"])
+    args = rp.parse_args(["--trials", "2", "--studies", "sabre"])
+    assert args.trials == 2 and args.studies == ["sabre"] and args.out == Path("experiments/out")
