@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -86,8 +87,8 @@ def test_timeline_shows_wrench_magnitudes_and_segment_spans(run: InferenceRun) -
     fig = timeline_figure(samples, run.results, moment_length_m=0.2)
     ax_f, ax_n = fig.axes[:2]
     t = (samples.t_ns - samples.t_ns[0]) / 1e9
-    fx, fy = ax_f.lines[0].get_data()
-    _, ny = ax_n.lines[0].get_data()
+    fx, fy = (np.asarray(a, dtype=np.float64) for a in ax_f.lines[0].get_data())
+    ny = np.asarray(ax_n.lines[0].get_data()[1], dtype=np.float64)
     np.testing.assert_allclose(fx, t, atol=1e-9)
     np.testing.assert_allclose(fy, np.sqrt((samples.force**2).sum(axis=1)), rtol=1e-12)
     np.testing.assert_allclose(ny, np.sqrt((samples.moment**2).sum(axis=1)) / 0.2, rtol=1e-12)
@@ -95,8 +96,10 @@ def test_timeline_shows_wrench_magnitudes_and_segment_spans(run: InferenceRun) -
     spans = [p for p in ax_f.patches if isinstance(p, Polygon | Rectangle)]
     assert len(spans) == len(run.results)
     for span, res in zip(spans, run.results, strict=True):
-        xs = span.get_path().vertices[:, 0] if isinstance(span, Polygon) else [
-            span.get_x(), span.get_x() + span.get_width()]
+        if isinstance(span, Polygon):
+            xs = np.asarray(span.get_path().vertices, dtype=np.float64)[:, 0].tolist()
+        else:
+            xs = [span.get_x(), span.get_x() + span.get_width()]
         assert min(xs) == pytest.approx((res.start_ns - samples.t_ns[0]) / 1e9)
         assert max(xs) == pytest.approx((res.end_ns - samples.t_ns[0]) / 1e9)
     legend = ax_f.get_legend()
@@ -111,7 +114,7 @@ def test_timeline_without_wrench_shows_speeds(run: InferenceRun) -> None:
     s = run.loaded.samples
     kin = Samples(s.t_ns, s.position, s.quat_xyzw, s.velocity, s.angular_velocity)
     fig = timeline_figure(kin, run.results)
-    _, y = fig.axes[0].lines[0].get_data()
+    y = np.asarray(fig.axes[0].lines[0].get_data()[1], dtype=np.float64)
     np.testing.assert_allclose(y, np.linalg.norm(s.velocity, axis=1))
     assert "v" in fig.axes[0].get_ylabel()
 
@@ -132,7 +135,7 @@ def test_errors_figure_plots_every_candidate_with_thresholds(run: InferenceRun) 
         solid = [ln for ln in ax.lines if ln.get_linestyle() == "-"]
         dashed = [ln for ln in ax.lines if ln.get_linestyle() == "--"]
         assert len(solid) == len(res.candidates)
-        assert sorted(float(ln.get_ydata()[0]) for ln in dashed) == sorted(
+        assert sorted(float(np.asarray(ln.get_ydata())[0]) for ln in dashed) == sorted(
             getattr(thresholds[c.constraint], key) for c in res.candidates
         )
     # the per-sample kinematic errors are drawn as computed by the core
@@ -191,7 +194,7 @@ def test_trajectory_figure_draws_path_and_fitted_axis(run: InferenceRun) -> None
     sub = segment_samples(run, 0)
     res = run.results[0]
     fig = trajectory_figure(sub, res)
-    ax = fig.axes[0]
+    ax: Any = fig.axes[0]  # an Axes3D
     path_line, axis_line = ax.lines[0], ax.lines[-1]
     xs, ys, zs = path_line.get_data_3d()
     np.testing.assert_allclose(np.column_stack([xs, ys, zs]), sub.position)
