@@ -18,7 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from cgi_infer.core.infer import SegmentResult, infer_segment
+from cgi_infer.core.options import InferenceOptions
+from cgi_infer.core.samples import Samples
 from cgi_infer.core.segment import Segment, segment
+from cgi_infer.core.thresholds import Thresholds
 from cgi_infer.errors import CgiError
 from cgi_infer.io.config import ToolConfig, resolve_config
 from cgi_infer.io.loading import LoadedRecording, load_recording
@@ -67,6 +70,43 @@ def _window_segments(
     return sorted(out, key=lambda s: s.start_ns)
 
 
+def _infer_one(args: tuple[Samples, dict[str, Thresholds], InferenceOptions]) -> SegmentResult:
+    return infer_segment(*args)
+
+
+def _infer_segments(
+    loaded: LoadedRecording,
+    segs: Sequence[Segment],
+    jobs: int,
+    progress: Callable[[int, int], None] | None,
+) -> list[SegmentResult]:
+    config = loaded.config
+    tasks = [
+        (loaded.samples.select(slice(s.start_index, s.end_index)), config.thresholds,
+         config.inference)
+        for s in segs
+    ]
+    if jobs > 1 and len(tasks) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+            results = []
+            for i, result in enumerate(pool.map(_infer_one, tasks)):
+                results.append(result)
+                if progress is not None:
+                    progress(i + 1, len(tasks))
+            return results
+    results = []
+    for i, task in enumerate(tasks):
+        results.append(_infer_one(task))
+        if progress is not None:
+            progress(i + 1, len(tasks))
+    return results
+
+
 def run_inference(
     loaded: LoadedRecording,
     *,
@@ -75,9 +115,13 @@ def run_inference(
     relative_windows: bool = False,
     recording_name: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    jobs: int = 1,
 ) -> InferenceRun:
     """Segment ``loaded`` (or take the whole recording / the given windows) and infer
-    each segment with the config's thresholds and inference options."""
+    each segment with the config's thresholds and inference options.
+
+    ``jobs`` > 1 infers the segments in that many processes (the result is the same).
+    """
     config = loaded.config
     samples = loaded.samples
     name = recording_name if recording_name is not None else str(loaded.path)
@@ -98,14 +142,7 @@ def run_inference(
             s for s in segment(samples, config.segmentation) if s.n_samples >= MIN_SEGMENT_SAMPLES
         ]
         how = {"method": config.segmentation.method}
-    results = []
-    for i, seg in enumerate(segs):
-        if progress is not None:
-            progress(i, len(segs))
-        sub = samples.select(slice(seg.start_index, seg.end_index))
-        results.append(infer_segment(sub, config.thresholds, config.inference))
-    if progress is not None:
-        progress(len(segs), len(segs))
+    results = _infer_segments(loaded, segs, jobs, progress)
     mode = results[0].mode if results else ("force" if samples.has_wrench else "kinematics")
     report = Report(
         recording=name,

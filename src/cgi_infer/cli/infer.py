@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -84,6 +85,10 @@ def infer_command(
     verbose: Annotated[
         bool, typer.Option("--verbose", "-v", help="Also every candidate's votes on stderr.")
     ] = False,
+    jobs: Annotated[
+        int,
+        typer.Option("--jobs", "-j", min=1, help="Infer segments in this many processes (default: all cores)."),
+    ] = os.cpu_count() or 1,
 ) -> None:
     """Infer the constraints of one recording and write its report."""
     if whole and window:
@@ -107,7 +112,7 @@ def infer_command(
 
     def progress(done: int, total: int) -> None:
         if verbose and total:
-            note(f"cgi: segment {min(done + 1, total)}/{total}", quiet)
+            note(f"cgi: inferred segment {done}/{total}", quiet)
 
     run = run_inference(
         loaded,

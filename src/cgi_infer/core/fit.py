@@ -141,7 +141,7 @@ def _solve(
     return np.asarray(out.x, dtype=np.float64), bool(out.success), str(out.message)
 
 
-_SCREEN_NFEV = 8
+_SCREEN_NFEV = 6
 _FINAL_NFEV = 60
 
 

@@ -41,8 +41,8 @@ class InferenceOptions:
     gravity_vector: tuple[float, float, float] = (0.0, 0.0, -9.81)
     moment_length_m: float | None = 0.1
     kinematic_orientation: bool = True
-    fit_samples: int = 500
-    restarts: int = 2
+    fit_samples: int = 300
+    restarts: int = 1
     optimizer: str = "least_squares"
     seed: int = 0
     min_eligible_fraction: float = 0.0
