@@ -189,20 +189,12 @@ def _reference_right_jacobian(w: np.ndarray) -> np.ndarray:
     return out
 
 
-JR_CANCELLATION = pytest.mark.xfail(
-    strict=True,
-    reason="right_jacobians_so3 evaluates (1 - cos t) / t^2 in closed form just above the "
-    "1e-4 switch: cancellation leaves ~2.5e-13 absolute error (b relative error ~eps/t^2); "
-    "2 sin^2(t/2) / t^2 would not cancel",
-)
-
-
 @pytest.mark.parametrize(
     "func",
     [
         matrices_from_rotvecs,
         quats_xyzw_from_rotvecs,
-        pytest.param(right_jacobians_so3, marks=JR_CANCELLATION),
+        right_jacobians_so3,
     ],
 )
 def test_small_angle_branch_is_continuous_at_the_switch(func) -> None:  # type: ignore[no-untyped-def]
@@ -235,10 +227,7 @@ def test_small_angle_rotation_values_match_independent_references(angle: float) 
     np.testing.assert_allclose(quats_xyzw_from_rotvecs(w), q_ref, rtol=0, atol=1e-16)
 
 
-@pytest.mark.parametrize(
-    "angle",
-    [pytest.param(a, marks=JR_CANCELLATION) if 1e-4 <= a <= 1e-3 else a for a in SMALL_ANGLES],
-)
+@pytest.mark.parametrize("angle", SMALL_ANGLES)
 def test_small_angle_right_jacobian_matches_independent_reference(angle: float) -> None:
     w = angle * _axis_for(angle)
     ref = np.stack([_reference_right_jacobian(x) for x in w])
