@@ -176,3 +176,17 @@ def test_bad_arguments_are_usage_errors(rp: ModuleType) -> None:
         rp.parse_args(["--configs", "nonsense"])
     args = rp.parse_args(["--trials", "2", "--studies", "sabre"])
     assert args.trials == 2 and args.studies == ["sabre"] and args.out == Path("experiments/out")
+
+
+def test_noise_scale(rp: ModuleType) -> None:
+    base = rp.NoiseModel()
+    doubled = rp.scaled_noise(2.0)
+    assert doubled.position_m == pytest.approx(2 * base.position_m)
+    assert doubled.force_n == pytest.approx(2 * base.force_n)
+    assert rp.scaled_noise(0.0) == rp.NoiseModel.none()
+    # noise-free data: the right model fits to numerical precision
+    out = rp.run_tongs_trial(
+        rp.TrialTask("tongs", 0, 0, ("prismatic",), 1, ("kinematics",), 0.0))
+    seg = out.reports["kinematics"]["segments"][0]
+    assert seg["constraint"] == "prismatic"
+    assert seg["fit_error"]["mean"] < 1e-6
