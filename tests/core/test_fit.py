@@ -48,7 +48,7 @@ def true_alpha(sim: SimulatedSegment) -> np.ndarray:
 def angle_deg(a: Any, b: Any) -> float:
     """Angle between two directions up to sign (degrees)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
-    c = abs(float(a @ b)) / (np.linalg.norm(a) * np.linalg.norm(b))
+    c = abs(float(a @ b)) / float(np.linalg.norm(a) * np.linalg.norm(b))
     return float(np.degrees(np.arccos(min(1.0, c))))
 
 
@@ -69,7 +69,7 @@ def line_distance(p_true: Any, d_true: Any, p_fit: Any, d_fit: Any, near: np.nda
 def parameter_errors(sim: SimulatedSegment, fitted: dict[str, Any]) -> dict[str, float]:
     """Errors of fitted report parameters against the simulation's: degrees for
     directions, metres for points, offsets and radii."""
-    truth = sim.params
+    truth: dict[str, Any] = dict(sim.params)
     near = sim.truth.position.mean(axis=0)
     errors: dict[str, float] = {}
     for key in ("plane_normal_world", "axis_direction_world", "normal_body"):
@@ -161,22 +161,12 @@ def test_fit_recovers_parameters_without_noise(constraint: str, seed: int) -> No
     assert_recovered(sim, model.report_parameters(fit.alpha, batch), deg=1e-3, metres=1e-5)
 
 
-# fit_model marks a fit unsuccessful when the final run's objective is not <= the best
-# screened one (`if not cost <= best[1]`). When a screening run already reached the exact
-# optimum the final run can only return a rounding-level different value (4.85e-29 vs
-# ~4.8e-29 on prismatic seed 2), and the perfect fit is reported with success=False,
-# "final run did not improve: `xtol` termination condition is satisfied".
-PERFECT_FIT_FLAGGED = pytest.mark.xfail(
-    strict=True,
-    reason="exact fit reported success=False (final run 'did not improve' by rounding)",
-)
-
-
+# Regression: fit_model used to flag an exact fit (cost ~5e-29, prismatic seeds 2 and 3)
+# success=False, "final run did not improve", when the final run's objective differed
+# from the screened one by rounding only.
 @pytest.mark.parametrize(
     ("constraint", "seed"),
-    [pytest.param(c, s, marks=PERFECT_FIT_FLAGGED) if (c, s) in {("prismatic", 2),
-                                                                ("prismatic", 3)} else (c, s)
-     for c in CONSTRAINT_TYPES for s in SEEDS],
+    [(c, s) for c in CONSTRAINT_TYPES for s in SEEDS],
 )
 def test_exact_fit_reports_success(constraint: str, seed: int) -> None:
     sim = simulate(constraint, seed, NOISE_FREE)
@@ -186,25 +176,12 @@ def test_exact_fit_reports_success(constraint: str, seed: int) -> None:
     assert fit.success, fit.message
 
 
-# The paper's objective weighs delta_Phi (m/s) like Phi (m). With the simulator's default
-# velocity noise (1e-3 m/s, ten times the 0.1 mm position noise) the delta_Phi rows
-# dominate, and the pen-tip contact point / plane offset of point_on_plane come out
-# 1-1.6 mm off on some seeds although the fit beats the truth's objective (it is the
-# optimum of that objective, not an optimiser failure). Seed 0 (simulator seed 100):
-# offset 1.47 mm, contact point 0.87 mm; the same segment with velocity noise 0: offset
-# 0.42 mm (the 0.04 deg normal error times the 0.67 m lever to the world origin), contact
-# point 0.06 mm.
-VELOCITY_NOISE_DOMINATES = pytest.mark.xfail(
-    strict=True,
-    reason="point_on_plane: velocity noise dominates the Phi + dPhi objective; "
-    "contact point / offset error > 1 mm (see comment)",
-)
-NOISY_CASES = [
-    pytest.param(c, s, marks=VELOCITY_NOISE_DOMINATES) if (c, s) in {("point_on_plane", 0)}
-    else (c, s)
-    for c in CONSTRAINT_TYPES
-    for s in SEEDS
-]
+# With the paper's objective (delta_Phi in m/s weighted like Phi in m) the simulator's
+# default velocity noise (1e-3 m/s, ten times the 0.1 mm position noise) dominated the
+# fit: point_on_plane seed 0 (simulator seed 100) came out with the plane offset 1.47 mm
+# and the contact point 0.87 mm off although the fit beat the truth's objective. The
+# core now weighs delta_Phi by velocity_weight_s (0.1 s); see the paper-weight test below.
+NOISY_CASES = [(c, s) for c in CONSTRAINT_TYPES for s in SEEDS]
 
 
 @pytest.mark.parametrize(("constraint", "seed"), NOISY_CASES)
@@ -217,6 +194,22 @@ def test_fit_recovers_parameters_with_default_noise(constraint: str, seed: int) 
     # The fit is at least as good as the truth on the noisy data (it found the optimum).
     assert fit.cost <= objective(model, batch, true_alpha(sim)) * (1 + 1e-9)
     assert_recovered(sim, model.report_parameters(fit.alpha, batch), deg=0.5, metres=1e-3)
+
+
+def test_paper_velocity_weight_is_worse_on_noisy_velocities() -> None:
+    """The departure matters: on the segment above, the paper's weight (1 s) puts the
+    pen-tip plane more than 1 mm off; the default weight recovers it within 1 mm."""
+    sim = simulate("point_on_plane", 100, DEFAULT_NOISE)
+    model = MODELS["point_on_plane"]
+    batch = batch_from_samples(sim.samples)
+    worst = {}
+    for weight in (1.0, 0.1):
+        fit = fit_model(model, batch, rng=np.random.default_rng(0), velocity_weight_s=weight)
+        errors = parameter_errors(sim, model.report_parameters(fit.alpha, batch))
+        worst[weight] = max(errors["plane_offset"], errors["point_body"])
+    assert worst[1.0] > 1e-3
+    assert worst[0.1] < 1e-3
+    assert worst[0.1] < 0.5 * worst[1.0]
 
 
 def test_bfgs_reaches_a_comparable_objective() -> None:

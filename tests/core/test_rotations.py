@@ -39,7 +39,8 @@ SWITCH = 1e-4  # the documented small-angle switch of the Rodrigues coefficients
 
 
 def unit_rows(x: np.ndarray) -> np.ndarray:
-    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+    out: np.ndarray = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    return out
 
 
 def reference_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -282,7 +283,8 @@ def test_slerp_endpoints_and_midpoint() -> None:
     # Equal rotation angles from either end, half the full angle.
     def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         rel = matrices_from_quats_xyzw(a) @ np.swapaxes(matrices_from_quats_xyzw(b), 1, 2)
-        return np.linalg.norm(rotvecs_from_matrices(rel), axis=1)
+        out: np.ndarray = np.linalg.norm(rotvecs_from_matrices(rel), axis=1)
+        return out
     np.testing.assert_allclose(angle(q0, mid), 0.5 * angle(q0, q1), atol=1e-12)
     np.testing.assert_allclose(angle(mid, q1), 0.5 * angle(q0, q1), atol=1e-12)
     # The sign of q1 does not matter.
