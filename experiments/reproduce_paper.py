@@ -56,7 +56,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -177,6 +177,7 @@ class TrialTask:
     seed: int
     configs: tuple[str, ...]
     noise_scale: float = 1.0
+    gentle: bool = False
 
 
 @dataclass
@@ -204,6 +205,9 @@ def run_tongs_trial(task: TrialTask) -> TrialOutcome:
     rng = trial_rng(task.seed, task.study, task.type_index, task.trial)
     sim_options = SimulationOptions(gravity=task.study != "tongs_weightless",
                                     noise=scaled_noise(task.noise_scale))
+    if task.gentle:  # the demonstration simulator's "gentle" wrench scales
+        sim_options = replace(sim_options, reaction_force_n=0.4, reaction_moment_nm=0.01,
+                              friction_force_n=0.1, friction_moment_nm=0.003)
     seg = simulate_segment(constraint, rng, sim_options)
     name = f"{task.study}_{constraint}_{task.trial:03d}"
     t_ns = seg.samples.t_ns
@@ -234,7 +238,8 @@ def run_sabre_trial(task: TrialTask) -> TrialOutcome:
     rng = trial_rng(task.seed, task.study, task.type_index, task.trial)
     order = tuple(task.types[i] for i in rng.permutation(len(task.types)))
     demo = simulate_demonstration(order, rng, tool="constraint_sabre",
-                                  options=SimulationOptions(noise=scaled_noise(task.noise_scale)))
+                                  options=SimulationOptions(noise=scaled_noise(task.noise_scale)),
+                                  gentle=task.gentle)
     name = f"sabre_{task.trial:03d}"
     reports: dict[str, dict[str, Any]] = {}
     errors: dict[str, str] = {}
@@ -259,13 +264,13 @@ def run_trial(task: TrialTask) -> TrialOutcome:
 
 def study_tasks(study: str, trials: int, seed: int,
                 configs: Sequence[str] = tuple(CONFIGS),
-                noise_scale: float = 1.0) -> list[TrialTask]:
+                noise_scale: float = 1.0, gentle: bool = False) -> list[TrialTask]:
     """The trials of one study: ``trials`` per type (tongs) or demonstrations (sabre)."""
     if study == "sabre":
-        return [TrialTask(study, i, 0, SABRE_TYPES, seed, tuple(configs), noise_scale)
+        return [TrialTask(study, i, 0, SABRE_TYPES, seed, tuple(configs), noise_scale, gentle)
                 for i in range(trials)]
     return [
-        TrialTask(study, i, k, (c,), seed, tuple(configs), noise_scale)
+        TrialTask(study, i, k, (c,), seed, tuple(configs), noise_scale, gentle)
         for k, c in enumerate(TONGS_TYPES)
         for i in range(trials)
     ]
@@ -463,7 +468,8 @@ def render_markdown(summary: Mapping[str, Any],
         f"{summary['trials']} trials per type, {summary['jobs']} job(s), noise x "
         f"{summary['noise_scale']:g} (mocap position s.d. "
         f"{1e3 * summary['noise']['position_m']:.2g} mm per axis, force s.d. "
-        f"{summary['noise']['force_n']:.2g} N); "
+        f"{summary['noise']['force_n']:.2g} N)"
+        f"{', gentle interactions (reaction forces about 0.4 N)' if summary['gentle'] else ''}; "
         f"run time {summary['seconds_total']:.0f} s.\n")
     add("Accuracy = correct / trials (a missed or unmatched segment counts as wrong). "
         "Fit error = the selected model's `fit_error.mean` (m) over the correctly "
@@ -605,7 +611,7 @@ def run_all(out_dir: Path, *, trials: int = 10, seed: int = 0, jobs: int = 1,
             studies: Sequence[str] = STUDIES, configs: Sequence[str] = tuple(CONFIGS),
             sampling: bool = True, sampling_repeats: int = 5,
             sampling_sizes: Sequence[int] = SAMPLING_SIZES, figures: bool = True,
-            noise_scale: float = 1.0,
+            noise_scale: float = 1.0, gentle: bool = False,
             command: str = "", log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the studies and write ``results.md``, ``results.json``, ``sampling.csv`` (and the
     PNGs) into ``out_dir`` (created). Returns the JSON document."""
@@ -623,7 +629,7 @@ def run_all(out_dir: Path, *, trials: int = 10, seed: int = 0, jobs: int = 1,
     trial_records: dict[str, list[dict[str, Any]]] = {}
     for study in studies:
         t0 = time.perf_counter()
-        tasks = study_tasks(study, trials, seed, configs, noise_scale)
+        tasks = study_tasks(study, trials, seed, configs, noise_scale, gentle)
         say(f"{study}: {len(tasks)} trials x {len(configs)} configurations")
         outcomes = run_tasks(tasks, jobs, lambda o: say(f"  {o.name}: {o.seconds:.1f} s"))
         results[study] = {cfg: score(outcomes, cfg) for cfg in configs}
@@ -649,6 +655,7 @@ def run_all(out_dir: Path, *, trials: int = 10, seed: int = 0, jobs: int = 1,
         "trials": trials,
         "jobs": jobs,
         "noise_scale": noise_scale,
+        "gentle": gentle,
         "noise": scaled_noise(noise_scale).__dict__,
         "seconds": seconds,
         "seconds_total": time.perf_counter() - t_start,
@@ -704,6 +711,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--noise-scale", type=float, default=1.0,
                         help="multiply every s.d. of the simulator's default noise (the "
                         "sampling experiment keeps the default noise)")
+    parser.add_argument("--gentle", action="store_true",
+                        help="gentle interactions: reaction forces 0.3-0.5 N, small friction "
+                        "(the regime where force and moment criteria help least)")
     args = parser.parse_args(argv)
     if args.trials < 1 or args.jobs < 1 or args.sampling_repeats < 1:
         parser.error("--trials, --jobs and --sampling-repeats must be at least 1")
@@ -719,7 +729,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     run_all(args.out, trials=args.trials, seed=args.seed, jobs=args.jobs,
             studies=args.studies, configs=args.configs, sampling=not args.no_sampling,
             sampling_repeats=args.sampling_repeats, figures=not args.no_figures,
-            noise_scale=args.noise_scale, command=command.strip(),
+            noise_scale=args.noise_scale, gentle=args.gentle, command=command.strip(),
             log=lambda m: print(m, file=sys.stderr, flush=True))
     return 0
 

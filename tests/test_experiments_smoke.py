@@ -190,3 +190,12 @@ def test_noise_scale(rp: ModuleType) -> None:
     seg = out.reports["kinematics"]["segments"][0]
     assert seg["constraint"] == "prismatic"
     assert seg["fit_error"]["mean"] < 1e-6
+
+
+def test_gentle_trials(rp: ModuleType) -> None:
+    tasks = rp.study_tasks("tongs", 1, 0, ["kinematics"], gentle=True)
+    assert all(t.gentle for t in tasks)
+    out = rp.run_tongs_trial(tasks[0])  # prismatic, small reaction forces
+    seg = out.reports["kinematics"]["segments"][0]
+    assert out.truth["segments"][0]["type"] == "prismatic"
+    assert seg["n_samples"] == 720 and seg["fit_error"] is not None
