@@ -4,8 +4,13 @@ The paper estimates ``alpha = argmin sum_i (Phi_i^T Phi_i + dPhi_i^T dPhi_i)`` o
 fit samples with BFGS. The parameter equations (``t . t = 1`` ...) belong to ``Phi``
 in the paper, so they enter that sum once per sample, i.e. with weight n.
 
-Default here: the same objective as a stacked residual vector
-``[Phi (n k), dPhi (n k), sqrt(n) Phi_p (m)]`` minimised by Levenberg-Marquardt
+Departure: ``dPhi`` (m/s) is weighted by a time ``velocity_weight_s`` (default 0.1 s)
+so both terms are lengths. Differentiated mocap velocities are about ten times noisier
+(1 mm/s) than positions (0.1 mm); with the paper's weight 1 s the velocity rows dominate
+and, e.g., a pen tip comes out over 1 mm off. ``velocity_weight_s=1`` is the paper.
+
+Default here: that objective as a stacked residual vector
+``[Phi (n k), tau dPhi (n k), sqrt(n) Phi_p (m)]`` minimised by Levenberg-Marquardt
 (``scipy.optimize.least_squares(method="lm")``) with the analytic Jacobian, from
 data-driven initial guesses plus random restarts. ``optimizer="bfgs"`` minimises the
 scalar objective with BFGS as the paper did, with its exact gradient ``2 J^T res``.
@@ -68,40 +73,55 @@ def fit_sample_indices(n: int, fit_samples: int, rng: np.random.Generator) -> ND
     return np.sort(rng.choice(n, size=fit_samples, replace=False))
 
 
-def _residuals(model: ConstraintModel, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
+#: Default weight (s) of the velocity equations: about the ratio of mocap position
+#: noise to differentiated-velocity noise (0.1 mm vs 1 mm/s); 1.0 is the paper.
+VELOCITY_WEIGHT_S = 0.1
+
+
+def _residuals(
+    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, velocity_weight_s: float
+) -> FloatArray:
     ev = model.evaluate(batch, alpha)
     pres, _ = model.parameter_equations(alpha)
     return np.concatenate(
-        [ev.phi.ravel(), ev.delta_phi.ravel(), np.sqrt(len(batch)) * pres]
+        [ev.phi.ravel(), velocity_weight_s * ev.delta_phi.ravel(), np.sqrt(len(batch)) * pres]
     )
 
 
 def _residuals_and_jacobian(
-    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray
+    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, velocity_weight_s: float
 ) -> tuple[FloatArray, FloatArray]:
     ev = model.evaluate(batch, alpha)
     pres, pjac = model.parameter_equations(alpha)
     root_n = np.sqrt(len(batch))
-    res = np.concatenate([ev.phi.ravel(), ev.delta_phi.ravel(), root_n * pres])
+    tau = velocity_weight_s
+    res = np.concatenate([ev.phi.ravel(), tau * ev.delta_phi.ravel(), root_n * pres])
     p = model.n_params
     jac = np.concatenate(
-        [ev.jac_phi.reshape(-1, p), ev.jac_delta_phi.reshape(-1, p), root_n * pjac]
+        [ev.jac_phi.reshape(-1, p), tau * ev.jac_delta_phi.reshape(-1, p), root_n * pjac]
     )
     return res, jac
 
 
-def objective(model: ConstraintModel, batch: PoseBatch, alpha: FloatArray) -> float:
-    """The paper's fit objective at ``alpha`` (see module docstring)."""
-    res = _residuals(model, batch, alpha)
+def objective(
+    model: ConstraintModel,
+    batch: PoseBatch,
+    alpha: FloatArray,
+    velocity_weight_s: float = VELOCITY_WEIGHT_S,
+) -> float:
+    """The fit objective at ``alpha`` (see module docstring); ``velocity_weight_s=1``
+    is the paper's."""
+    res = _residuals(model, batch, alpha, velocity_weight_s)
     return float(res @ res)
 
 
 class _Cache:
     """Residuals and Jacobian evaluated once per alpha (LM asks for both separately)."""
 
-    def __init__(self, model: ConstraintModel, batch: PoseBatch) -> None:
+    def __init__(self, model: ConstraintModel, batch: PoseBatch, velocity_weight_s: float) -> None:
         self.model = model
         self.batch = batch
+        self.tau = velocity_weight_s
         self.key: bytes | None = None
         self.res = np.zeros(0)
         self.jac = np.zeros((0, 0))
@@ -110,7 +130,7 @@ class _Cache:
     def _update(self, alpha: FloatArray) -> None:
         key = alpha.tobytes()
         if key != self.key:
-            self.res, self.jac = _residuals_and_jacobian(self.model, self.batch, alpha)
+            self.res, self.jac = _residuals_and_jacobian(self.model, self.batch, alpha, self.tau)
             self.key = key
             self.nfev += 1
 
@@ -151,7 +171,7 @@ def _screen(
     """A few iterations from ``alpha0``: the point reached and its objective."""
     alpha, _, _ = _solve(cache, alpha0, optimizer, max_nfev=_SCREEN_NFEV)
     alpha = model.normalize(alpha, batch)
-    return alpha, objective(model, batch, alpha)
+    return alpha, objective(model, batch, alpha, cache.tau)
 
 
 def fit_model(
@@ -161,6 +181,7 @@ def fit_model(
     restarts: int = 2,
     optimizer: str = "least_squares",
     rng: np.random.Generator | None = None,
+    velocity_weight_s: float = VELOCITY_WEIGHT_S,
 ) -> FitResult:
     """Fit ``model`` to the poses and velocities of ``batch``.
 
@@ -175,7 +196,7 @@ def fit_model(
     for name in ("r", "A", "v", "omega"):
         check_finite(name, getattr(batch, name))
     rng = np.random.default_rng(0) if rng is None else rng
-    cache = _Cache(model, batch)
+    cache = _Cache(model, batch, velocity_weight_s)
 
     # Every start gets a short run; the best is then run to convergence.
     guesses = model.initial_guesses(batch)
@@ -187,9 +208,11 @@ def fit_model(
     best = min(screened, key=lambda item: item[1])
     alpha, ok, msg = _solve(cache, best[0], optimizer, max_nfev=_FINAL_NFEV)
     alpha = model.normalize(alpha, batch)
-    cost = objective(model, batch, alpha)
-    if not cost <= best[1]:  # the final run never makes things worse
+    cost = objective(model, batch, alpha, velocity_weight_s)
+    if cost > best[1] * (1.0 + 1e-9) + 1e-20:  # the final run never makes things worse
         alpha, cost, ok, msg = best[0], best[1], False, "final run did not improve: " + msg
+    elif cost > best[1]:  # equal up to rounding: keep the screened point, and its verdict
+        alpha, cost = best[0], best[1]
     return FitResult(
         model=model.name,
         alpha=alpha,

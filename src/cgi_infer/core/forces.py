@@ -19,6 +19,11 @@ reaction, as the paper insists), ``f_error = |f_res - (f_res . v_hat) v_hat|`` a
 ``n_error`` likewise; samples at rest (speed below ``rest_speed``) have no direction
 of motion, so nothing is removed there (no division by zero).
 
+``friction="joint"`` instead fits the two friction magnitudes together with the
+multipliers (not before them, which the paper rightly rejects): with sequential removal
+the reaction fit absorbs part of a friction force whose direction is not orthogonal to
+the reaction space, and the rest stays as error.
+
 Two departures from the paper, both switchable off to reproduce it:
 
 (a) gravity: the object's weight (objects of 20-300 g weigh up to 3 N, ten times the
@@ -42,11 +47,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.errors import CoreError
 from cgi_infer.core.models import ConstraintModel, PoseBatch
 from cgi_infer.core.models._terms import Evaluation
 from cgi_infer.core.rotations import check_finite, skew
 
 FloatArray = NDArray[np.float64]
+
+#: "sequential": the paper — friction projected out of the residual after the reaction
+#: fit. "joint": friction magnitudes fitted together with the multipliers, so friction
+#: the reaction fit would partly absorb is attributed to friction.
+FRICTION_MODES = ("sequential", "joint")
 
 
 @dataclass(frozen=True)
@@ -146,6 +157,7 @@ def wrench_criteria(
     rest_speed: float = 1e-3,
     gravity_prior: GravityEstimate | None = None,
     evaluation: Evaluation | None = None,
+    friction: str = "sequential",
 ) -> WrenchCriteria:
     """Force and moment errors of ``model`` with parameters ``alpha`` at every sample.
 
@@ -161,31 +173,46 @@ def wrench_criteria(
     v_hat = unit_or_zero(batch.v, rest_speed)
     w_hat = unit_or_zero(batch.omega, rest_speed)
 
-    # lambda = (W J)^+ W w; the residual r = w - J lambda = (I - J (W J)^+ W) w.
-    bw = basis * weights[None, :, None]
-    pinv = np.linalg.pinv(bw, rcond=1e-9)  # (n, k, 6)
+    if friction not in FRICTION_MODES:
+        raise CoreError(f"unknown friction removal {friction!r}; choose one of "
+                        f"{', '.join(FRICTION_MODES)}")
+    n, k = basis.shape[0], basis.shape[2]
+    zeros = np.zeros_like(v_hat)
+    friction_cols = np.stack(
+        [np.concatenate([v_hat, zeros], axis=1), np.concatenate([zeros, w_hat], axis=1)], axis=2
+    )
+    # Columns fitted together: the reaction alone (sequential), or reaction and friction.
+    fitted = basis if friction == "sequential" else np.concatenate([basis, friction_cols], axis=2)
+    # coef = (W B)^+ W w; the residual r = w - B coef = (I - B (W B)^+ W) w.
+    pinv = np.linalg.pinv(fitted * weights[None, :, None], rcond=1e-9)
 
     estimate: GravityEstimate | None = None
     if gravity:
         gmat = gravity_wrench_matrix(batch, np.asarray(gravity_vector, dtype=np.float64))
         if gravity_prior is None:
-            residual_map = np.eye(6) - (basis @ pinv) * weights[None, None, :]
-            friction_map = np.zeros((len(batch), 6, 6))
-            friction_map[:, :3, :3] = np.eye(3) - v_hat[:, :, None] * v_hat[:, None, :]
-            friction_map[:, 3:, 3:] = np.eye(3) - w_hat[:, :, None] * w_hat[:, None, :]
-            error_maps = weights[None, :, None] * (friction_map @ residual_map)
-            estimate = estimate_gravity(error_maps, wrench, gmat)
+            error_maps = np.eye(6) - (fitted @ pinv) * weights[None, None, :]
+            if friction == "sequential":
+                friction_map = np.zeros((n, 6, 6))
+                friction_map[:, :3, :3] = np.eye(3) - v_hat[:, :, None] * v_hat[:, None, :]
+                friction_map[:, 3:, 3:] = np.eye(3) - w_hat[:, :, None] * w_hat[:, None, :]
+                error_maps = friction_map @ error_maps
+            estimate = estimate_gravity(weights[None, :, None] * error_maps, wrench, gmat)
         else:
             estimate = gravity_prior
         wrench = wrench - gmat @ estimate.theta
 
-    lam = np.einsum("nkj,nj->nk", pinv, wrench * weights)
+    coef = np.einsum("nkj,nj->nk", pinv, wrench * weights)
+    lam = coef[:, :k]
     react = np.einsum("nik,nk->ni", basis, lam)
     f_react, n_react = react[:, :3], react[:, 3:]
     f_res = wrench[:, :3] - f_react
     n_res = wrench[:, 3:] - n_react
-    f_fric = np.einsum("ni,ni->n", f_res, v_hat)[:, None] * v_hat
-    n_fric = np.einsum("ni,ni->n", n_res, w_hat)[:, None] * w_hat
+    if friction == "sequential":
+        f_fric = np.einsum("ni,ni->n", f_res, v_hat)[:, None] * v_hat
+        n_fric = np.einsum("ni,ni->n", n_res, w_hat)[:, None] * w_hat
+    else:
+        f_fric = coef[:, k : k + 1] * v_hat
+        n_fric = coef[:, k + 1 : k + 2] * w_hat
     return WrenchCriteria(
         multipliers=lam,
         f_react=f_react,

@@ -183,6 +183,7 @@ def score_candidate(
             moment_length=options.moment_length_m,
             rest_speed=options.rest_speed,
             gravity_prior=gravity_prior,
+            friction=options.friction,
         )
         force_ok = criteria.f_error <= thresholds.force
         moment_ok = criteria.n_error <= thresholds.moment
@@ -219,7 +220,8 @@ def infer_segment(
         if name not in thresholds:
             raise CoreError(f"no thresholds for constraint type {name!r}")
         fit = fit_model(model, fit_batch, restarts=options.restarts,
-                        optimizer=options.optimizer, rng=rng)
+                        optimizer=options.optimizer, rng=rng,
+                        velocity_weight_s=options.velocity_weight_s)
         candidates.append(
             score_candidate(model, samples, fit, thresholds[name], options,
                             use_wrench=use_wrench, gravity_prior=gravity_prior)

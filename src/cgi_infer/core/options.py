@@ -19,6 +19,8 @@ class InferenceOptions:
         kinematic_orientation: add the orientation equations (scaled by
             ``moment_length_m``, or 0.1 m when that is None) to the kinematic criterion,
             which in the paper measures positions only (departure (c); False = paper).
+        velocity_weight_s: weight (a time, s) of the velocity equations delta Phi in the
+            fit objective, so they add lengths to lengths (departure (d)); 1.0 is the paper.
         fit_samples: fit on this many random samples of the segment (the paper's random
             sampling); 0 = all samples.
         restarts: random restarts of the kinematic fit besides the data-driven guesses.
@@ -33,6 +35,8 @@ class InferenceOptions:
             kinematics-only), "force" (require wrenches), "kinematics" (least-DOF model
             that explains the positions), or "position_votes" (the paper's voting on
             the kinematic criterion alone: the ablation "without force and moment").
+        friction: "sequential" (the paper: friction removed along v_hat and omega_hat after
+            the reaction) or "joint" (friction magnitudes fitted with the multipliers).
         rest_speed: below this speed (m/s) / angular speed (rad/s, same number) a sample is
             at rest and no friction direction is removed.
     """
@@ -41,6 +45,7 @@ class InferenceOptions:
     gravity_vector: tuple[float, float, float] = (0.0, 0.0, -9.81)
     moment_length_m: float | None = 0.1
     kinematic_orientation: bool = True
+    velocity_weight_s: float = 0.1
     fit_samples: int = 300
     restarts: int = 1
     optimizer: str = "least_squares"
@@ -48,4 +53,5 @@ class InferenceOptions:
     min_eligible_fraction: float = 0.0
     kinematic_fraction: float = 0.9
     selection: str = "auto"
+    friction: str = "sequential"
     rest_speed: float = 1e-3
