@@ -10,10 +10,12 @@ Configurations (all with the paper's Table 3 thresholds):
 * ``position_votes (paper)``: the same with the paper's position-only kinematic criterion;
 * ``kinematics``: least-DOF model whose positions pass (kinematics-only recordings);
 * ``no gravity`` / ``no moment weighting`` / ``no orientation term``: one departure off;
-* ``paper``: all three departures off (force/moment voting as published).
+* ``no velocity weight``: delta Phi weighted 1 s in the fit objective (the paper);
+* ``paper``: every departure off (force/moment voting as published);
+* ``paper, position_votes``: the published method without force and moment.
 
-Each segment is fitted once (the fit does not depend on these options); every
-configuration then scores and votes, exactly as ``infer_segment`` does.
+Each segment is fitted once per fit objective (only ``velocity_weight_s`` changes the
+fit); every configuration then scores and votes, exactly as ``infer_segment`` does.
 
     python benchmarks/ablation_core.py [--trials 10] [--duration 5] [--seed 0]
 """
@@ -45,21 +47,31 @@ CONFIGS: dict[str, InferenceOptions] = {
     "no gravity": dataclasses.replace(BASE, gravity=False),
     "no moment weighting": dataclasses.replace(BASE, moment_length_m=None),
     "no orientation term": dataclasses.replace(BASE, kinematic_orientation=False),
+    "no velocity weight": dataclasses.replace(BASE, velocity_weight_s=1.0),
     "paper": dataclasses.replace(BASE, gravity=False, moment_length_m=None,
-                                 kinematic_orientation=False),
+                                 kinematic_orientation=False, velocity_weight_s=1.0),
+    "paper, position_votes": dataclasses.replace(
+        BASE, selection="position_votes", gravity=False, moment_length_m=None,
+        kinematic_orientation=False, velocity_weight_s=1.0),
 }
 
 
 def classify_all(samples: Samples, base: InferenceOptions) -> dict[str, str]:
     """The winner under every configuration for one segment (one fit per model)."""
     n = len(samples)
-    rng = np.random.default_rng(base.seed)
-    fit_batch = batch_from_samples(samples.select(fit_sample_indices(n, base.fit_samples, rng)))
-    fits = {name: fit_model(model, fit_batch, restarts=base.restarts, optimizer=base.optimizer,
-                            rng=rng)
-            for name, model in MODELS.items()}
+    fits_by_weight = {}
+    for weight in sorted({o.velocity_weight_s for o in CONFIGS.values()}):
+        rng = np.random.default_rng(base.seed)
+        fit_batch = batch_from_samples(samples.select(fit_sample_indices(n, base.fit_samples,
+                                                                         rng)))
+        fits_by_weight[weight] = {
+            name: fit_model(model, fit_batch, restarts=base.restarts,
+                            optimizer=base.optimizer, rng=rng, velocity_weight_s=weight)
+            for name, model in MODELS.items()
+        }
     out = {}
     for label, options in CONFIGS.items():
+        fits = fits_by_weight[options.velocity_weight_s]
         mode = resolve_mode(samples, options)
         votes = [
             score_candidate(model, samples, fits[name], PAPER_THRESHOLDS[name], options,
