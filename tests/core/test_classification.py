@@ -41,11 +41,12 @@ def position_votes(result: SegmentResult) -> dict[str, int]:
 # (constraint, trial) pairs where the true type lost on the first run of this matrix, kept
 # strict so a fix shows up. Ball joint with a short pivot lever (|s_bar| = 24 mm): the
 # fixed point's own 0.1 mm position threshold is at the mocap noise (median kinematic
-# error 0.155 mm), so only 113 of 600 samples pass it; the hinge model carries every pivot
-# force too, and its 10 mm criterion (plus the orientation term) passes 286, of which 280
-# are eligible. Without the orientation term the hinge passes all 600.
+# error 0.155 mm), so only ~120 of 600 samples pass it; the hinge model carries every
+# pivot force too, and its 10 mm criterion (plus the orientation term) passes 429, of
+# which 397 are eligible (first run, before the velocity weight: 286 / 280). Without the
+# orientation term the hinge passes all 600.
 BALL_JOINT_AS_HINGE = ("fixed_point lost to axial_rotation: fixed point's 0.1 mm position "
-                       "threshold at the noise level (votes fixed_point 113, axial 280)")
+                       "threshold at the noise level (votes fixed_point 121, axial 397)")
 KNOWN_MISSES: dict[tuple[str, int], str] = {("fixed_point", 0): BALL_JOINT_AS_HINGE}
 
 
@@ -98,7 +99,7 @@ def test_planar_is_not_mistaken_for_a_hinge(seed: int) -> None:
 @pytest.mark.parametrize("seed", [
     7201,
     pytest.param(7202, marks=pytest.mark.xfail(
-        strict=True, reason="fixed_point lost to axial_rotation (votes 119 vs 215), "
+        strict=True, reason="fixed_point lost to axial_rotation (votes 120 vs 187), "
         "see KNOWN_MISSES")),
     7203,
 ])
