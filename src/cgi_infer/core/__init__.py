@@ -1,1 +1,2 @@
-"""Pure numerics: rotations, constraint models, fitting, criteria, selection, segmentation, simulation. No file I/O."""
+"""Pure numerics (no file I/O): rotations, constraint models, fitting, force criteria,
+selection, segmentation, simulation."""

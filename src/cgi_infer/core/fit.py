@@ -152,12 +152,23 @@ def _solve(
 ) -> tuple[FloatArray, bool, str]:
     if optimizer == "least_squares":
         sol = least_squares(
-            cache.residuals, alpha0, jac=cache.jacobian, method="lm",
-            xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev,
+            cache.residuals,
+            alpha0,
+            jac=cache.jacobian,
+            method="lm",
+            xtol=1e-10,
+            ftol=1e-10,
+            gtol=1e-10,
+            max_nfev=max_nfev,
         )
         return np.asarray(sol.x, dtype=np.float64), bool(sol.success), str(sol.message)
-    out = minimize(cache.value_and_gradient, alpha0, jac=True, method="BFGS",
-                   options={"gtol": 1e-10, "maxiter": 10 * max_nfev})
+    out = minimize(
+        cache.value_and_gradient,
+        alpha0,
+        jac=True,
+        method="BFGS",
+        options={"gtol": 1e-10, "maxiter": 10 * max_nfev},
+    )
     return np.asarray(out.x, dtype=np.float64), bool(out.success), str(out.message)
 
 
@@ -204,7 +215,7 @@ def fit_model(
     screened = [_screen(cache, model, batch, g, optimizer) for g in guesses]
     best = min(screened, key=lambda item: item[1])
     starts += model.restart_guesses(batch, best[0], rng, restarts)
-    screened += [_screen(cache, model, batch, g, optimizer) for g in starts[len(guesses):]]
+    screened += [_screen(cache, model, batch, g, optimizer) for g in starts[len(guesses) :]]
     best = min(screened, key=lambda item: item[1])
     alpha, ok, msg = _solve(cache, best[0], optimizer, max_nfev=_FINAL_NFEV)
     alpha = model.normalize(alpha, batch)

@@ -127,7 +127,9 @@ def _weights(moment_length: float | None) -> FloatArray:
     return np.array([1.0, 1.0, 1.0, scale, scale, scale])
 
 
-def estimate_gravity(error_maps: FloatArray, wrench: FloatArray, gmat: FloatArray) -> GravityEstimate:
+def estimate_gravity(
+    error_maps: FloatArray, wrench: FloatArray, gmat: FloatArray
+) -> GravityEstimate:
     """Least-squares theta minimising the weighted criteria errors of all samples.
 
     The (weighted) error vector of sample i is linear in the applied wrench,
@@ -174,8 +176,9 @@ def wrench_criteria(
     w_hat = unit_or_zero(batch.omega, rest_speed)
 
     if friction not in FRICTION_MODES:
-        raise CoreError(f"unknown friction removal {friction!r}; choose one of "
-                        f"{', '.join(FRICTION_MODES)}")
+        raise CoreError(
+            f"unknown friction removal {friction!r}; choose one of {', '.join(FRICTION_MODES)}"
+        )
     n, k = basis.shape[0], basis.shape[2]
     zeros = np.zeros_like(v_hat)
     friction_cols = np.stack(

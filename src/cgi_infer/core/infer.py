@@ -148,7 +148,9 @@ def resolve_mode(samples: Samples, options: InferenceOptions) -> str:
     """The selection mode for ``samples`` (see ``InferenceOptions.selection``)."""
     mode = options.selection
     if mode not in SELECTION_MODES:
-        raise CoreError(f"unknown selection mode {mode!r}; choose one of {', '.join(SELECTION_MODES)}")
+        raise CoreError(
+            f"unknown selection mode {mode!r}; choose one of {', '.join(SELECTION_MODES)}"
+        )
     if mode == "auto":
         return "force" if samples.has_wrench else "kinematics"
     if mode == "force" and not samples.has_wrench:
@@ -177,7 +179,11 @@ def score_candidate(
     force_ok = moment_ok = None
     if use_wrench and samples.force is not None and samples.moment is not None:
         criteria = wrench_criteria(
-            model, batch, alpha, samples.force, samples.moment,
+            model,
+            batch,
+            alpha,
+            samples.force,
+            samples.moment,
             gravity=options.gravity,
             gravity_vector=options.gravity_vector,
             moment_length=options.moment_length_m,
@@ -202,12 +208,13 @@ def score_candidate(
 def infer_segment(
     samples: Samples,
     thresholds: Mapping[str, Thresholds] = PAPER_THRESHOLDS,
-    options: InferenceOptions = InferenceOptions(),
+    options: InferenceOptions | None = None,
     *,
     models: Mapping[str, ConstraintModel] = MODELS,
     gravity_prior: GravityEstimate | None = None,
 ) -> SegmentResult:
     """Fit every model to ``samples`` (one constrained segment), score and vote."""
+    options = InferenceOptions() if options is None else options
     n = len(samples)
     if n < 10:
         raise CoreError(f"segment has {n} samples; at least 10 are needed")
@@ -219,15 +226,29 @@ def infer_segment(
     for name, model in models.items():
         if name not in thresholds:
             raise CoreError(f"no thresholds for constraint type {name!r}")
-        fit = fit_model(model, fit_batch, restarts=options.restarts,
-                        optimizer=options.optimizer, rng=rng,
-                        velocity_weight_s=options.velocity_weight_s)
+        fit = fit_model(
+            model,
+            fit_batch,
+            restarts=options.restarts,
+            optimizer=options.optimizer,
+            rng=rng,
+            velocity_weight_s=options.velocity_weight_s,
+        )
         candidates.append(
-            score_candidate(model, samples, fit, thresholds[name], options,
-                            use_wrench=use_wrench, gravity_prior=gravity_prior)
+            score_candidate(
+                model,
+                samples,
+                fit,
+                thresholds[name],
+                options,
+                use_wrench=use_wrench,
+                gravity_prior=gravity_prior,
+            )
         )
     winner = select(
-        [c.votes() for c in candidates], n, mode,
+        [c.votes() for c in candidates],
+        n,
+        mode,
         min_fraction=options.min_eligible_fraction,
         kinematic_fraction=options.kinematic_fraction,
     )

@@ -50,7 +50,8 @@ def normalize_quats_xyzw(quat_xyzw: FloatArray) -> FloatArray:
         raise CoreError("quaternion holds NaN or infinite values")
     if np.any(norm < 1e-12):
         raise CoreError("quaternion of zero length")
-    return q / norm
+    out: FloatArray = q / norm
+    return out
 
 
 def continuous_quats_xyzw(quat_xyzw: FloatArray) -> FloatArray:
@@ -99,23 +100,53 @@ def quats_xyzw_from_matrices(matrices: FloatArray) -> FloatArray:
     trace = m00 + m11 + m22
     cand = np.stack(
         [
-            np.stack([1 + m00 - m11 - m22, m[..., 0, 1] + m[..., 1, 0],
-                      m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] - m[..., 1, 2]], axis=-1),
-            np.stack([m[..., 0, 1] + m[..., 1, 0], 1 - m00 + m11 - m22,
-                      m[..., 1, 2] + m[..., 2, 1], m[..., 0, 2] - m[..., 2, 0]], axis=-1),
-            np.stack([m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
-                      1 - m00 - m11 + m22, m[..., 1, 0] - m[..., 0, 1]], axis=-1),
-            np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                      m[..., 1, 0] - m[..., 0, 1], 1 + trace], axis=-1),
+            np.stack(
+                [
+                    1 + m00 - m11 - m22,
+                    m[..., 0, 1] + m[..., 1, 0],
+                    m[..., 0, 2] + m[..., 2, 0],
+                    m[..., 2, 1] - m[..., 1, 2],
+                ],
+                axis=-1,
+            ),
+            np.stack(
+                [
+                    m[..., 0, 1] + m[..., 1, 0],
+                    1 - m00 + m11 - m22,
+                    m[..., 1, 2] + m[..., 2, 1],
+                    m[..., 0, 2] - m[..., 2, 0],
+                ],
+                axis=-1,
+            ),
+            np.stack(
+                [
+                    m[..., 0, 2] + m[..., 2, 0],
+                    m[..., 1, 2] + m[..., 2, 1],
+                    1 - m00 - m11 + m22,
+                    m[..., 1, 0] - m[..., 0, 1],
+                ],
+                axis=-1,
+            ),
+            np.stack(
+                [
+                    m[..., 2, 1] - m[..., 1, 2],
+                    m[..., 0, 2] - m[..., 2, 0],
+                    m[..., 1, 0] - m[..., 0, 1],
+                    1 + trace,
+                ],
+                axis=-1,
+            ),
         ],
         axis=-2,
     )  # (..., 4, 4): row i is 4 q_i q
-    diag = np.stack([1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22,
-                     1 + trace], axis=-1)
+    diag = np.stack(
+        [1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22, 1 + trace], axis=-1
+    )
     best = np.argmax(diag, axis=-1)
     q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., 3:4] < 0.0, -q, q)
+    out: FloatArray = np.where(q[..., 3:4] < 0.0, -q, q)
+    return out
 
 
 def multiply_quats_xyzw(q1: FloatArray, q2: FloatArray) -> FloatArray:
@@ -181,7 +212,7 @@ def right_jacobians_so3(rotvecs: FloatArray) -> FloatArray:
 
 
 def rotvecs_from_matrices(matrices: FloatArray) -> FloatArray:
-    """Rotation vectors (log map) of rotation matrices, angle in [0, pi]: ``(..., 3, 3) -> (..., 3)``."""
+    """Rotation vectors (log map, angle in [0, pi]) of matrices: ``(..., 3, 3) -> (..., 3)``."""
     q = quats_xyzw_from_matrices(matrices)
     return rotvecs_from_quats_xyzw(q)
 
@@ -193,7 +224,9 @@ def rotvecs_from_quats_xyzw(quat_xyzw: FloatArray) -> FloatArray:
     vnorm = np.linalg.norm(q[..., :3], axis=-1)
     angle = 2.0 * np.arctan2(vnorm, q[..., 3])
     small = vnorm < 1e-12
-    scale = np.where(small, 2.0 / np.maximum(q[..., 3], 1e-300), angle / np.where(small, 1.0, vnorm))
+    scale = np.where(
+        small, 2.0 / np.maximum(q[..., 3], 1e-300), angle / np.where(small, 1.0, vnorm)
+    )
     return q[..., :3] * scale[..., None]
 
 
@@ -232,7 +265,8 @@ def slerp_quats_xyzw(q0: FloatArray, q1: FloatArray, fraction: FloatArray) -> Fl
     wa = np.where(small, g * (1.0 + (1.0 - g * g) * o2 / 6.0), np.sin(g * w_safe) / sin_w)
     wb = np.where(small, f * (1.0 + (1.0 - f * f) * o2 / 6.0), np.sin(f * w_safe) / sin_w)
     out = wa[..., None] * a + wb[..., None] * b
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+    unit_out: FloatArray = out / np.linalg.norm(out, axis=-1, keepdims=True)
+    return unit_out
 
 
 def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -263,7 +297,7 @@ def g_matrices_xyzw(quat_xyzw: FloatArray) -> FloatArray:
 
 
 def e_matrices_xyzw(quat_xyzw: FloatArray) -> FloatArray:
-    """Haug's ``E = [-e, skew(e) + e0 I]`` for x, y, z, w: world ``omega = 2 E qdot``. ``(..., 3, 4)``."""
+    """Haug's ``E = [-e, skew(e) + e0 I]`` for x, y, z, w (world ``omega = 2 E qdot``)."""
     q = np.asarray(quat_xyzw, dtype=np.float64)
     e = q[..., :3]
     e0 = q[..., 3]
@@ -276,9 +310,12 @@ def e_matrices_xyzw(quat_xyzw: FloatArray) -> FloatArray:
 def angular_velocities_from_quat_derivatives_xyzw(
     quat_xyzw: FloatArray, quat_dot_xyzw: FloatArray
 ) -> FloatArray:
-    """World-frame angular velocities ``omega = 2 E(q) qdot``: ``(..., 4), (..., 4) -> (..., 3)``."""
+    """World-frame angular velocities ``omega = 2 E(q) qdot``: ``(..., 4) x 2 -> (..., 3)``."""
     e = e_matrices_xyzw(quat_xyzw)
-    return 2.0 * np.einsum("...ij,...j->...i", e, np.asarray(quat_dot_xyzw, dtype=np.float64))
+    omega: FloatArray = 2.0 * np.einsum(
+        "...ij,...j->...i", e, np.asarray(quat_dot_xyzw, dtype=np.float64)
+    )
+    return omega
 
 
 def exp_coords_from_axis(axis: FloatArray) -> FloatArray:

@@ -15,7 +15,7 @@ SELECTION_MODES = ("auto", "force", "kinematics", "position_votes")
 
 @dataclass(frozen=True)
 class Votes:
-    """Sample counts of one model: within the position, force and moment thresholds and all three."""
+    """Sample counts of one model within its position, force, moment thresholds and all three."""
 
     constraint: str
     dof: int
@@ -55,8 +55,14 @@ def vote_counts(votes: Sequence[Votes], mode: str) -> Mapping[str, int]:
     return {v.constraint: v.eligible for v in votes}
 
 
-def select(votes: Sequence[Votes], n_samples: int, mode: str, *, min_fraction: float,
-           kinematic_fraction: float) -> str:
+def select(
+    votes: Sequence[Votes],
+    n_samples: int,
+    mode: str,
+    *,
+    min_fraction: float,
+    kinematic_fraction: float,
+) -> str:
     """Dispatch on the selection ``mode`` ("force", "kinematics" or "position_votes")."""
     if mode == "force":
         return select_by_votes(votes, n_samples, min_fraction)

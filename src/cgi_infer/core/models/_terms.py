@@ -85,7 +85,8 @@ class Frame:
 
     def d_times(self, vec: FloatArray) -> FloatArray:
         """``d(R vec)/dw`` for a fixed 3-vector ``vec``: ``(3, 2)``."""
-        return np.einsum("ijw,j->iw", self.dcols, vec)
+        out: FloatArray = np.einsum("ijw,j->iw", self.dcols, vec)
+        return out
 
 
 class TermStack:
@@ -113,7 +114,7 @@ class TermStack:
         w_slice: slice,
         b_slice: slice | None,
     ) -> None:
-        """``phi = alpha[c] - g . (r + A b)`` with ``g = R e_axis``; ``b`` = 0 when ``b_slice`` is None."""
+        """``phi = alpha[c] - g . (r + A b)``, ``g = R e_axis``; no ``b_slice``: ``b = 0``."""
         batch, i = self.batch, self.row
         g = frame.col(axis)
         dg = frame.dcol(axis)  # (3, 2)
@@ -157,7 +158,7 @@ class TermStack:
         frame: Frame | None = None,
         w_slice: slice | None = None,
     ) -> None:
-        """``phi = r + A b - P`` (3 rows); ``P = alpha[point]`` or, with a frame, ``R alpha[point]``."""
+        """``phi = r + A b - P`` (3 rows), ``P = alpha[point]`` or ``R alpha[point]``."""
         batch, i = self.batch, self.row
         rows = slice(i, i + 3)
         ab = batch.A @ alpha[b_slice]

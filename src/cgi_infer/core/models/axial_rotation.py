@@ -43,7 +43,9 @@ DP = slice(6, 9)
 W = slice(9, 11)
 
 
-def _alpha(axis: FloatArray, point: FloatArray, s_bar: FloatArray, body_axis: FloatArray) -> FloatArray:
+def _alpha(
+    axis: FloatArray, point: FloatArray, s_bar: FloatArray, body_axis: FloatArray
+) -> FloatArray:
     """alpha from a world axis, a world point on it, a body point and the body axis."""
     a = upper(axis)
     w = exp_coords_from_axis(a)
@@ -78,7 +80,8 @@ class AxialRotation(DirectionalModel):
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         # Distance between the rotation point on the body, s*, and its point on the axis.
         point = Frame.from_w(alpha[W]).R @ alpha[DP]
-        return np.linalg.norm(batch.r + batch.A @ alpha[S] - point, axis=1)
+        out: FloatArray = np.linalg.norm(batch.r + batch.A @ alpha[S] - point, axis=1)
+        return out
 
     def direction(self, alpha: FloatArray) -> FloatArray:
         return Frame.from_w(alpha[W]).col("z")

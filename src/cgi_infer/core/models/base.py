@@ -91,9 +91,11 @@ class ConstraintModel(ABC):
         if not self.orientation_rows:
             return np.zeros(len(batch))
         values = self.phi(batch, alpha) if phi is None else phi
-        rows = [(length if is_angle else 1.0) * values[:, i] for i, is_angle in self.orientation_rows]
-        return np.sqrt(np.sum(np.square(rows), axis=0))
-
+        rows = [
+            (length if is_angle else 1.0) * values[:, i] for i, is_angle in self.orientation_rows
+        ]
+        out: FloatArray = np.sqrt(np.sum(np.square(rows), axis=0))
+        return out
 
     def phi(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         """``Phi`` ``(n, k)``."""

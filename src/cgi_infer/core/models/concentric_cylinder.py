@@ -100,7 +100,8 @@ class ConcentricCylinder(DirectionalModel):
         # Distance between the body point s* and the axis.
         rot = Frame.from_w(alpha[W]).R
         u = batch.r + batch.A @ alpha[S]
-        return np.hypot(alpha[DX] - u @ rot[:, 0], alpha[DY] - u @ rot[:, 1])
+        out: FloatArray = np.hypot(alpha[DX] - u @ rot[:, 0], alpha[DY] - u @ rot[:, 1])
+        return out
 
     def direction(self, alpha: FloatArray) -> FloatArray:
         return Frame.from_w(alpha[W]).col("z")

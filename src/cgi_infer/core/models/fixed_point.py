@@ -38,7 +38,8 @@ class FixedPoint(ConstraintModel):
 
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         # Distance between the world point P and the body point s*.
-        return np.linalg.norm(batch.r + batch.A @ alpha[S] - alpha[P], axis=1)
+        out: FloatArray = np.linalg.norm(batch.r + batch.A @ alpha[S] - alpha[P], axis=1)
+        return out
 
     def initial_guesses(self, batch: PoseBatch) -> list[FloatArray]:
         s_bar, point = fixed_point_lstsq(batch)

@@ -12,7 +12,14 @@ from typing import ClassVar
 
 import numpy as np
 
-from cgi_infer.core.models._terms import Evaluation, Frame, PoseBatch, TermStack, unit, unit_residual
+from cgi_infer.core.models._terms import (
+    Evaluation,
+    Frame,
+    PoseBatch,
+    TermStack,
+    unit,
+    unit_residual,
+)
 from cgi_infer.core.models.base import (
     DirectionalModel,
     FloatArray,
@@ -50,7 +57,8 @@ class Planar(DirectionalModel):
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         # Distance between the body origin and the plane.
         n = self.direction(alpha)
-        return np.abs(alpha[D] - batch.r @ n)
+        out: FloatArray = np.abs(alpha[D] - batch.r @ n)
+        return out
 
     def direction(self, alpha: FloatArray) -> FloatArray:
         return Frame.from_w(alpha[W]).col("z")
@@ -96,4 +104,6 @@ class Planar(DirectionalModel):
             t_bar = matrices_from_quats_xyzw(reference_pose[1]).T @ (n / norm)
         else:
             raise ValueError("planar parameters need normal_body or a reference orientation")
-        return np.concatenate([t_bar, [float(params["plane_offset"]) / norm], exp_coords_from_axis(n)])
+        return np.concatenate(
+            [t_bar, [float(params["plane_offset"]) / norm], exp_coords_from_axis(n)]
+        )

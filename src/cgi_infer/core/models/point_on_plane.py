@@ -54,7 +54,8 @@ class PointOnPlane(DirectionalModel):
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         # Distance between the body point s* and the plane.
         n = Frame.from_w(alpha[W]).col("z")
-        return np.abs(alpha[D] - (batch.r + batch.A @ alpha[S]) @ n)
+        out: FloatArray = np.abs(alpha[D] - (batch.r + batch.A @ alpha[S]) @ n)
+        return out
 
     def direction(self, alpha: FloatArray) -> FloatArray:
         return Frame.from_w(alpha[W]).col("z")

@@ -80,7 +80,8 @@ class Prismatic(DirectionalModel):
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         # Distance between the estimated line and the body origin.
         rot = Frame.from_w(alpha[W]).R
-        return np.hypot(alpha[DX] - batch.r @ rot[:, 0], alpha[DY] - batch.r @ rot[:, 1])
+        out: FloatArray = np.hypot(alpha[DX] - batch.r @ rot[:, 0], alpha[DY] - batch.r @ rot[:, 1])
+        return out
 
     def direction(self, alpha: FloatArray) -> FloatArray:
         return Frame.from_w(alpha[W]).col("z")
