@@ -23,7 +23,8 @@ the force and moment criteria:
 * ``cgi_default`` -- ``InferenceOptions()``: force/moment voting with cgi's departures
   (gravity estimation, moment length L = 0.1 m, orientation in the kinematic criterion);
 * ``paper`` -- force/moment voting with all departures off (``gravity=False,
-  moment_length_m=None, kinematic_orientation=False``), the paper's method;
+  moment_length_m=None, kinematic_orientation=False, velocity_weight_s=1.0``), the paper's
+  method;
 * ``position_votes`` -- without force and moment: voting on the kinematic criterion
   alone (cgi's orientation-aware criterion);
 * ``paper_position_votes`` -- the paper's own ablation: position-only criterion, votes;
@@ -97,20 +98,21 @@ SABRE_TYPES: tuple[str, ...] = ("prismatic", "axial_rotation", "concentric_cylin
 #: The inference configurations every trial is run under.
 CONFIGS: dict[str, InferenceOptions] = {
     "cgi_default": InferenceOptions(),
-    "paper": InferenceOptions(gravity=False, moment_length_m=None, kinematic_orientation=False),
+    "paper": InferenceOptions(gravity=False, moment_length_m=None, kinematic_orientation=False,
+                              velocity_weight_s=1.0),
     "position_votes": InferenceOptions(selection="position_votes"),
     "paper_position_votes": InferenceOptions(
         selection="position_votes", gravity=False, moment_length_m=None,
-        kinematic_orientation=False,
+        kinematic_orientation=False, velocity_weight_s=1.0,
     ),
     "kinematics": InferenceOptions(selection="kinematics"),
 }
 #: One line per configuration for the tables.
 CONFIG_NOTES: dict[str, str] = {
     "cgi_default": "force+moment voting; gravity estimated, L = 0.1 m, orientation in the "
-    "kinematic criterion (cgi defaults)",
+    "kinematic criterion, velocity equations weighted 0.1 s in the fit (cgi defaults)",
     "paper": "force+moment voting, all departures off (gravity=False, moment_length_m=None, "
-    "kinematic_orientation=False)",
+    "kinematic_orientation=False, velocity_weight_s=1.0)",
     "position_votes": "WITHOUT force/moment: votes on the kinematic criterion alone "
     "(orientation-aware)",
     "paper_position_votes": "WITHOUT force/moment: votes on the paper's position-only "
@@ -328,8 +330,10 @@ class SamplingPoint:
 def _fit_point_on_plane(samples: Any, idx: np.ndarray, full: Any, truth: Mapping[str, Any],
                         rng: np.random.Generator) -> tuple[float, float, float]:
     model = MODELS["point_on_plane"]
+    opts = InferenceOptions()
     try:
-        fit = fit_model(model, batch_from_samples(samples.select(idx)), restarts=2, rng=rng)
+        fit = fit_model(model, batch_from_samples(samples.select(idx)), restarts=opts.restarts,
+                        rng=rng, velocity_weight_s=opts.velocity_weight_s)
     except (CgiError, ValueError):
         return float("nan"), float("nan"), float("nan")
     err = float(np.mean(model.kinematic_error(full, fit.alpha)))

@@ -52,6 +52,7 @@ def test_configs_match_the_brief(rp: ModuleType) -> None:
     paper = rp.CONFIGS["paper"]
     assert (paper.gravity, paper.moment_length_m, paper.kinematic_orientation) == (
         False, None, False)
+    assert paper.velocity_weight_s == 1.0  # the paper's unweighted velocity equations
     assert rp.CONFIGS["position_votes"].selection == "position_votes"
     assert rp.CONFIGS["kinematics"].selection == "kinematics"
     assert set(rp.CONFIG_NOTES) == set(rp.CONFIGS)
