@@ -1,7 +1,10 @@
-"""Classification of simulated segments by ``infer_segment`` (default options, the paper's
-Table 3 thresholds, the simulator's default noise).
+"""Classification of simulated segments by ``infer_segment`` (default options, the
+simulator's default noise), at the paper's Table 3 thresholds and at
+``NOISE_JUSTIFIED_THRESHOLDS`` (Table 3 with the two fixed-point thresholds re-derived
+for 0.1 mm mocap; see core/thresholds.py).
 
-Every one of the six types must win every seeded trial; the paper's ambiguous pairs get
+At the justified thresholds every one of the six types must win every seeded trial; at
+Table 3 the known misses are listed (strict xfail). The paper's ambiguous pairs get
 dedicated cases that also check the ambiguity is real (the looser model explains the
 positions too, so only the force/moment criteria or the DOF tie-break decide).
 Segments are 5 s at 120 Hz (600 samples) to keep the file near a minute on 2 cores.
@@ -17,7 +20,7 @@ import pytest
 from cgi_infer.core.infer import SegmentResult, infer_segment
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.sim import CONSTRAINT_TYPES, SimulationOptions, simulate_segment
-from cgi_infer.core.thresholds import PAPER_THRESHOLDS
+from cgi_infer.core.thresholds import NOISE_JUSTIFIED_THRESHOLDS, PAPER_THRESHOLDS, Thresholds
 
 TRIALS = 20
 SIM = SimulationOptions(duration_s=5.0)
@@ -29,9 +32,10 @@ def trial_seed(constraint: str, trial: int) -> int:
 
 
 def run(constraint: str, seed: int, sim_options: SimulationOptions = SIM,
-        options: InferenceOptions | None = None) -> SegmentResult:
+        options: InferenceOptions | None = None,
+        thresholds: dict[str, Thresholds] = PAPER_THRESHOLDS) -> SegmentResult:
     sim = simulate_segment(constraint, np.random.default_rng(seed), sim_options)
-    return infer_segment(sim.samples, PAPER_THRESHOLDS, options or InferenceOptions())
+    return infer_segment(sim.samples, thresholds, options or InferenceOptions())
 
 
 def position_votes(result: SegmentResult) -> dict[str, int]:
@@ -60,6 +64,21 @@ def _cases() -> list[object]:
             else:
                 out.append((c, t))
     return out
+
+
+@pytest.mark.parametrize(
+    ("constraint", "trial"), [(c, t) for c in CONSTRAINT_TYPES for t in range(TRIALS)]
+)
+def test_true_type_wins_at_noise_justified_thresholds(constraint: str, trial: int) -> None:
+    result = run(constraint, trial_seed(constraint, trial),
+                 thresholds=NOISE_JUSTIFIED_THRESHOLDS)
+    assert result.constraint == constraint, f"votes {result.votes}"
+
+
+@pytest.mark.parametrize("seed", [7201, 7202, 7203])
+def test_ball_joint_at_noise_justified_thresholds(seed: int) -> None:
+    result = run("fixed_point", seed, thresholds=NOISE_JUSTIFIED_THRESHOLDS)
+    assert result.constraint == "fixed_point", f"votes {result.votes}"
 
 
 @pytest.mark.parametrize(("constraint", "trial"), _cases())

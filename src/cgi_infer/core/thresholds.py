@@ -23,3 +23,23 @@ PAPER_THRESHOLDS: dict[str, Thresholds] = {
     "prismatic": Thresholds(position=0.001, force=0.1, moment=0.001),
     "axial_rotation": Thresholds(position=0.01, force=0.02, moment=0.2),
 }
+
+
+#: Table 3 with two fixed-point thresholds re-derived for mocap of about 0.1 mm per axis:
+#:
+#: * position 0.5 mm (paper 0.1 mm): the fixed point's criterion is a 3-D distance whose
+#:   median under 0.1 mm per-axis noise is about 0.16 mm (95th percentile about 0.3 mm),
+#:   so 0.1 mm rejects most samples of a true ball joint (the paper's own fixed-point fit
+#:   error, 0.77 mm on average, exceeds its threshold; it reports 75 % accuracy). 0.5 mm is
+#:   point_on_plane's threshold.
+#: * moment 0.02 N m (paper 0.2 N m): a ball joint carries no moment about its centre, so
+#:   the residual moment is noise and friction; 0.2 N m lets a hinge's carried moments pass
+#:   as a ball joint's once its position threshold admits the samples. 0.02 N m is
+#:   planar's threshold.
+#:
+#: With these, the true type wins every seeded trial of ``tests/core/test_classification``;
+#: with Table 3 one ball joint in twenty is taken for a hinge.
+NOISE_JUSTIFIED_THRESHOLDS: dict[str, Thresholds] = {
+    **PAPER_THRESHOLDS,
+    "fixed_point": Thresholds(position=0.0005, force=1.0, moment=0.02),
+}
