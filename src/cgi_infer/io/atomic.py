@@ -9,7 +9,9 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, Any
 
 from cgi_infer.io.errors import OutputError
 
@@ -20,8 +22,12 @@ def _umask() -> int:
     return mask
 
 
-def write_text_atomic(path: Path, text: str, error: type[OutputError] = OutputError) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename.
+@contextlib.contextmanager
+def atomic_output(
+    path: Path, mode: str = "w", error: type[OutputError] = OutputError
+) -> Iterator[IO[Any]]:
+    """A handle on a temporary file beside ``path`` (text ``"w"`` or binary ``"wb"``),
+    renamed onto ``path`` when the block ends without an exception, else removed.
 
     Raises ``error`` (an :class:`OutputError`) naming the file when the folder is
     missing or not writable; nothing is left behind.
@@ -34,10 +40,12 @@ def write_text_atomic(path: Path, text: str, error: type[OutputError] = OutputEr
     tmp = Path(tmp_name)
     try:
         os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
+        binary = "b" in mode
+        encoding, newline = (None, None) if binary else ("utf-8", "\n")
+        with os.fdopen(fd, mode, encoding=encoding, newline=newline) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
         tmp.replace(path)
     except OSError as err:
         with contextlib.suppress(OSError):
@@ -47,3 +55,9 @@ def write_text_atomic(path: Path, text: str, error: type[OutputError] = OutputEr
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
+
+
+def write_text_atomic(path: Path, text: str, error: type[OutputError] = OutputError) -> None:
+    """Write ``text`` to ``path`` atomically (see :func:`atomic_output`)."""
+    with atomic_output(path, "w", error) as handle:
+        handle.write(text)

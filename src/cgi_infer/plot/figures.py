@@ -16,10 +16,7 @@ seconds on the recording's clock, is given in the title).
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +31,7 @@ from cgi_infer.core.models import MODELS
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.thresholds import Thresholds
 from cgi_infer.errors import CgiError
-from cgi_infer.io.errors import OutputError
+from cgi_infer.io.atomic import atomic_output
 from cgi_infer.report import Report
 
 if TYPE_CHECKING:
@@ -450,28 +447,8 @@ def save_figure(fig: Figure, path: Path, fmt: str, dpi: int = 120) -> Path:
     if fmt not in FORMATS:
         raise PlotError(f"{path}: unknown figure format {fmt!r}; use {', '.join(FORMATS)}")
     path = Path(path)
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as err:
-        raise OutputError(f"{path}: cannot write ({err.strerror or err})") from err
-    tmp = Path(tmp_name)
-    try:
-        mask = os.umask(0)
-        os.umask(mask)
-        os.fchmod(fd, 0o666 & ~mask)
-        with os.fdopen(fd, "wb") as handle:
-            fig.savefig(handle, format=fmt, dpi=dpi)
-            handle.flush()
-            os.fsync(handle.fileno())
-        tmp.replace(path)
-    except OSError as err:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise OutputError(f"{path}: cannot write ({err.strerror or err})") from err
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
+    with atomic_output(path, "wb") as handle:
+        fig.savefig(handle, format=fmt, dpi=dpi)
     return path
 
 
