@@ -156,6 +156,15 @@ def _pick_pose(streams: RecordingStreams, source: PoseSource) -> PoseStream:
     return stream
 
 
+def tare_wrench_stream(stream: WrenchStream, tare_s: float) -> tuple[WrenchStream, np.ndarray]:
+    """``stream`` less its mean over the first ``tare_s`` seconds; and that mean ``(6,)``."""
+    head = stream.t_ns <= stream.t_ns[0] + round(tare_s * 1e9)
+    offset = np.concatenate([stream.force[head].mean(axis=0), stream.torque[head].mean(axis=0)])
+    tared = WrenchStream(stream.topic, stream.t_ns, stream.force - offset[:3],
+                         stream.torque - offset[3:], stream.frame_id)
+    return tared, offset
+
+
 def samples_from_streams(
     streams: RecordingStreams, config: ToolConfig
 ) -> tuple[Samples, StreamSummary]:
@@ -221,11 +230,14 @@ def samples_from_streams(
                 if topic not in streams.wrenches:
                     raise RecordingError(f"{file}: wrench topic {topic} was not read")
                 raw_w = streams.wrenches[topic]
-                wrench_cache[topic], rep = clean_wrench_stream(raw_w, opts.stamps, file)
+                cleaned_w, rep = clean_wrench_stream(raw_w, opts.stamps, file)
                 info = streams.topics.get(topic)
                 topics[topic] = {"role": "wrench", "type": info.msgtype if info else "",
-                                 **_stream_stats(wrench_cache[topic].t_ns, len(raw_w), rep,
-                                                 max_gap)}
+                                 **_stream_stats(cleaned_w.t_ns, len(raw_w), rep, max_gap)}
+                if opts.tare_s > 0:
+                    cleaned_w, offset = tare_wrench_stream(cleaned_w, opts.tare_s)
+                    topics[topic]["tare"] = offset.tolist()
+                wrench_cache[topic] = cleaned_w
                 warnings.extend(_repair_warning(topic, rep))
             body = None if sensor.body_pose is None else pose(sensor.body_pose, "body_pose")
             part = sensor_object_wrench_on_mocap(

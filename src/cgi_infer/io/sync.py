@@ -52,6 +52,9 @@ class SyncOptions:
         velocity_polyorder: polynomial order of the Savitzky-Golay fit (>= 1).
         stamps: "repair" (stable sort, drop duplicate stamps, counted in the summary) or
             "reject" (a non-monotonic or duplicate stamp is an error).
+        tare_s: subtract each sensor's mean reading over the first ``tare_s`` seconds of
+            its stream (in the sensor frame) — for recordings that start unloaded, e.g.
+            tongs open, and sensors that were not tared before recording. 0 = off.
     """
 
     max_gap_s: float = 0.05
@@ -59,8 +62,11 @@ class SyncOptions:
     velocity_window_s: float = 0.1
     velocity_polyorder: int = 2
     stamps: str = "repair"
+    tare_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.tare_s) and self.tare_s >= 0):
+            raise ValueError(f"tare_s: must be zero or a positive number (got {self.tare_s})")
         if not (np.isfinite(self.max_gap_s) and self.max_gap_s > 0):
             raise ValueError(f"max_gap_s: must be a positive number (got {self.max_gap_s})")
         cutoff = self.wrench_lowpass_hz
