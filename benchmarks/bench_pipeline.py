@@ -50,9 +50,8 @@ def stages(path: Path) -> None:
     from cgi_infer.api import run_inference
     from cgi_infer.core.segment import segment
     from cgi_infer.io.config import resolve_config
-    from cgi_infer.io.loading import load_recording
+    from cgi_infer.io.loading import load_recording, requested_sources
     from cgi_infer.io.readers import open_recording
-    from cgi_infer.io.loading import requested_sources
 
     cfg = resolve_config(path)
     t0 = time.perf_counter()
@@ -68,7 +67,8 @@ def stages(path: Path) -> None:
     t4 = time.perf_counter()
     n_msgs = sum(len(s) for s in streams.poses.values()) + sum(
         len(s) for s in streams.wrenches.values())
-    print(f"  read {n_msgs:,} messages      {t1 - t0:6.2f} s  ({n_msgs / (t1 - t0) / 1e6:.2f} M msg/s)")
+    rate = n_msgs / (t1 - t0) / 1e6
+    print(f"  read {n_msgs:,} messages      {t1 - t0:6.2f} s  ({rate:.2f} M msg/s)")
     print(f"  read + synchronise         {t2 - t1:6.2f} s  ({len(loaded.samples):,} samples)")
     print(f"  segment                    {t3 - t2:6.2f} s  ({len(segs)} segments)")
     print(f"  segment + infer            {t4 - t3:6.2f} s  "

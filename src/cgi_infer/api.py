@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -186,7 +187,7 @@ def infer(
     windows: Sequence[Window] | None = None,
     relative_windows: bool = False,
     format: str | None = None,
-    options_override: dict[str, object] | None = None,
+    options_override: dict[str, Any] | None = None,
 ) -> Report:
     """Infer the constraints of one recording and return its :class:`Report`.
 

@@ -67,7 +67,8 @@ def find_recordings(inputs: Sequence[str]) -> list[Path]:
     for recordings, not recursively into bag directories) and glob patterns."""
     found: list[Path] = []
     for item in inputs:
-        matches = sorted(glob.glob(item)) if glob.has_magic(item) else [item]
+        # A pattern the shell did not expand (quoted, or from a batch script).
+        matches = sorted(glob.glob(item)) if glob.has_magic(item) else [item]  # noqa: PTH207
         if not matches:
             raise BatchInputError(f"{item}: no file matches this pattern")
         for match in matches:

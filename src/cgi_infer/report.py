@@ -11,6 +11,12 @@ from cgi_infer import __version__
 SCHEMA_VERSION = 1
 
 
+def _document(value: dict[str, Any]) -> dict[str, Any]:
+    """``value`` with plain JSON types only (see :func:`_jsonable`)."""
+    out: dict[str, Any] = _jsonable(value)
+    return out
+
+
 def _jsonable(value: Any) -> Any:
     """Plain Python values (numpy scalars and arrays turned into floats and lists)."""
     if isinstance(value, dict):
@@ -41,7 +47,7 @@ class SegmentReport:
     candidates: list[dict[str, Any]]
 
     def to_dict(self) -> dict[str, Any]:
-        return _jsonable(
+        return _document(
             {
                 "start": self.start,
                 "end": self.end,
@@ -94,7 +100,7 @@ class Report:
     schema_version: int = SCHEMA_VERSION
 
     def to_dict(self) -> dict[str, Any]:
-        return _jsonable(
+        return _document(
             {
                 "schema_version": self.schema_version,
                 "generated_by": self.generated_by,
