@@ -102,10 +102,13 @@ def sensor_object_wrench_on_mocap(
     gets no value when it is not inside a run of usable wrench samples.
     """
     max_gap = options.max_gap_ns
-    obj_pos, obj_quat, ok_obj = interpolate_poses(obj, wrench.t_ns, max_gap)
     if body is None:
+        obj_pos, obj_quat, ok_obj = interpolate_poses(obj, wrench.t_ns, max_gap)
         body_pos, body_quat, ok_body = obj_pos, obj_quat, ok_obj
     else:
+        # The moment transfer needs only the object's position at the wrench stamps.
+        br_obj = bracket(obj.t_ns, wrench.t_ns, steps_within(obj.t_ns, max_gap))
+        obj_pos, ok_obj = br_obj.linear(obj.position), br_obj.valid
         body_pos, body_quat, ok_body = interpolate_poses(body, wrench.t_ns, max_gap)
     usable = ok_obj & ok_body
     force, moment = sensor_wrench_to_object(
