@@ -21,13 +21,14 @@ this module computes, for all n samples at once:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cgi_infer.core.rotations import cross3 as cross
-from cgi_infer.core.rotations import matrices_from_rotvecs, right_jacobians_so3, skew
+from cgi_infer.core.rotations import skew
 
 FloatArray = NDArray[np.float64]
 
@@ -59,6 +60,8 @@ class PoseBatch:
 
 
 _UNIT_SKEWS = skew(np.eye(3))  # (3, 3, 3): skew(e_j)
+_EYE3 = np.eye(3)
+_SMALL_ANGLE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -70,11 +73,25 @@ class Frame:
 
     @staticmethod
     def from_w(w: FloatArray) -> Frame:
-        w3 = np.array([w[0], w[1], 0.0])
-        rot = matrices_from_rotvecs(w3)
-        jr = right_jacobians_so3(w3)[:, :2]
-        # d(R u)/dw = -R skew(u) J_r(w); for u = e_j.
-        dcols = -np.einsum("ab,jbc,cw->ajw", rot, _UNIT_SKEWS, jr)
+        # One 3-vector: Rodrigues' coefficients with math on floats (the batched
+        # functions cost more than the work here, and this runs at every evaluation).
+        wx, wy = float(w[0]), float(w[1])
+        theta = math.hypot(wx, wy)
+        if theta < _SMALL_ANGLE:
+            t2 = theta * theta
+            a, b, c = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+        else:
+            half = math.sin(0.5 * theta)
+            a = math.sin(theta) / theta
+            b = 2.0 * half * half / (theta * theta)
+            c = (1.0 / 6.0 - theta * theta / 120.0) if theta < 1e-2 else (
+                (theta - math.sin(theta)) / theta**3)
+        k = np.array([[0.0, 0.0, wy], [0.0, 0.0, -wx], [-wy, wx, 0.0]])
+        k2 = k @ k
+        rot = _EYE3 + a * k + b * k2
+        jr = (_EYE3 - b * k + c * k2)[:, :2]
+        # d(R u)/dw = -R skew(u) J_r(w); for u = e_j: dcols[:, j, :].
+        dcols = -np.swapaxes(rot @ _UNIT_SKEWS @ jr, 0, 1)
         return Frame(R=rot, dcols=dcols)
 
     def col(self, axis: str) -> FloatArray:
