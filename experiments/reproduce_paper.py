@@ -39,7 +39,7 @@ Outputs in ``--out`` (default ``experiments/out/``): ``results.md``, ``results.j
 ``sampling.csv`` and, when matplotlib is installed, ``accuracy.png`` and ``sampling.png``.
 Each file is written atomically. Run::
 
-    /tmp/venv/bin/python experiments/reproduce_paper.py --trials 10 --seed 0 --jobs 2
+    python experiments/reproduce_paper.py --trials 10 --seed 0 --jobs 2
 
 Trials are seeded from ``(seed, study, type, trial)``, so results do not depend on
 ``--jobs``.
