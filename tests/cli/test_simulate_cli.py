@@ -1,0 +1,259 @@
+"""``cgi simulate`` end to end: recordings in every format with sibling configs, the
+truth file of CONTRACT section 6, `cgi infer` finding the simulated constraints,
+--count, merging of truth entries across runs, usage errors."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from cgi_infer.cli.main import main
+
+# CONTRACT section 5: parameter names by constraint type
+PARAMS = {
+    "fixed_point": {"point_world", "point_body"},
+    "point_on_plane": {"plane_normal_world", "plane_offset", "point_body"},
+    "concentric_cylinder": {"axis_direction_world", "axis_point_world", "point_body"},
+    "planar": {"plane_normal_world", "plane_offset", "normal_body"},
+    "prismatic": {"axis_direction_world", "axis_point_world"},
+    "axial_rotation": {"axis_direction_world", "axis_point_world", "radius"},
+}
+DIRECTIONS = {"plane_normal_world", "axis_direction_world", "normal_body"}
+# format -> where `cgi simulate --name demo` puts it (a directory when the name has no dot)
+FORMATS = {
+    "mcap": "demo.mcap",
+    "mcap-ros1": "demo_ros1.mcap",
+    "ros1bag": "demo.bag",
+    "ros2bag": "demo",
+    "csv": "demo.csv",
+    "csv-topics": "demo_topics",
+}
+SMALL = ["--rate", "100", "--ft-rate", "200"]  # fewer samples, quicker runs
+
+
+def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    """``cgi ARGV`` in this process: (exit code, stdout, stderr)."""
+    capsys.readouterr()
+    code = main(argv)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def read_truth(path: Path) -> list[dict[str, Any]]:
+    data = json.loads(path.read_text("utf-8"))
+    assert isinstance(data, list)
+    return data
+
+
+def check_entry(entry: dict[str, Any], folder: Path, types: list[str], tool: str) -> None:
+    """One truth entry against CONTRACT section 6 and the files beside it."""
+    assert {"file", "config", "tool", "segments"} <= set(entry)
+    assert entry["tool"] == tool
+    assert (folder / entry["file"]).exists()
+    config = yaml.safe_load((folder / entry["config"]).read_text("utf-8"))
+    assert config["tool"] == tool
+    assert "object_pose_topic" in config
+    segs = entry["segments"]
+    assert [s["type"] for s in segs] == types
+    ends = [t for s in segs for t in (s["start"], s["end"])]
+    assert ends == sorted(ends) and len(set(ends)) == len(ends)  # in time order, disjoint
+    assert ends[0] > 1e9  # epoch-clock stamps, float seconds
+    for s in segs:
+        assert set(s) >= {"start", "end", "type", "params"}
+        assert set(s["params"]) == PARAMS[s["type"]]
+        for key, value in s["params"].items():
+            arr = np.asarray(value, dtype=float)
+            assert np.all(np.isfinite(arr))
+            if key in DIRECTIONS:
+                assert np.linalg.norm(arr) == pytest.approx(1.0, abs=1e-9)
+            elif key != "plane_offset" and key != "radius":
+                assert arr.shape == (3,)
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, str, str]:
+    """One recording (drawer then eraser) written in every format."""
+    out = tmp_path_factory.mktemp("sim")
+    argv = ["simulate", "--out", str(out), "--type", "prismatic", "--type", "planar",
+            "--seed", "3", *SMALL]
+    for fmt in FORMATS:
+        argv += ["--format", fmt]
+    err = io.StringIO()
+    stdout = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(stdout):
+        code = main(argv)
+    return out, code, stdout.getvalue(), err.getvalue()
+
+
+def test_every_format_with_sibling_configs_and_truth(
+    simulated: tuple[Path, int, str, str],
+) -> None:
+    out, code, stdout, err = simulated
+    assert code == 0, err
+    assert stdout == ""
+    truth = read_truth(out / "truth.json")
+    assert sorted(e["file"] for e in truth) == sorted(FORMATS.values())
+    for fmt, name in FORMATS.items():
+        path = out / name
+        assert path.is_dir() == (fmt in ("ros2bag", "csv-topics"))
+        assert f"cgi: wrote {path}" in err
+        entry = next(e for e in truth if e["file"] == name)
+        # the config cgi infer picks up: <stem>.yaml beside a file, <dir>.yaml beside a dir
+        stem = path.stem if path.suffix else path.name
+        assert entry["config"] == f"{stem}.yaml"
+        check_entry(entry, out, ["prismatic", "planar"], "instrumented_tongs")
+    # all formats hold the same demonstration
+    first = truth[0]["segments"]
+    assert all(e["segments"] == first for e in truth)
+    assert f"cgi: wrote {out / 'truth.json'}" in err
+
+
+@pytest.mark.parametrize("name", ["demo.mcap", "demo.csv"])
+def test_cgi_infer_finds_the_simulated_constraints(
+    name: str, simulated: tuple[Path, int, str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, code, _, _ = simulated
+    assert code == 0
+    entry = next(e for e in read_truth(out / "truth.json") if e["file"] == name)
+    code, stdout, err = run(["infer", str(out / name), "-q", "--jobs", "1"], capsys)
+    assert code == 0, err
+    report = json.loads(stdout)
+    assert report["config"] == str(out / entry["config"])
+    assert [s["constraint"] for s in report["segments"]] == [s["type"] for s in entry["segments"]]
+    for got, want in zip(report["segments"], entry["segments"], strict=True):
+        inter = min(got["end"], want["end"]) - max(got["start"], want["start"])
+        union = max(got["end"], want["end"]) - min(got["start"], want["start"])
+        assert inter / union > 0.8
+
+
+def test_count_makes_one_recording_per_seed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = run(["simulate", "--out", str(tmp_path), "--type", "fixed_point", "--gentle",
+                        "--count", "2", "--seed", "5", "--name", "take", *SMALL], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "take_5.mcap", "take_5.yaml", "take_6.mcap", "take_6.yaml", "truth.json"]
+    truth = read_truth(tmp_path / "truth.json")
+    assert [e["file"] for e in truth] == ["take_5.mcap", "take_6.mcap"]
+    for e in truth:
+        check_entry(e, tmp_path, ["fixed_point"], "instrumented_tongs")
+    # different seeds, different demonstrations
+    assert truth[0]["segments"] != truth[1]["segments"]
+    assert (tmp_path / "take_5.mcap").read_bytes() != (tmp_path / "take_6.mcap").read_bytes()
+
+
+def test_same_seed_same_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for sub in ("a", "b"):
+        code, _, err = run(["simulate", "--out", str(tmp_path / sub), "--type", "planar",
+                            "--gentle", "--seed", "9", "--tool", "sabre", *SMALL], capsys)
+        assert code == 0, err
+    a, b = (tmp_path / sub / "demo.mcap" for sub in ("a", "b"))
+    assert a.read_bytes() == b.read_bytes()
+    truth = read_truth(tmp_path / "a" / "truth.json")
+    assert truth == read_truth(tmp_path / "b" / "truth.json")
+    check_entry(truth[0], tmp_path / "a", ["planar"], "constraint_sabre")
+
+
+def test_rerun_merges_truth_entries_by_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    def sim(name: str, kind: str, seed: int) -> None:
+        code, _, err = run(["simulate", "--out", str(tmp_path), "--type", kind, "--gentle",
+                            "--name", name, "--seed", str(seed), *SMALL], capsys)
+        assert code == 0, err
+
+    sim("a", "planar", 1)
+    sim("b", "prismatic", 2)
+    truth = read_truth(tmp_path / "truth.json")
+    assert sorted(e["file"] for e in truth) == ["a.mcap", "b.mcap"]
+    b_entry = next(e for e in truth if e["file"] == "b.mcap")
+    sim("a", "axial_rotation", 3)  # same file again: its entry is replaced, b's kept
+    truth = read_truth(tmp_path / "truth.json")
+    assert sorted(e["file"] for e in truth) == ["a.mcap", "b.mcap"]
+    a_entry = next(e for e in truth if e["file"] == "a.mcap")
+    check_entry(a_entry, tmp_path, ["axial_rotation"], "instrumented_tongs")
+    assert next(e for e in truth if e["file"] == "b.mcap") == b_entry
+
+
+def test_truth_option_writes_elsewhere(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    truth_path = tmp_path / "labels" / "my_truth.json"
+    truth_path.parent.mkdir()
+    truth_path.write_text(json.dumps([{"file": "other.bag", "config": "other.yaml",
+                                       "tool": "x", "segments": []}]), "utf-8")
+    code, _, err = run(["simulate", "--out", str(tmp_path / "sim"), "--type", "planar",
+                        "--gentle", "--truth", str(truth_path), *SMALL], capsys)
+    assert code == 0, err
+    assert not (tmp_path / "sim" / "truth.json").exists()
+    assert [e["file"] for e in read_truth(truth_path)] == ["other.bag", "demo.mcap"]
+
+
+def test_invalid_existing_truth_is_an_error_and_left_alone(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    truth_path = tmp_path / "truth.json"
+    truth_path.write_text("{not json", "utf-8")
+    code, _, err = run(["simulate", "--out", str(tmp_path), "--type", "planar", "--gentle",
+                        *SMALL], capsys)
+    assert code == 1
+    error_lines = [x for x in err.splitlines() if x.startswith("cgi: error:")]
+    assert len(error_lines) == 1 and str(truth_path) in error_lines[0]
+    assert "Traceback" not in err
+    assert truth_path.read_text("utf-8") == "{not json"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="cli/simulate.py writes the recordings before reading the existing truth file, "
+    "so a run failing on a bad truth.json leaves recordings without truth entries",
+)
+def test_failed_run_writes_no_recordings(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "truth.json").write_text("[1, 2", "utf-8")
+    code, _, _ = run(["simulate", "--out", str(tmp_path), "--type", "planar", "--gentle",
+                      *SMALL], capsys)
+    assert code == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["truth.json"]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="io/writers.py _atomic_file: mkstemp makes the temporary file 0600 and it is "
+    "renamed without fchmod, so .mcap/.csv recordings are private while their configs "
+    "and truth.json get the usual 0666 & ~umask",
+)
+def test_recordings_get_the_usual_file_mode(
+    simulated: tuple[Path, int, str, str],
+) -> None:
+    out = simulated[0]
+    mask = os.umask(0)
+    os.umask(mask)
+    want = 0o666 & ~mask
+    assert (out / "demo.yaml").stat().st_mode & 0o777 == want
+    for name in ("demo.mcap", "demo_ros1.mcap", "demo.bag", "demo.csv"):
+        assert (out / name).stat().st_mode & 0o777 == want, name
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [("--type", "hinge"), ("--format", "hdf5"), ("--tool", "spoon")],
+)
+def test_bad_choices_are_usage_errors(
+    option: str, value: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "sim"
+    code, stdout, err = run(["simulate", "--out", str(out), option, value], capsys)
+    assert code == 2
+    assert value in err
+    assert "Traceback" not in err
+    assert stdout == ""
+    assert not out.exists()
