@@ -75,6 +75,8 @@ def test_sample_recording_matches_golden_and_truth(
     truth_segments = ENTRIES[file]["segments"]
     assert [s["type"] for s in truth_segments] == [s["constraint"] for s in got]
     for t, g in zip(truth_segments, got, strict=True):
+        # Segmentation targets (issue 4): boundaries within 0.1 s, IoU >= 0.9.
+        assert abs(g["start"] - t["start"]) <= 0.1 and abs(g["end"] - t["end"]) <= 0.1
         assert _iou((t["start"], t["end"]), (g["start"], g["end"])) >= 0.9
         _check_params(t["params"], g["parameters"], TRUTH_TOL)
 
