@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from cgi_infer.core.forces import GravityEstimate
 from cgi_infer.core.infer import SegmentResult, infer_segment
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
-from cgi_infer.core.segment import Segment, segment
+from cgi_infer.core.segment import Segment, contact_score, segment
 from cgi_infer.core.thresholds import Thresholds
 from cgi_infer.errors import CgiError
 from cgi_infer.io.config import ToolConfig, resolve_config
@@ -29,6 +30,7 @@ from cgi_infer.io.loading import LoadedRecording, load_recording
 from cgi_infer.report import Report, SegmentReport
 
 MIN_SEGMENT_SAMPLES = 10
+GRAVITY_SOURCES = ("segment", "free_space")
 
 #: A window (start, end) in seconds on the recording's clock; ``relative=True``
 #: counts from the recording's first sample instead.
@@ -71,8 +73,24 @@ def _window_segments(
     return sorted(out, key=lambda s: s.start_ns)
 
 
-def _infer_one(args: tuple[Samples, dict[str, Thresholds], InferenceOptions]) -> SegmentResult:
-    return infer_segment(*args)
+_Task = tuple[Samples, dict[str, Thresholds], InferenceOptions, GravityEstimate | None]
+
+
+def _infer_one(task: _Task) -> SegmentResult:
+    samples, thresholds, options, prior = task
+    return infer_segment(samples, thresholds, options, gravity_prior=prior)
+
+
+def free_space_gravity(loaded: LoadedRecording) -> GravityEstimate | None:
+    """The object's weight fitted by the segmentation to free-space motion, if any."""
+    if not loaded.samples.has_wrench:
+        return None
+    weight = contact_score(loaded.samples, loaded.config.segmentation).weight
+    if weight is None or weight.mass_kg <= 0.0:
+        return None
+    return GravityEstimate(
+        mass_kg=weight.mass_kg, com_body=np.asarray(weight.mass_com_body) / weight.mass_kg
+    )
 
 
 def _infer_segments(
@@ -82,9 +100,17 @@ def _infer_segments(
     progress: Callable[[int, int], None] | None,
 ) -> list[SegmentResult]:
     config = loaded.config
-    tasks = [
-        (loaded.samples.select(slice(s.start_index, s.end_index)), config.thresholds,
-         config.inference)
+    opts = config.inference
+    if opts.gravity_source not in GRAVITY_SOURCES:
+        raise PipelineError(
+            f"{config.source}: inference.gravity_source: {opts.gravity_source!r}"
+            f" is not one of {', '.join(GRAVITY_SOURCES)}"
+        )
+    prior = (
+        free_space_gravity(loaded) if opts.gravity and opts.gravity_source == "free_space" else None
+    )
+    tasks: list[_Task] = [
+        (loaded.samples.select(slice(s.start_index, s.end_index)), config.thresholds, opts, prior)
         for s in segs
     ]
     if jobs > 1 and len(tasks) > 1:

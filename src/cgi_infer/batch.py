@@ -201,12 +201,12 @@ def run_dask(
             "--scheduler needs Dask: pip install 'cgi-infer[dask]'"
         ) from err
     results: list[TaskResult] = []
-    with Client(scheduler) as client:
+    with Client(scheduler) as client:  # type: ignore[no-untyped-call]
         futures = [
             client.submit(run_one, str(p), str(out_dir), config, tool, skip_existing, pure=False)
             for p in recordings
         ]
-        for fut in as_completed(futures):
+        for fut in as_completed(futures):  # type: ignore[no-untyped-call]
             results.append(fut.result())
             on_result(results[-1])
     return results

@@ -14,6 +14,9 @@ class InferenceOptions:
             its weight before the force/moment criteria (departure (a) from the paper;
             False reproduces the paper).
         gravity_vector: gravitational acceleration in the world frame (m/s^2).
+        gravity_source: "segment" (estimate (m, m c) in every segment, jointly with the
+            multipliers) or "free_space" (use the weight the segmentation fitted to the
+            recording's free-space motion, when it found one; else per segment).
         moment_length_m: characteristic length L weighing moments in the multiplier fit,
             ``|f|^2 + |n / L|^2`` (departure (b)); None reproduces the paper (unweighted).
         kinematic_orientation: add the orientation equations (scaled by
@@ -43,6 +46,7 @@ class InferenceOptions:
 
     gravity: bool = True
     gravity_vector: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    gravity_source: str = "segment"
     moment_length_m: float | None = 0.1
     kinematic_orientation: bool = True
     velocity_weight_s: float = 0.1

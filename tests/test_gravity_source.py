@@ -1,0 +1,37 @@
+"""``inference.gravity_source: free_space``: the weight fitted to free-space motion."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import cgi_infer
+from cgi_infer.api import PipelineError, free_space_gravity, load
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_data"
+# sample_data/generate.py, seed 22: the sabre demonstration's tool weighs 0.1226 kg.
+SABRE_MASS_KG = 0.12258
+
+
+def test_free_space_weight_is_the_tool_weight() -> None:
+    prior = free_space_gravity(load(SAMPLES / "sabre_demo.mcap"))
+    assert prior is not None
+    assert prior.mass_kg == pytest.approx(SABRE_MASS_KG, rel=0.02)
+
+
+def test_free_space_source_classifies_and_reports_that_weight() -> None:
+    report = cgi_infer.infer(SAMPLES / "sabre_demo.mcap",
+                             options_override={"gravity_source": "free_space"})
+    truth = {e["file"]: e for e in json.loads((SAMPLES / "truth.json").read_text())}
+    assert [s.constraint for s in report.segments] == [
+        s["type"] for s in truth["sabre_demo.mcap"]["segments"]]
+    for seg in report.segments:
+        winner = next(c for c in seg.candidates if c["constraint"] == seg.constraint)
+        assert winner["gravity"]["mass_kg"] == pytest.approx(SABRE_MASS_KG, rel=0.02)
+
+
+def test_unknown_gravity_source_is_a_clear_error() -> None:
+    with pytest.raises(PipelineError, match="gravity_source"):
+        cgi_infer.infer(SAMPLES / "planar.mcap", options_override={"gravity_source": "moon"})
