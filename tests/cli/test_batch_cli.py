@@ -4,10 +4,10 @@ duplicate stems, temporary files, --scheduler without Dask."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -256,10 +256,13 @@ def test_quiet_batch_is_silent_and_leaves_no_temp_files(
                                                             "fixed_point.yaml"]
 
 
-@pytest.mark.skipif(importlib.util.find_spec("dask") is not None, reason="dask is installed")
 def test_scheduler_without_dask_says_how_to_install_it(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    # Dask absent: a None entry in sys.modules makes `import dask.distributed` raise
+    # ImportError exactly as when it is not installed (works whether or not it is).
+    for name in ("dask", "dask.distributed", "distributed"):
+        monkeypatch.setitem(sys.modules, name, None)
     rec = copy_sample("fixed_point.mcap", tmp_path / "recs")
     out = tmp_path / "out"
     code, _, err = run(
