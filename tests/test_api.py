@@ -51,13 +51,9 @@ def tongs_report() -> Report:
     return api.infer(TONGS)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="src/cgi_infer/__init__.py exports only __version__: cgi_infer.infer (the "
-    "README's `import cgi_infer; cgi_infer.infer(...)`) raises AttributeError",
-)
 def test_package_level_infer() -> None:
-    report = cgi_infer.infer(PRISMATIC)  # type: ignore[attr-defined]
+    # the README's `import cgi_infer; cgi_infer.infer(...)`
+    report = cgi_infer.infer(PRISMATIC)
     assert isinstance(report, Report)
     assert report.to_dict() == api.infer(PRISMATIC).to_dict()
 
