@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,12 @@ class InferenceRun:
     results: tuple[SegmentResult, ...]
 
 
+def seconds_to_ns(seconds: float) -> int:
+    """Integer ns of a time in seconds as written (``1700000019.95`` -> ...950000000 ns):
+    through the float's shortest decimal form, so epoch times keep their last digits."""
+    return int((Decimal(repr(float(seconds))) * 1_000_000_000).to_integral_value())
+
+
 def _window_segments(
     t_ns: np.ndarray, windows: Sequence[Window], relative: bool, path: str
 ) -> list[Segment]:
@@ -60,8 +67,8 @@ def _window_segments(
     for start_s, end_s in windows:
         if not end_s > start_s:
             raise PipelineError(f"{path}: window {start_s}:{end_s}: end must be after start")
-        lo_ns = origin + round(start_s * 1e9)
-        hi_ns = origin + round(end_s * 1e9)
+        lo_ns = origin + seconds_to_ns(start_s)
+        hi_ns = origin + seconds_to_ns(end_s)
         lo = int(np.searchsorted(t_ns, lo_ns, side="left"))
         hi = int(np.searchsorted(t_ns, hi_ns, side="right"))
         if hi - lo < MIN_SEGMENT_SAMPLES:

@@ -220,11 +220,6 @@ def test_relative_window_counts_from_the_first_sample(
     _check_window(seg, a, b, tongs_t_ns, drawer["type"], origin_ns=int(tongs_t_ns[0]))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="window ends are parsed as float seconds: round(1700000019.95 * 1e9) is 128 ns "
-    "late, so the sample stamped exactly at the window's start is dropped",
-)
 def test_window_ends_on_sample_stamps_are_included(
     tongs_t_ns: np.ndarray, capsys: pytest.CaptureFixture[str]
 ) -> None:

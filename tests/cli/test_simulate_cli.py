@@ -28,13 +28,14 @@ PARAMS = {
 }
 DIRECTIONS = {"plane_normal_world", "axis_direction_world", "normal_body"}
 # format -> where `cgi simulate --name demo` puts it (a directory when the name has no dot)
+# With several formats every recording gets its own stem (demo_<format>).
 FORMATS = {
-    "mcap": "demo.mcap",
-    "mcap-ros1": "demo_ros1.mcap",
-    "ros1bag": "demo.bag",
-    "ros2bag": "demo",
-    "csv": "demo.csv",
-    "csv-topics": "demo_topics",
+    "mcap": "demo_mcap.mcap",
+    "mcap-ros1": "demo_mcap_ros1.mcap",
+    "ros1bag": "demo_ros1bag.bag",
+    "ros2bag": "demo_ros2bag",
+    "csv": "demo_csv.csv",
+    "csv-topics": "demo_csv_topics",
 }
 SMALL = ["--rate", "100", "--ft-rate", "200"]  # fewer samples, quicker runs
 
@@ -116,7 +117,7 @@ def test_every_format_with_sibling_configs_and_truth(
     assert f"cgi: wrote {out / 'truth.json'}" in err
 
 
-@pytest.mark.parametrize("name", ["demo.mcap", "demo.csv"])
+@pytest.mark.parametrize("name", ["demo_mcap.mcap", "demo_csv.csv"])
 def test_cgi_infer_finds_the_simulated_constraints(
     name: str, simulated: tuple[Path, int, str, str], capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -210,11 +211,6 @@ def test_invalid_existing_truth_is_an_error_and_left_alone(
     assert truth_path.read_text("utf-8") == "{not json"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="cli/simulate.py writes the recordings before reading the existing truth file, "
-    "so a run failing on a bad truth.json leaves recordings without truth entries",
-)
 def test_failed_run_writes_no_recordings(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -225,12 +221,6 @@ def test_failed_run_writes_no_recordings(
     assert [p.name for p in tmp_path.iterdir()] == ["truth.json"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="io/writers.py _atomic_file: mkstemp makes the temporary file 0600 and it is "
-    "renamed without fchmod, so .mcap/.csv recordings are private while their configs "
-    "and truth.json get the usual 0666 & ~umask",
-)
 def test_recordings_get_the_usual_file_mode(
     simulated: tuple[Path, int, str, str],
 ) -> None:
@@ -239,7 +229,7 @@ def test_recordings_get_the_usual_file_mode(
     os.umask(mask)
     want = 0o666 & ~mask
     assert (out / "demo.yaml").stat().st_mode & 0o777 == want
-    for name in ("demo.mcap", "demo_ros1.mcap", "demo.bag", "demo.csv"):
+    for name in ("demo_mcap.mcap", "demo_mcap_ros1.mcap", "demo_ros1bag.bag", "demo_csv.csv"):
         assert (out / name).stat().st_mode & 0o777 == want, name
 
 

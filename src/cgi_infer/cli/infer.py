@@ -121,6 +121,7 @@ def infer_command(
         relative_windows=bool(relative_flags and relative_flags.pop()),
         recording_name=str(recording),
         progress=progress,
+        jobs=jobs,
     )
     report = run.report
     if out is None:

@@ -25,8 +25,8 @@ def _scaled_noise(scale: float) -> NoiseModel:
     return NoiseModel(*(scale * getattr(base, f) for f in base.__dataclass_fields__))
 
 
-def merge_truth(path: Path, entries: list[dict[str, object]]) -> None:
-    """Add ``entries`` to the truth file at ``path`` (replacing entries of the same file)."""
+def read_truth(path: Path) -> list[dict[str, object]]:
+    """The entries of an existing truth file (none when there is no file)."""
     existing: list[dict[str, object]] = []
     if path.is_file():
         try:
@@ -35,6 +35,13 @@ def merge_truth(path: Path, entries: list[dict[str, object]]) -> None:
             raise OutputError(f"{path}: existing truth file is not valid JSON ({err})") from err
         if not isinstance(existing, list):
             raise OutputError(f"{path}: existing truth file is not a list")
+    return existing
+
+
+def merge_truth(
+    path: Path, existing: list[dict[str, object]], entries: list[dict[str, object]]
+) -> None:
+    """Write ``existing`` truth entries plus ``entries`` (which replace those of the same file)."""
     new_files = {e["file"] for e in entries}
     merged = [e for e in existing if e.get("file") not in new_files] + entries
     write_text_atomic(path, json.dumps(merged, indent=2) + "\n")
@@ -62,7 +69,9 @@ def simulate_command(
     fmt: Annotated[
         list[str] | None,
         typer.Option(
-            "--format", "-f", help=f"Recording format, repeatable: {', '.join(RECORDING_FORMATS)}."
+            "--format",
+            "-f",
+            help=f"Recording format, repeatable: {', '.join(RECORDING_FORMATS)}; with several, stems get a _<format> suffix.",
         ),
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the first recording.")] = 0,
@@ -110,6 +119,8 @@ def simulate_command(
     for f in formats:
         if f not in RECORDING_FORMATS:
             raise typer.BadParameter(f"--format {f!r}: use one of {', '.join(RECORDING_FORMATS)}")
+    truth_path = truth if truth is not None else out / "truth.json"
+    existing = read_truth(truth_path)  # a bad truth file fails before anything is written
     out.mkdir(parents=True, exist_ok=True)
     options = replace(SimulationOptions(), rate_hz=rate_hz, noise=_scaled_noise(noise_scale))
     entries = []
@@ -125,11 +136,13 @@ def simulate_command(
         )
         stem = name if count == 1 else f"{name}_{s}"
         for f in formats:
-            path = write_demonstration(demo, out, stem, f)
+            # Several formats: one stem each (demo_mcap.mcap, demo_ros1bag.bag, ...), so
+            # `cgi batch` on the folder writes one report per recording.
+            fstem = stem if len(formats) == 1 else f"{stem}_{f.replace('-', '_')}"
+            path = write_demonstration(demo, out, fstem, f)
             entries.append(
                 demo.truth_entry(path.name, f"{path.stem if path.suffix else path.name}.yaml")
             )
             print(f"cgi: wrote {path}", file=sys.stderr)
-    truth_path = truth if truth is not None else out / "truth.json"
-    merge_truth(truth_path, entries)
+    merge_truth(truth_path, existing, entries)
     print(f"cgi: wrote {truth_path}", file=sys.stderr)

@@ -52,11 +52,7 @@ def recording_path(folder: Path, stem: str, fmt: str) -> Path:
         raise OutputError(
             f"unknown recording format {fmt!r} (choose from {', '.join(RECORDING_FORMATS)})"
         )
-    suffix = RECORDING_FORMATS[fmt]
-    name = f"{stem}_ros1{suffix}" if fmt == "mcap-ros1" else f"{stem}{suffix}"
-    if fmt == "csv-topics":
-        name = f"{stem}_topics"
-    return folder / name
+    return folder / f"{stem}{RECORDING_FORMATS[fmt]}"
 
 
 def write_demonstration(

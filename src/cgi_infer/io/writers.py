@@ -52,6 +52,9 @@ def _atomic_file(path: Path) -> Iterator[Path]:
     """A temporary file name beside ``path``, renamed to ``path`` on success."""
     path = Path(path)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    mask = os.umask(0)
+    os.umask(mask)
+    os.fchmod(fd, 0o666 & ~mask)  # mkstemp makes 0600; recordings get the usual mode
     os.close(fd)
     tmp = Path(tmp_name)
     try:
