@@ -228,7 +228,7 @@ def test_recordings_get_the_usual_file_mode(
     mask = os.umask(0)
     os.umask(mask)
     want = 0o666 & ~mask
-    assert (out / "demo.yaml").stat().st_mode & 0o777 == want
+    assert (out / "demo_mcap.yaml").stat().st_mode & 0o777 == want
     for name in ("demo_mcap.mcap", "demo_mcap_ros1.mcap", "demo_ros1bag.bag", "demo_csv.csv"):
         assert (out / name).stat().st_mode & 0o777 == want, name
 
