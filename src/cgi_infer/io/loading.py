@@ -11,6 +11,7 @@ window long) and, with sensors, a wrench from every sensor.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ import numpy as np
 from cgi_infer.core.samples import Samples
 from cgi_infer.io.config import ToolConfig
 from cgi_infer.io.errors import RecordingError
-from cgi_infer.io.frames import sensor_object_wrench_on_mocap
+from cgi_infer.io.frames import SensorOnMocap, sensor_object_wrench_on_mocap
 from cgi_infer.io.streams import (
     PoseSource,
     PoseStream,
@@ -224,6 +225,7 @@ def samples_from_streams(
         force = np.zeros((n, 3))
         moment = np.zeros((n, 3))
         wrench_cache: dict[str, WrenchStream] = {}
+        bodies: list[PoseStream | None] = []
         for sensor in config.sensors:
             topic = sensor.wrench_topic
             if topic not in wrench_cache:
@@ -239,9 +241,22 @@ def samples_from_streams(
                     topics[topic]["tare"] = offset.tolist()
                 wrench_cache[topic] = cleaned_w
                 warnings.extend(_repair_warning(topic, rep))
-            body = None if sensor.body_pose is None else pose(sensor.body_pose, "body_pose")
-            part = sensor_object_wrench_on_mocap(
-                sensor, wrench_cache[topic], body, obj, t, opts, float(cutoff))
+            bodies.append(None if sensor.body_pose is None else pose(sensor.body_pose, "body_pose"))
+
+        def transform(i: int) -> SensorOnMocap:
+            sensor = config.sensors[i]
+            return sensor_object_wrench_on_mocap(sensor, wrench_cache[sensor.wrench_topic],
+                                                 bodies[i], obj, t, opts, float(cutoff))
+
+        # The sensors are independent and numpy releases the GIL on these large arrays.
+        indices = range(len(config.sensors))
+        if len(config.sensors) > 1:
+            with ThreadPoolExecutor(max_workers=min(len(config.sensors), 4)) as pool:
+                parts = list(pool.map(transform, indices))
+        else:
+            parts = [transform(i) for i in indices]
+        for sensor, part in zip(config.sensors, parts, strict=True):
+            topic = sensor.wrench_topic
             topics[topic]["lowpass_hz"] = float(cutoff) if part.filtered else None
             topics[topic]["usable"] = part.wrench_valid
             force += part.force
