@@ -173,7 +173,7 @@ def _solve(
 
 
 _SCREEN_NFEV = 6
-_FINAL_NFEV = 60
+_FINAL_NFEV = 40
 
 
 def _screen(

@@ -77,7 +77,7 @@ class RawTopic:
     topic: str
     msgtype: str
     encoding: Encoding
-    data: bytes
+    data: bytes | bytearray
     offsets: IntArray
     log_ns: IntArray
     msgdef: str = ""

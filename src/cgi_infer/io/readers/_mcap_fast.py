@@ -345,9 +345,14 @@ def _gather(u: np.ndarray[Any, np.dtype[np.uint8]], starts: IntArray, size: int
     return out
 
 
-def payloads(segments: list[Segment], path: str, topic: str) -> tuple[bytes, IntArray, IntArray]:
-    """Concatenate the payloads of a channel's segments: (data, offsets (n+1,), log_ns (n,))."""
-    parts: list[bytes] = []
+def payloads(
+    segments: list[Segment], path: str, topic: str
+) -> tuple[bytes | bytearray, IntArray, IntArray]:
+    """Concatenate the payloads of a channel's segments: (data, offsets (n+1,), log_ns (n,)).
+
+    The payloads are copied once, into one buffer allocated for all of them.
+    """
+    heads: list[tuple[np.ndarray[Any, np.dtype[np.uint8]], IntArray, IntArray]] = []
     sizes_all: list[IntArray] = []
     logs: list[IntArray] = []
     for seg in segments:
@@ -363,13 +368,7 @@ def payloads(segments: list[Segment], path: str, topic: str) -> tuple[bytes, Int
         sizes = rec_len - (_MSG_HEADER - 9)
         if bool(np.any(sizes < 0)) or int((st + _MSG_HEADER + sizes).max()) > u.shape[0]:
             raise RecordingError(f"{path}: topic {topic}: message record past its chunk")
-        s0 = int(sizes[0])
-        if bool(np.all(sizes == s0)):
-            parts.append(_gather(u, st + _MSG_HEADER, s0).tobytes())
-        else:
-            b = seg.buf
-            parts.append(b"".join(b[int(a) + _MSG_HEADER : int(a) + _MSG_HEADER + int(n)]
-                                  for a, n in zip(st, sizes, strict=True)))
+        heads.append((u, st, sizes))
         sizes_all.append(sizes)
         logs.append(log)
     if not sizes_all:
@@ -377,4 +376,18 @@ def payloads(segments: list[Segment], path: str, topic: str) -> tuple[bytes, Int
     sizes = np.concatenate(sizes_all)
     offsets = np.zeros(sizes.shape[0] + 1, dtype=np.int64)
     np.cumsum(sizes, out=offsets[1:])
-    return b"".join(parts), offsets, np.concatenate(logs)
+    data = bytearray(int(offsets[-1]))
+    out = np.frombuffer(data, dtype=np.uint8)
+    pos = 0
+    for u, st, seg_sizes in heads:
+        total = int(seg_sizes.sum())
+        s0 = int(seg_sizes[0])
+        if bool(np.all(seg_sizes == s0)):
+            out[pos : pos + total].reshape(-1, s0)[:] = _gather(u, st + _MSG_HEADER, s0)
+        else:
+            at = pos
+            for a, n in zip(st.tolist(), seg_sizes.tolist(), strict=True):
+                out[at : at + n] = u[a + _MSG_HEADER : a + _MSG_HEADER + n]
+                at += n
+        pos += total
+    return data, offsets, np.concatenate(logs)
