@@ -91,7 +91,7 @@ class RawTopic:
         return np.diff(self.offsets)
 
     def payload(self, i: int) -> bytes:
-        return self.data[int(self.offsets[i]) : int(self.offsets[i + 1])]
+        return bytes(self.data[int(self.offsets[i]) : int(self.offsets[i + 1])])
 
 
 def raw_from_payloads(
