@@ -302,6 +302,7 @@ def load_recording(path: Path, config: ToolConfig, format: str | None = None) ->
         validate_topics(reader.topics(), config, str(path))
     poses, wrenches = requested_sources(config)
     streams = reader.read(poses, wrenches)
+    del reader  # the file's bytes and index are not needed past this point
     samples, summary = samples_from_streams(streams, config)
     return LoadedRecording(path=path, format=streams.format, config=config, samples=samples,
                            summary=summary)
