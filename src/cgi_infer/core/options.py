@@ -50,7 +50,7 @@ class InferenceOptions:
     moment_length_m: float | None = 0.1
     kinematic_orientation: bool = True
     velocity_weight_s: float = 0.1
-    fit_samples: int = 300
+    fit_samples: int = 200
     restarts: int = 1
     optimizer: str = "least_squares"
     seed: int = 0
