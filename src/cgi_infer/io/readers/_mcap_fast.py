@@ -341,7 +341,9 @@ def _gather(u: np.ndarray[Any, np.dtype[np.uint8]], starts: IntArray, size: int
             base = u[s0:]
             return np.lib.stride_tricks.as_strided(base, shape=(k, size), strides=(d0, 1),
                                                    writeable=False).copy()
-    out: np.ndarray[Any, np.dtype[np.uint8]] = u[starts[:, None] + np.arange(size)]
+    # Rows of a copy-free sliding-window view: only k indices, not k x size of them.
+    windows = np.lib.stride_tricks.sliding_window_view(u, size)
+    out: np.ndarray[Any, np.dtype[np.uint8]] = windows[starts]
     return out
 
 
