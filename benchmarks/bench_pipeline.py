@@ -3,7 +3,8 @@
 * ``cgi infer`` on a 10-minute tongs recording (object + 2 tongs arms at 120 Hz, two F/T
   streams at 1 kHz, about 1.4 M messages, 20 interactions): wall time (target < 5 s)
   and peak memory (target < 1 GiB), with a per-stage breakdown from the library.
-* ``cgi batch`` on 2 cores against ``--jobs 1`` (target >= 1.7x).
+* ``cgi batch`` on 2 cores against ``--jobs 1`` (target >= 1.7x), over a folder of
+  eight one-minute tongs recordings.
 
 Run: ``python benchmarks/bench_pipeline.py [--keep DIR]``. Prints figures and ratios;
 asserts nothing (these machines are noisy: compare the ratios of one run).
@@ -94,16 +95,16 @@ def main() -> None:
           f"peak RSS {peak:.0f} MiB (target 1024 MiB, ratio {peak / 1024:.2f})")
     stages(path)
 
+    # A folder of 8 one-minute tongs recordings with six interactions each.
     batch_dir = folder / "batch"
     batch_dir.mkdir(exist_ok=True)
-    for seed in range(6):
+    for seed in range(8):
         if not (batch_dir / f"b{seed}.mcap").exists():
-            demo = simulate_demonstration(["axial_rotation", "planar", "prismatic"],
-                                          np.random.default_rng(100 + seed))
+            demo = simulate_demonstration(list(CONSTRAINT_TYPES), np.random.default_rng(100 + seed))
             write_demonstration(demo, batch_dir, f"b{seed}", "mcap")
     one, _ = run_cli(["batch", str(batch_dir), "--out", str(folder / "r1"), "--jobs", "1", "-q"])
     two, _ = run_cli(["batch", str(batch_dir), "--out", str(folder / "r2"), "--jobs", "2", "-q"])
-    print(f"cgi batch, 6 recordings: --jobs 1 {one:.2f} s, --jobs 2 {two:.2f} s, "
+    print(f"cgi batch, 8 recordings: --jobs 1 {one:.2f} s, --jobs 2 {two:.2f} s, "
           f"speed-up {one / two:.2f}x (target 1.7x)")
 
 
