@@ -201,14 +201,18 @@ def load(
     *,
     tool: str | None = None,
     format: str | None = None,
+    jobs: int = 1,
 ) -> LoadedRecording:
-    """Read and synchronise a recording with its tool config (CONTRACT section 3 rules)."""
+    """Read and synchronise a recording with its tool config (CONTRACT section 3 rules).
+
+    ``jobs`` > 1 processes the force/torque sensors in parallel threads.
+    """
     path = Path(recording)
     if isinstance(config, ToolConfig):
         cfg = config
     else:
         cfg = resolve_config(path, None if config is None else Path(config), tool)
-    return load_recording(path, cfg, format)
+    return load_recording(path, cfg, format, threads=jobs)
 
 
 def infer(

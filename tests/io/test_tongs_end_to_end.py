@@ -29,3 +29,14 @@ def test_tongs_mcap_reproduces_the_object_wrench(tmp_path: Path) -> None:
     # cancel; grasp and release steps are smoothed by the low-pass (the 1 % tail).
     assert np.median(f_err) < 0.02 and np.percentile(f_err, 99) < 0.1
     assert np.median(n_err) < 0.005 and np.percentile(n_err, 99) < 0.01
+
+
+def test_parallel_sensor_threads_give_identical_samples(tmp_path: Path) -> None:
+    demo = simulate_demonstration(["prismatic"], np.random.default_rng(9))
+    path = write_demonstration(demo, tmp_path, "tongs", "mcap")
+    cfg = config_from_mapping(demo.config_dict(), str(path))
+    one, two = load_recording(path, cfg, threads=1), load_recording(path, cfg, threads=2)
+    assert one.summary == two.summary
+    for name in ("t_ns", "position", "quat_xyzw", "velocity", "angular_velocity", "force",
+                 "moment"):
+        np.testing.assert_array_equal(getattr(one.samples, name), getattr(two.samples, name))

@@ -87,7 +87,7 @@ def infer_command(
     ] = False,
     jobs: Annotated[
         int,
-        typer.Option("--jobs", "-j", min=1, help="Infer segments in this many processes (default: all cores)."),
+        typer.Option("--jobs", "-j", min=1, help="Use this many cores: sensors in parallel threads, segments in parallel processes (default: all cores)."),
     ] = os.cpu_count() or 1,
 ) -> None:
     """Infer the constraints of one recording and write its report."""
@@ -105,7 +105,7 @@ def infer_command(
         raise typer.BadParameter("--window: use absolute or relative (+A:+B) windows, not both")
     out_fmt = report_format(out, fmt) if out is not None else (fmt or "json")
 
-    loaded = load(recording, config, tool=tool)
+    loaded = load(recording, config, tool=tool, jobs=jobs)
     note(f"cgi: {recording}: config {loaded.config.source}", quiet)
     for warning in loaded.summary.warnings:
         note(f"cgi: warning: {warning}", quiet)

@@ -167,7 +167,7 @@ def tare_wrench_stream(stream: WrenchStream, tare_s: float) -> tuple[WrenchStrea
 
 
 def samples_from_streams(
-    streams: RecordingStreams, config: ToolConfig
+    streams: RecordingStreams, config: ToolConfig, threads: int = 1
 ) -> tuple[Samples, StreamSummary]:
     """Synchronise decoded streams into valid :class:`Samples` and a summary.
 
@@ -175,6 +175,7 @@ def samples_from_streams(
     already the object wrench at the pose stamps and is taken as is (no transform, no
     filter); otherwise every sensor of ``config`` is transformed, filtered and summed.
     ``config.sensors == ()`` (or a wrench-less CSV) gives kinematics-only samples.
+    ``threads`` > 1 processes the sensors in that many threads (numpy releases the GIL).
     Raises :class:`RecordingError` on bad data (naming the file and topic).
     """
     file = streams.path
@@ -250,8 +251,8 @@ def samples_from_streams(
 
         # The sensors are independent and numpy releases the GIL on these large arrays.
         indices = range(len(config.sensors))
-        if len(config.sensors) > 1:
-            with ThreadPoolExecutor(max_workers=min(len(config.sensors), 4)) as pool:
+        if threads > 1 and len(config.sensors) > 1:
+            with ThreadPoolExecutor(max_workers=min(len(config.sensors), threads)) as pool:
                 parts = list(pool.map(transform, indices))
         else:
             parts = [transform(i) for i in indices]
@@ -286,7 +287,9 @@ def samples_from_streams(
     return samples, summary
 
 
-def load_recording(path: Path, config: ToolConfig, format: str | None = None) -> LoadedRecording:
+def load_recording(
+    path: Path, config: ToolConfig, format: str | None = None, threads: int = 1
+) -> LoadedRecording:
     """Read a recording with its tool config into valid samples.
 
     Only the config's topics are read (object pose, each sensor's wrench and body pose);
@@ -303,6 +306,6 @@ def load_recording(path: Path, config: ToolConfig, format: str | None = None) ->
     poses, wrenches = requested_sources(config)
     streams = reader.read(poses, wrenches)
     del reader  # the file's bytes and index are not needed past this point
-    samples, summary = samples_from_streams(streams, config)
+    samples, summary = samples_from_streams(streams, config, threads)
     return LoadedRecording(path=path, format=streams.format, config=config, samples=samples,
                            summary=summary)
