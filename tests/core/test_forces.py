@@ -152,32 +152,44 @@ def test_wrong_model_leaves_an_error(constraint: str) -> None:
 # absorbed friction force leaves a moment along the axis, removed as friction moment).
 # Fitting friction jointly with the multipliers (columns (v_hat, 0), (0, omega_hat)
 # appended to J) would remove it exactly.
-FRICTION_LEAKS = pytest.mark.xfail(
-    strict=True,
-    reason="friction removed after the reaction fit: part of it is absorbed by J lambda "
-    "and the rest stays as error (see comment)",
-)
+EXACT_SEQUENTIAL = ("planar", "prismatic", "axial_rotation")
 
 
-@pytest.mark.parametrize(
-    "constraint",
-    [c if c in ("planar", "prismatic", "axial_rotation")
-     else pytest.param(c, marks=FRICTION_LEAKS)
-     for c in CONSTRAINT_TYPES],
-)
-def test_friction_is_removed_on_moving_samples(constraint: str) -> None:
+def _worst_friction_errors(constraint: str, friction: str) -> tuple[float, float]:
     worst_f = worst_n = 0.0
     for seed in SEEDS:
         sim = simulate(constraint, seed, WITH_FRICTION)
-        crit = criteria(sim, gravity=False)
+        crit = criteria(sim, gravity=False, friction=friction)
         speed, spin = speeds(sim)
         moving, turning = speed > 2 * REST_SPEED, spin > 2 * REST_SPEED
         assert moving.sum() > 0.5 * len(speed)
         worst_f = max(worst_f, float(np.max(crit.f_error[moving])))
         if turning.any():
             worst_n = max(worst_n, float(np.max(crit.n_error[turning & moving])))
+    return worst_f, worst_n
+
+
+@pytest.mark.parametrize("constraint", EXACT_SEQUENTIAL)
+def test_friction_is_removed_on_moving_samples(constraint: str) -> None:
+    worst_f, worst_n = _worst_friction_errors(constraint, "sequential")
     assert worst_f < 1e-6, f"f_error up to {worst_f:.3g} N"
     assert worst_n < 1e-8, f"n_error up to {worst_n:.3g} N m"
+
+
+@pytest.mark.parametrize("constraint", [c for c in CONSTRAINT_TYPES if c not in EXACT_SEQUENTIAL])
+def test_sequential_friction_removal_leaks_where_the_paper_says_remove_after(
+    constraint: str,
+) -> None:
+    """The paper's order (reaction first, then friction along v_hat / omega_hat) leaves part
+    of the friction as error for these types (see the comment above); fitting the friction
+    magnitudes jointly with the multipliers (``friction="joint"``) removes it exactly."""
+    seq_f, seq_n = _worst_friction_errors(constraint, "sequential")
+    assert max(seq_f, 10 * seq_n) > 1e-3  # the documented leak is there
+    joint_f, joint_n = _worst_friction_errors(constraint, "joint")
+    # Not to rounding: where the body barely turns (|omega| under rest_speed) the
+    # simulator's ramped friction moment (~2e-4 N m) has no direction to be fitted along.
+    assert joint_f < 1e-3 < seq_f or joint_f < 1e-6, f"joint: f_error up to {joint_f:.3g} N"
+    assert joint_n < 1e-4, f"joint: n_error up to {joint_n:.3g} N m"
 
 
 @pytest.mark.parametrize("constraint", ["planar", "prismatic"])
