@@ -152,3 +152,37 @@ def test_registry_entry_is_consistent(name: str) -> None:
     assert ev.phi.shape == (len(batch), model.n_rows)
     # Removed DOF = number of pose equations (the parameter equations remove none).
     assert model.dof == 6 - model.n_rows
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_frozen_parameter_record_round_trips_through_alpha(name: str) -> None:
+    """Report parameters -> frozen record -> alpha -> record again, on a simulated motion."""
+    import dataclasses
+
+    from cgi_infer.core.fit import batch_from_samples
+    from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment
+
+    model = MODELS[name]
+    sim = simulate_segment(name, np.random.default_rng(21),
+                           SimulationOptions(noise=NoiseModel.none(), duration_s=2.0))
+    record = model.parameters_type.from_report(sim.params)
+    assert dataclasses.is_dataclass(record) and record.to_report().keys() == sim.params.keys()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        record.__setattr__(dataclasses.fields(record)[0].name, 0.0)
+    truth = sim.truth
+    alpha = model.alpha_from_parameters(record, (truth.position[0], truth.quat_xyzw[0]))
+    batch = batch_from_samples(truth)
+    assert np.abs(model.phi(batch, alpha)).max() < 1e-9
+    again = model.parameters(alpha, batch).to_report()
+    for key, want in record.to_report().items():
+        got = np.asarray(again[key])
+        want_arr = np.asarray(want)
+        if key.endswith(("_direction_world", "normal_world", "normal_body")):
+            sign = np.sign(got @ want_arr)  # directions compare up to sign
+            np.testing.assert_allclose(sign * got, want_arr, atol=1e-9)
+        elif key == "plane_offset":
+            n_got = np.asarray(again["plane_normal_world"])
+            n_want = np.asarray(record.to_report()["plane_normal_world"])
+            np.testing.assert_allclose(np.sign(n_got @ n_want) * got, want_arr, atol=1e-9)
+        else:
+            np.testing.assert_allclose(got, want_arr, atol=1e-9)

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.fit import FitResult, batch_from_samples, fit_model, fit_sample_indices
 from cgi_infer.core.forces import GravityEstimate, WrenchCriteria, wrench_criteria
-from cgi_infer.core.models import MODELS, ConstraintModel
+from cgi_infer.core.models import MODELS, ConstraintModel, ReportParameters
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.select import SELECTION_MODES, Votes, select, vote_counts
@@ -32,7 +32,7 @@ class CandidateResult:
 
     model: ConstraintModel
     fit: FitResult
-    parameters: dict[str, Any]
+    record: ReportParameters
     kinematic_error: FloatArray
     criteria: WrenchCriteria | None
     position_ok: BoolArray
@@ -42,6 +42,11 @@ class CandidateResult:
     @property
     def constraint(self) -> str:
         return self.model.name
+
+    @property
+    def parameters(self) -> dict[str, Any]:
+        """The report's parameters (CONTRACT section 5) of the fitted model."""
+        return self.record.to_report()
 
     @property
     def eligible(self) -> BoolArray:
@@ -196,7 +201,7 @@ def score_candidate(
     return CandidateResult(
         model=model,
         fit=fit,
-        parameters=model.report_parameters(alpha, batch),
+        record=model.parameters(alpha, batch),
         kinematic_error=kin,
         criteria=criteria,
         position_ok=kin <= thresholds.position,

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from cgi_infer.core.models._terms import Evaluation, PoseBatch
 from cgi_infer.core.models.axial_rotation import AxialRotation
-from cgi_infer.core.models.base import ConstraintModel
+from cgi_infer.core.models.base import ConstraintModel, ReportParameters
 from cgi_infer.core.models.concentric_cylinder import ConcentricCylinder
 from cgi_infer.core.models.fixed_point import FixedPoint
 from cgi_infer.core.models.planar import Planar
@@ -23,4 +23,4 @@ MODELS: dict[str, ConstraintModel] = {
     "axial_rotation": AxialRotation(),
 }
 
-__all__ = ["MODELS", "ConstraintModel", "Evaluation", "PoseBatch"]
+__all__ = ["MODELS", "ConstraintModel", "Evaluation", "PoseBatch", "ReportParameters"]

@@ -84,8 +84,11 @@ class Frame:
             half = math.sin(0.5 * theta)
             a = math.sin(theta) / theta
             b = 2.0 * half * half / (theta * theta)
-            c = (1.0 / 6.0 - theta * theta / 120.0) if theta < 1e-2 else (
-                (theta - math.sin(theta)) / theta**3)
+            c = (
+                (1.0 / 6.0 - theta * theta / 120.0)
+                if theta < 1e-2
+                else ((theta - math.sin(theta)) / theta**3)
+            )
         k = np.array([[0.0, 0.0, wy], [0.0, 0.0, -wx], [-wy, wx, 0.0]])
         k2 = k @ k
         rot = _EYE3 + a * k + b * k2

@@ -9,6 +9,7 @@ parameter equations ``s_bar . t_bar = 0``, ``t_bar . t_bar - 1 = 0``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -26,7 +27,9 @@ from cgi_infer.core.models._terms import (
 from cgi_infer.core.models.base import (
     DirectionalModel,
     FloatArray,
+    ReportParameters,
     ReportParams,
+    Vec3,
     dominant_rotation_axis,
     fixed_point_lstsq,
     upper,
@@ -57,11 +60,21 @@ def _alpha(
     return np.concatenate([t_bar, s_bar, rot.T @ point, w])
 
 
+@dataclass(frozen=True)
+class AxialRotationParameters(ReportParameters):
+    """The report's parameters of this constraint (CONTRACT section 5)."""
+
+    axis_direction_world: Vec3
+    axis_point_world: Vec3
+    radius: float
+
+
 class AxialRotation(DirectionalModel):
     name: ClassVar[str] = "axial_rotation"
     dof: ClassVar[int] = 1
     n_rows: ClassVar[int] = 5
     n_params: ClassVar[int] = 11
+    parameters_type: ClassVar[type[ReportParameters]] = AxialRotationParameters
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((3, True), (4, False))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any, ClassVar
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -13,6 +15,40 @@ from cgi_infer.core.rotations import rotvecs_from_matrices
 
 FloatArray = NDArray[np.float64]
 ReportParams = dict[str, Any]
+
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class ReportParameters:
+    """Base of each model's frozen parameter record: its fields are the report's names
+    (CONTRACT section 5), 3-vectors as ``(x, y, z)`` tuples, scalars as floats."""
+
+    def to_report(self) -> ReportParams:
+        """The report's ``parameters`` mapping (JSON-able lists and floats)."""
+        out: ReportParams = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = list(value) if isinstance(value, tuple) else float(value)
+        return out
+
+    @classmethod
+    def from_report(cls, values: Mapping[str, Any]) -> Self:
+        """The record of a report's ``parameters`` (unknown keys ignored)."""
+        kwargs: dict[str, Any] = {}
+        for f in fields(cls):
+            if f.name not in values:
+                raise ValueError(f"{cls.__name__}: missing parameter {f.name!r}")
+            value = values[f.name]
+            if f.type in ("Vec3", Vec3):
+                vec = np.asarray(value, dtype=np.float64).reshape(-1)
+                if vec.shape != (3,) or not np.all(np.isfinite(vec)):
+                    raise ValueError(f"{cls.__name__}: {f.name} must be 3 finite numbers")
+                kwargs[f.name] = (float(vec[0]), float(vec[1]), float(vec[2]))
+            else:
+                kwargs[f.name] = float(value)
+        return cls(**kwargs)
 
 
 class ConstraintModel(ABC):
@@ -36,6 +72,8 @@ class ConstraintModel(ABC):
     # criterion: (row, True when the row is an angle (a unit body vector) rather
     # than a length).
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ()
+    #: The frozen record of this model's report parameters.
+    parameters_type: ClassVar[type[ReportParameters]]
 
     @abstractmethod
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
@@ -78,6 +116,16 @@ class ConstraintModel(ABC):
         """
 
     # -- generic helpers -------------------------------------------------------------
+    def parameters(self, alpha: FloatArray, batch: PoseBatch) -> ReportParameters:
+        """The frozen report-parameter record of ``alpha``."""
+        return self.parameters_type.from_report(self.report_parameters(alpha, batch))
+
+    def alpha_from_parameters(
+        self, params: ReportParameters, reference_pose: tuple[FloatArray, FloatArray] | None = None
+    ) -> FloatArray:
+        """``alpha`` from the record (see :meth:`alpha_from_report`)."""
+        return self.alpha_from_report(params.to_report(), reference_pose)
+
     def orientation_error(
         self, batch: PoseBatch, alpha: FloatArray, length: float, phi: FloatArray | None = None
     ) -> FloatArray:

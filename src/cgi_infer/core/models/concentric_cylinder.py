@@ -11,6 +11,7 @@ the parameter equations ``s_bar . t_bar = 0``, ``t_bar . t_bar - 1 = 0``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -28,7 +29,9 @@ from cgi_infer.core.models._terms import (
 from cgi_infer.core.models.base import (
     DirectionalModel,
     FloatArray,
+    ReportParameters,
     ReportParams,
+    Vec3,
     dominant_rotation_axis,
     principal_directions,
     upper,
@@ -75,11 +78,21 @@ def axis_point_and_body_vectors(
     return np.array([sol[3], sol[4]]), s_bar, t_bar, rot
 
 
+@dataclass(frozen=True)
+class ConcentricCylinderParameters(ReportParameters):
+    """The report's parameters of this constraint (CONTRACT section 5)."""
+
+    axis_direction_world: Vec3
+    axis_point_world: Vec3
+    point_body: Vec3
+
+
 class ConcentricCylinder(DirectionalModel):
     name: ClassVar[str] = "concentric_cylinder"
     dof: ClassVar[int] = 2
     n_rows: ClassVar[int] = 4
     n_params: ClassVar[int] = 10
+    parameters_type: ClassVar[type[ReportParameters]] = ConcentricCylinderParameters
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, False))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -14,7 +15,9 @@ from cgi_infer.core.models._terms import Evaluation, PoseBatch, TermStack
 from cgi_infer.core.models.base import (
     ConstraintModel,
     FloatArray,
+    ReportParameters,
     ReportParams,
+    Vec3,
     fixed_point_lstsq,
 )
 
@@ -22,11 +25,20 @@ P = slice(0, 3)
 S = slice(3, 6)
 
 
+@dataclass(frozen=True)
+class FixedPointParameters(ReportParameters):
+    """The report's parameters of this constraint (CONTRACT section 5)."""
+
+    point_world: Vec3
+    point_body: Vec3
+
+
 class FixedPoint(ConstraintModel):
     name: ClassVar[str] = "fixed_point"
     dof: ClassVar[int] = 3
     n_rows: ClassVar[int] = 3
     n_params: ClassVar[int] = 6
+    parameters_type: ClassVar[type[ReportParameters]] = FixedPointParameters
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         stack = TermStack(batch, self.n_params, self.n_rows)

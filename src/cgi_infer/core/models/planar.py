@@ -8,6 +8,7 @@ the body turns only about the plane normal.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -23,7 +24,9 @@ from cgi_infer.core.models._terms import (
 from cgi_infer.core.models.base import (
     DirectionalModel,
     FloatArray,
+    ReportParameters,
     ReportParams,
+    Vec3,
     dominant_rotation_axis,
     principal_directions,
     upper,
@@ -35,11 +38,21 @@ D = 3
 W = slice(4, 6)
 
 
+@dataclass(frozen=True)
+class PlanarParameters(ReportParameters):
+    """The report's parameters of this constraint (CONTRACT section 5)."""
+
+    plane_normal_world: Vec3
+    plane_offset: float
+    normal_body: Vec3
+
+
 class Planar(DirectionalModel):
     name: ClassVar[str] = "planar"
     dof: ClassVar[int] = 3
     n_rows: ClassVar[int] = 3
     n_params: ClassVar[int] = 6
+    parameters_type: ClassVar[type[ReportParameters]] = PlanarParameters
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((1, True), (2, True))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -15,7 +16,9 @@ from cgi_infer.core.models._terms import Evaluation, Frame, PoseBatch, TermStack
 from cgi_infer.core.models.base import (
     DirectionalModel,
     FloatArray,
+    ReportParameters,
     ReportParams,
+    Vec3,
     dominant_rotation_axis,
     principal_directions,
     upper,
@@ -36,11 +39,21 @@ def _hemisphere(count: int) -> FloatArray:
     return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
 
 
+@dataclass(frozen=True)
+class PointOnPlaneParameters(ReportParameters):
+    """The report's parameters of this constraint (CONTRACT section 5)."""
+
+    plane_normal_world: Vec3
+    plane_offset: float
+    point_body: Vec3
+
+
 class PointOnPlane(DirectionalModel):
     name: ClassVar[str] = "point_on_plane"
     dof: ClassVar[int] = 5
     n_rows: ClassVar[int] = 1
     n_params: ClassVar[int] = 6
+    parameters_type: ClassVar[type[ReportParameters]] = PointOnPlaneParameters
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])

@@ -11,6 +11,7 @@ With ``R = exp(skew([wx, wy, 0]))``, line direction ``a = R e_z``, line point
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -27,7 +28,9 @@ from cgi_infer.core.models._terms import (
 from cgi_infer.core.models.base import (
     DirectionalModel,
     FloatArray,
+    ReportParameters,
     ReportParams,
+    Vec3,
     principal_directions,
     upper,
 )
@@ -54,11 +57,20 @@ def _alpha(line_dir: FloatArray, point: FloatArray, a_body: FloatArray) -> Float
     return np.concatenate([t_bar, s_bar, [point @ rot[:, 0], point @ rot[:, 1]], w])
 
 
+@dataclass(frozen=True)
+class PrismaticParameters(ReportParameters):
+    """The report's parameters of this constraint (CONTRACT section 5)."""
+
+    axis_direction_world: Vec3
+    axis_point_world: Vec3
+
+
 class Prismatic(DirectionalModel):
     name: ClassVar[str] = "prismatic"
     dof: ClassVar[int] = 1
     n_rows: ClassVar[int] = 5
     n_params: ClassVar[int] = 10
+    parameters_type: ClassVar[type[ReportParameters]] = PrismaticParameters
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, True), (4, True))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
