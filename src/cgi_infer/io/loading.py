@@ -108,6 +108,9 @@ def validate_topics(topics: dict[str, TopicInfo], config: ToolConfig, file: str)
 
     The message names the file, the topic and (when missing) the topics the file has.
     """
+    if not topics:
+        raise RecordingError(f"{file}: no topic could be read: the recording is empty, or "
+                             "truncated or damaged before its first complete chunk")
     poses, wrenches = requested_sources(config)
     wanted = [(p.topic, _TF_TYPES if p.child is not None else _POSE_TYPES, "pose")
               for p in poses] + [(w, _WRENCH_TYPES, "wrench") for w in wrenches]
