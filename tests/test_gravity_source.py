@@ -33,5 +33,5 @@ def test_free_space_source_classifies_and_reports_that_weight() -> None:
 
 
 def test_unknown_gravity_source_is_a_clear_error() -> None:
-    with pytest.raises(PipelineError, match="gravity_source"):
+    with pytest.raises(PipelineError, match="gravity_source: 'moon' is not one of"):
         cgi_infer.infer(SAMPLES / "planar.mcap", options_override={"gravity_source": "moon"})

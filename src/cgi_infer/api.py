@@ -31,7 +31,6 @@ from cgi_infer.io.loading import LoadedRecording, load_recording
 from cgi_infer.report import Report, SegmentReport
 
 MIN_SEGMENT_SAMPLES = 10
-GRAVITY_SOURCES = ("segment", "free_space")
 
 #: A window (start, end) in seconds on the recording's clock; ``relative=True``
 #: counts from the recording's first sample instead.
@@ -108,11 +107,6 @@ def _infer_segments(
 ) -> list[SegmentResult]:
     config = loaded.config
     opts = config.inference
-    if opts.gravity_source not in GRAVITY_SOURCES:
-        raise PipelineError(
-            f"{config.source}: inference.gravity_source: {opts.gravity_source!r}"
-            f" is not one of {', '.join(GRAVITY_SOURCES)}"
-        )
     prior = (
         free_space_gravity(loaded) if opts.gravity and opts.gravity_source == "free_space" else None
     )
@@ -237,12 +231,11 @@ def infer(
     """
     loaded = load(recording, config, tool=tool, format=format)
     if options_override:
-        loaded = replace(
-            loaded,
-            config=replace(
-                loaded.config, inference=replace(loaded.config.inference, **options_override)
-            ),
-        )
+        try:
+            options = replace(loaded.config.inference, **options_override)
+        except (TypeError, ValueError) as err:
+            raise PipelineError(f"options_override: {err}") from err
+        loaded = replace(loaded, config=replace(loaded.config, inference=options))
     return run_inference(
         loaded,
         whole=whole,

@@ -4,6 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from cgi_infer.core.fit import OPTIMIZERS
+from cgi_infer.core.forces import FRICTION_MODES
+from cgi_infer.core.select import SELECTION_MODES
+
+GRAVITY_SOURCES = ("segment", "free_space")
+
 
 @dataclass(frozen=True)
 class InferenceOptions:
@@ -59,3 +65,29 @@ class InferenceOptions:
     selection: str = "auto"
     friction: str = "sequential"
     rest_speed: float = 1e-3
+
+    def __post_init__(self) -> None:
+        choices = {
+            "optimizer": (self.optimizer, OPTIMIZERS),
+            "selection": (self.selection, SELECTION_MODES),
+            "friction": (self.friction, FRICTION_MODES),
+            "gravity_source": (self.gravity_source, GRAVITY_SOURCES),
+        }
+        for name, (value, allowed) in choices.items():
+            if value not in allowed:
+                raise ValueError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
+        positive = {"velocity_weight_s": self.velocity_weight_s}
+        if self.moment_length_m is not None:
+            positive["moment_length_m"] = self.moment_length_m
+        for name, number in positive.items():
+            if not number > 0:
+                raise ValueError(f"{name}: must be positive (got {number})")
+        for name, count in (("fit_samples", self.fit_samples), ("restarts", self.restarts)):
+            if count < 0:
+                raise ValueError(f"{name}: must be zero or positive (got {count})")
+        for name, fraction in (("min_eligible_fraction", self.min_eligible_fraction),
+                               ("kinematic_fraction", self.kinematic_fraction)):
+            if not 0.0 <= fraction <= 1.0:
+                raise ValueError(f"{name}: must be within [0, 1] (got {fraction})")
+        if not self.rest_speed >= 0.0:
+            raise ValueError(f"rest_speed: must be zero or positive (got {self.rest_speed})")
