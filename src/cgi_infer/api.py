@@ -28,6 +28,7 @@ from cgi_infer.core.thresholds import Thresholds
 from cgi_infer.errors import CgiError
 from cgi_infer.io.config import ToolConfig, resolve_config
 from cgi_infer.io.loading import LoadedRecording, load_recording
+from cgi_infer.parallel import process_pool
 from cgi_infer.report import Report, SegmentReport
 
 MIN_SEGMENT_SAMPLES = 10
@@ -115,12 +116,7 @@ def _infer_segments(
         for s in segs
     ]
     if jobs > 1 and len(tasks) > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+        with process_pool(min(jobs, len(tasks))) as pool:
             results = []
             for i, result in enumerate(pool.map(_infer_one, tasks)):
                 results.append(result)

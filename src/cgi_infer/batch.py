@@ -21,6 +21,7 @@ from cgi_infer.errors import CgiError
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.readers import READERS, detect_format
 from cgi_infer.io.report import write_report
+from cgi_infer.parallel import process_pool
 
 RECORDING_SUFFIXES = (".mcap", ".bag", ".csv")
 
@@ -129,14 +130,26 @@ def run_one(
         report = infer(path, config, tool=tool)
         write_report(report, report_path)
     except CgiError as err:
-        return TaskResult(recording, str(report_path), "failed", error=str(err),
-                          seconds=time.perf_counter() - start)
+        return TaskResult(
+            recording,
+            str(report_path),
+            "failed",
+            error=str(err),
+            seconds=time.perf_counter() - start,
+        )
     except Exception as err:  # an internal error must not stop the batch
-        return TaskResult(recording, str(report_path), "failed",
-                          error=f"internal error: {type(err).__name__}: {err}",
-                          seconds=time.perf_counter() - start)
+        return TaskResult(
+            recording,
+            str(report_path),
+            "failed",
+            error=f"internal error: {type(err).__name__}: {err}",
+            seconds=time.perf_counter() - start,
+        )
     return TaskResult(
-        recording, str(report_path), "ok", n_segments=len(report.segments),
+        recording,
+        str(report_path),
+        "ok",
+        n_segments=len(report.segments),
         constraints=tuple(s.constraint for s in report.segments),
         seconds=time.perf_counter() - start,
     )
@@ -160,13 +173,9 @@ def run_local(
             results.append(run_one(*a))
             on_result(results[-1])
         return results
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
-    # fork where there is one: the workers start with cgi already imported.
-    methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(args)), mp_context=ctx) as pool:
+    with process_pool(min(jobs, len(args))) as pool:
         futures = [pool.submit(run_one, *a) for a in args]
         try:
             for fut in as_completed(futures):
@@ -197,9 +206,7 @@ def run_dask(
     try:
         from dask.distributed import Client, as_completed
     except ImportError as err:
-        raise CgiError(
-            "--scheduler needs Dask: pip install 'cgi-infer[dask]'"
-        ) from err
+        raise CgiError("--scheduler needs Dask: pip install 'cgi-infer[dask]'") from err
     results: list[TaskResult] = []
     with Client(scheduler) as client:  # type: ignore[no-untyped-call]
         futures = [
