@@ -29,7 +29,18 @@ the force and moment criteria:
   alone (cgi's orientation-aware criterion);
 * ``paper_position_votes`` -- the paper's own ablation: position-only criterion, votes;
 * ``kinematics`` -- without force and moment: the least-DOF model that explains the
-  positions (cgi's kinematics-only selection).
+  positions (cgi's kinematics-only selection);
+* ``cgi_justified`` -- ``cgi_default`` with
+  :data:`cgi_infer.core.thresholds.NOISE_JUSTIFIED_THRESHOLDS` (Table 3 with the fixed
+  point's position threshold 0.5 mm and moment threshold 0.02 N m, justified for 0.1 mm
+  mocap noise) instead of Table 3;
+* ``cgi_free_space`` (sabre only) -- ``cgi_default`` with ``gravity_source="free_space"``:
+  the object's weight fitted by the segmentation to the free-space motion.
+
+Every other configuration uses the paper's thresholds (Table 3). The thresholds are part of
+a configuration (:data:`CONFIG_THRESHOLDS`): the tongs trials pass them to
+:func:`~cgi_infer.core.infer.infer_segment`, the sabre trials put them into the loaded
+recording's tool config (:func:`configured`) before :func:`cgi_infer.api.run_inference`.
 
 A fourth experiment reproduces the paper's sampling figure: the point-on-plane model fit
 on ``k`` contiguous samples (from the segment's start) vs ``k`` random samples of one
@@ -57,7 +68,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -78,11 +89,16 @@ from cgi_infer.core.models import MODELS
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment
 from cgi_infer.core.sim.demonstration import simulate_demonstration
-from cgi_infer.core.thresholds import PAPER_THRESHOLDS
+from cgi_infer.core.thresholds import (
+    NOISE_JUSTIFIED_THRESHOLDS,
+    PAPER_THRESHOLDS,
+    Thresholds,
+)
 from cgi_infer.errors import CgiError
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.demonstrations import write_demonstration
 from cgi_infer.io.evaluation import result_to_dict
+from cgi_infer.io.loading import LoadedRecording
 
 # --------------------------------------------------------------------------- setup
 
@@ -106,7 +122,22 @@ CONFIGS: dict[str, InferenceOptions] = {
         kinematic_orientation=False, velocity_weight_s=1.0,
     ),
     "kinematics": InferenceOptions(selection="kinematics"),
+    "cgi_justified": InferenceOptions(),
+    "cgi_free_space": InferenceOptions(gravity_source="free_space"),
 }
+#: The thresholds of each configuration, and their names for the tables.
+THRESHOLD_SETS: dict[str, Mapping[str, Thresholds]] = {
+    "paper_table3": PAPER_THRESHOLDS,
+    "noise_justified": NOISE_JUSTIFIED_THRESHOLDS,
+}
+CONFIG_THRESHOLDS: dict[str, str] = {
+    **dict.fromkeys(CONFIGS, "paper_table3"),
+    "cgi_justified": "noise_justified",
+}
+#: Configurations that only make sense in some studies (default: every study).
+#: ``cgi_free_space`` needs free-space motion around the segments, which the single-segment
+#: tongs trials do not have (there it falls back to ``cgi_default``).
+CONFIG_STUDIES: dict[str, tuple[str, ...]] = {"cgi_free_space": ("sabre",)}
 #: One line per configuration for the tables.
 CONFIG_NOTES: dict[str, str] = {
     "cgi_default": "force+moment voting; gravity estimated, L = 0.1 m, orientation in the "
@@ -118,6 +149,10 @@ CONFIG_NOTES: dict[str, str] = {
     "paper_position_votes": "WITHOUT force/moment: votes on the paper's position-only "
     "kinematic criterion",
     "kinematics": "WITHOUT force/moment: least-DOF model explaining >= 90 % of the positions",
+    "cgi_justified": "cgi_default with the noise-justified thresholds (Table 3 but fixed "
+    "point position 0.5 mm, moment 0.02 N m)",
+    "cgi_free_space": "cgi_default with gravity_source=free_space: the weight fitted by the "
+    "segmentation to the free-space motion (sabre only)",
 }
 
 STUDIES: tuple[str, ...] = ("tongs", "tongs_weightless", "sabre")
@@ -151,6 +186,23 @@ def trial_rng(seed: int, study: str, type_index: int, trial: int) -> np.random.G
     return np.random.default_rng(
         np.random.SeedSequence([seed, _STUDY_CODES[study], type_index, trial])
     )
+
+
+def thresholds_of(config: str) -> dict[str, Thresholds]:
+    """The per-type thresholds of configuration ``config``."""
+    return dict(THRESHOLD_SETS[CONFIG_THRESHOLDS[config]])
+
+
+def study_configs(study: str, configs: Sequence[str] = tuple(CONFIGS)) -> tuple[str, ...]:
+    """The configurations of ``configs`` that apply to ``study`` (:data:`CONFIG_STUDIES`)."""
+    return tuple(c for c in configs if study in CONFIG_STUDIES.get(c, STUDIES))
+
+
+def configured(loaded: LoadedRecording, config: str) -> LoadedRecording:
+    """``loaded`` with its tool config's inference options and thresholds replaced by those
+    of configuration ``config`` (what :func:`cgi_infer.api.run_inference` uses)."""
+    tool = replace(loaded.config, inference=CONFIGS[config], thresholds=thresholds_of(config))
+    return replace(loaded, config=tool)
 
 
 def options_override(options: InferenceOptions) -> dict[str, object]:
@@ -224,7 +276,7 @@ def run_tongs_trial(task: TrialTask) -> TrialOutcome:
     errors: dict[str, str] = {}
     for cfg in task.configs:
         try:
-            result = infer_segment(seg.samples, PAPER_THRESHOLDS, CONFIGS[cfg])
+            result = infer_segment(seg.samples, thresholds_of(cfg), CONFIGS[cfg])
         except CgiError as err:
             errors[cfg] = str(err)
             reports[cfg] = {"segments": []}
@@ -234,8 +286,9 @@ def run_tongs_trial(task: TrialTask) -> TrialOutcome:
 
 
 def run_sabre_trial(task: TrialTask) -> TrialOutcome:
-    """Simulate one constraint-sabre demonstration, write it as MCAP and run the whole
-    pipeline on it under every configuration."""
+    """Simulate one constraint-sabre demonstration, write it as MCAP with its tool config,
+    load it (reader, synchronisation) once and run segmentation and inference on it under
+    every configuration (its options and thresholds put into the tool config)."""
     t0 = time.perf_counter()
     rng = trial_rng(task.seed, task.study, task.type_index, task.trial)
     order = tuple(task.types[i] for i in rng.permutation(len(task.types)))
@@ -247,14 +300,23 @@ def run_sabre_trial(task: TrialTask) -> TrialOutcome:
     errors: dict[str, str] = {}
     with tempfile.TemporaryDirectory(prefix="cgi_reproduce_") as tmp:
         path = write_demonstration(demo, Path(tmp), name, "mcap")
+        try:
+            loaded: LoadedRecording | None = api.load(path)
+        except CgiError as err:
+            loaded = None
+            errors = {cfg: str(err) for cfg in task.configs}
         for cfg in task.configs:
+            if loaded is None:
+                reports[cfg] = {"segments": []}
+                continue
             try:
-                report = api.infer(path, options_override=options_override(CONFIGS[cfg]))
+                run = api.run_inference(configured(loaded, cfg), recording_name=str(path))
             except CgiError as err:
                 errors[cfg] = str(err)
                 reports[cfg] = {"segments": []}
                 continue
-            reports[cfg] = {"segments": [_slim_segment(s) for s in report.to_dict()["segments"]]}
+            segments = run.report.to_dict()["segments"]
+            reports[cfg] = {"segments": [_slim_segment(s) for s in segments]}
     truth = demo.truth_entry(f"{name}.mcap", f"{name}.yaml")
     return TrialOutcome(task.study, name, truth, reports, time.perf_counter() - t0, errors)
 
@@ -267,7 +329,9 @@ def run_trial(task: TrialTask) -> TrialOutcome:
 def study_tasks(study: str, trials: int, seed: int,
                 configs: Sequence[str] = tuple(CONFIGS),
                 noise_scale: float = 1.0, gentle: bool = False) -> list[TrialTask]:
-    """The trials of one study: ``trials`` per type (tongs) or demonstrations (sabre)."""
+    """The trials of one study: ``trials`` per type (tongs) or demonstrations (sabre), each
+    under the configurations of ``configs`` that apply to the study."""
+    configs = study_configs(study, configs)
     if study == "sabre":
         return [TrialTask(study, i, 0, SABRE_TYPES, seed, tuple(configs), noise_scale, gentle)
                 for i in range(trials)]
@@ -483,8 +547,12 @@ def render_markdown(summary: Mapping[str, Any],
     add("Configurations:\n")
     for name, note in CONFIG_NOTES.items():
         if any(name in r for r in results.values()):
-            add(f"- `{name}`: {note}")
+            add(f"- `{name}`: {note}; thresholds `{CONFIG_THRESHOLDS[name]}`")
     add("")
+    add("Thresholds: `paper_table3` = the paper's Table 3; `noise_justified` = "
+        "`NOISE_JUSTIFIED_THRESHOLDS` (Table 3 with fixed_point position "
+        f"{1e3 * NOISE_JUSTIFIED_THRESHOLDS['fixed_point'].position:g} mm, moment "
+        f"{NOISE_JUSTIFIED_THRESHOLDS['fixed_point'].moment:g} N m).\n")
     titles = {
         "tongs": "Instrumented tongs (paper Table 1), single segments, object weight included",
         "tongs_weightless": "Instrumented tongs, single segments, no object weight",
@@ -634,9 +702,12 @@ def run_all(out_dir: Path, *, trials: int = 10, seed: int = 0, jobs: int = 1,
     for study in studies:
         t0 = time.perf_counter()
         tasks = study_tasks(study, trials, seed, configs, noise_scale, gentle)
-        say(f"{study}: {len(tasks)} trials x {len(configs)} configurations")
+        used = study_configs(study, configs)
+        if not used:
+            continue
+        say(f"{study}: {len(tasks)} trials x {len(used)} configurations")
         outcomes = run_tasks(tasks, jobs, lambda o: say(f"  {o.name}: {o.seconds:.1f} s"))
-        results[study] = {cfg: score(outcomes, cfg) for cfg in configs}
+        results[study] = {cfg: score(outcomes, cfg) for cfg in used}
         trial_records[study] = [
             {"name": o.name, "truth": o.truth, "reports": o.reports, "seconds": o.seconds,
              "errors": o.errors}
@@ -666,8 +737,12 @@ def run_all(out_dir: Path, *, trials: int = 10, seed: int = 0, jobs: int = 1,
     }
     doc = {
         "summary": summary,
-        "configs": {c: {**options_override(CONFIGS[c]), "note": CONFIG_NOTES[c]}
+        "configs": {c: {**options_override(CONFIGS[c]), "note": CONFIG_NOTES[c],
+                        "thresholds": CONFIG_THRESHOLDS[c],
+                        "studies": list(study_configs_of(c, studies))}
                     for c in configs},
+        "thresholds": {name: {k: asdict(t) for k, t in th.items()}
+                       for name, th in THRESHOLD_SETS.items()},
         "paper": {"tongs_table1": {k: dict(zip(("accuracy", "mean", "sd", "min", "max"), v,
                                                strict=True))
                                    for k, v in PAPER_TABLE1.items()},
@@ -688,6 +763,11 @@ def run_all(out_dir: Path, *, trials: int = 10, seed: int = 0, jobs: int = 1,
             say(f"wrote {out_dir / name}")
     say(f"wrote {out_dir / 'results.md'} and results.json in {summary['seconds_total']:.0f} s")
     return doc
+
+
+def study_configs_of(config: str, studies: Sequence[str]) -> tuple[str, ...]:
+    """The studies of ``studies`` that configuration ``config`` runs in."""
+    return tuple(s for s in studies if config in study_configs(s, (config,)))
 
 
 def _json_default(value: Any) -> Any:
