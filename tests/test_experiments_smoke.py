@@ -11,6 +11,7 @@ import json
 import sys
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 import pytest
@@ -28,7 +29,7 @@ def rp() -> ModuleType:
     return module
 
 
-def _manual_accuracy(outcomes: list, config: str) -> tuple[int, int]:
+def _manual_accuracy(outcomes: list[Any], config: str) -> tuple[int, int]:
     """Correct / total by comparing each truth segment with the reported segment that
     overlaps it most (independent of the evaluation module's matching)."""
     correct = total = 0
@@ -58,6 +59,21 @@ def test_configs_match_the_brief(rp: ModuleType) -> None:
     assert set(rp.CONFIG_NOTES) == set(rp.CONFIGS)
     override = rp.options_override(rp.CONFIGS["paper"])
     assert override["gravity"] is False and override["selection"] == "auto"
+    # cgi_justified: the cgi defaults with the noise-justified thresholds; every other
+    # configuration keeps the paper's Table 3
+    assert rp.CONFIGS["cgi_justified"] == rp.InferenceOptions()
+    assert rp.thresholds_of("cgi_justified") == rp.NOISE_JUSTIFIED_THRESHOLDS
+    for name in set(rp.CONFIGS) - {"cgi_justified"}:
+        assert rp.thresholds_of(name) == rp.PAPER_THRESHOLDS, name
+    assert set(rp.CONFIG_THRESHOLDS) == set(rp.CONFIGS)
+    fp_table3 = rp.PAPER_THRESHOLDS["fixed_point"]
+    fp_justified = rp.NOISE_JUSTIFIED_THRESHOLDS["fixed_point"]
+    assert fp_justified.position > fp_table3.position and fp_justified.moment < fp_table3.moment
+    # the free-space weight only in the sabre study (the tongs trials have no free space)
+    assert rp.CONFIGS["cgi_free_space"] == rp.InferenceOptions(gravity_source="free_space")
+    assert "cgi_free_space" not in rp.study_configs("tongs")
+    assert "cgi_free_space" in rp.study_configs("sabre")
+    assert rp.study_configs("tongs_weightless", ["cgi_free_space"]) == ()
 
 
 def test_trial_seeds_are_independent_of_order(rp: ModuleType) -> None:
@@ -96,19 +112,49 @@ def test_tongs_trial_and_score(rp: ModuleType) -> None:
     assert again[0].truth == outcomes[0].truth
 
 
+def test_justified_thresholds_reach_the_tongs_inference(rp: ModuleType) -> None:
+    """A ball-joint trial under Table 3 and the noise-justified thresholds: the same fits
+    (same options and seed), so every model's votes agree except the fixed point's, whose
+    count is recomputed here from the Table 3 run's per-sample errors."""
+    cfgs = ("cgi_default", "cgi_justified")
+    task = rp.TrialTask("tongs", 0, rp.TONGS_TYPES.index("fixed_point"), ("fixed_point",), 0,
+                        cfgs)
+    out = rp.run_tongs_trial(task)
+    default, justified = (out.reports[c]["segments"][0]["votes"] for c in cfgs)
+    assert {k: v for k, v in default.items() if k != "fixed_point"} == {
+        k: v for k, v in justified.items() if k != "fixed_point"}
+    # the same segment again (same generator) and the fixed point's per-sample errors
+    rng = rp.trial_rng(0, "tongs", task.type_index, 0)
+    seg = rp.simulate_segment("fixed_point", rng, rp.SimulationOptions(
+        noise=rp.scaled_noise(1.0)))
+    result = rp.infer_segment(seg.samples, rp.PAPER_THRESHOLDS, rp.CONFIGS["cgi_default"])
+    (cand,) = [c for c in result.candidates if c.constraint == "fixed_point"]
+    assert cand.criteria is not None
+    th = rp.NOISE_JUSTIFIED_THRESHOLDS["fixed_point"]
+    expected = int(np.sum((cand.kinematic_error <= th.position)
+                          & (cand.criteria.f_error <= th.force)
+                          & (cand.criteria.n_error <= th.moment)))
+    assert justified["fixed_point"] == expected
+    assert default["fixed_point"] == int(cand.eligible.sum())
+    assert justified["fixed_point"] != default["fixed_point"]
+
+
 def test_study_tasks(rp: ModuleType) -> None:
     for study in ("tongs", "tongs_weightless"):
         tasks = rp.study_tasks(study, 3, 7)
         assert len(tasks) == 3 * len(rp.TONGS_TYPES)
         assert {t.types for t in tasks} == {(c,) for c in rp.TONGS_TYPES}
-        assert all(t.configs == tuple(rp.CONFIGS) for t in tasks)
+        expected = tuple(c for c in rp.CONFIGS if c != "cgi_free_space")
+        assert all(t.configs == expected for t in tasks)
+    assert all(t.configs == tuple(rp.CONFIGS) for t in rp.study_tasks("sabre", 1, 7))
     sabre = rp.study_tasks("sabre", 2, 7, ["paper"])
     assert [t.trial for t in sabre] == [0, 1]
     assert all(t.types == rp.SABRE_TYPES and t.configs == ("paper",) for t in sabre)
 
 
 def test_sabre_trial_runs_the_pipeline(rp: ModuleType) -> None:
-    out = rp.run_sabre_trial(rp.TrialTask("sabre", 0, 0, rp.SABRE_TYPES, 2, ("cgi_default",)))
+    cfgs = ("cgi_default", "cgi_justified", "cgi_free_space")
+    out = rp.run_sabre_trial(rp.TrialTask("sabre", 0, 0, rp.SABRE_TYPES, 2, cfgs))
     truth_types = [s["type"] for s in out.truth["segments"]]
     assert sorted(truth_types) == sorted(rp.SABRE_TYPES)  # all four, random order
     assert out.errors == {}
@@ -116,10 +162,36 @@ def test_sabre_trial_runs_the_pipeline(rp: ModuleType) -> None:
     assert len(reported) >= 1
     starts = [s["start"] for s in reported]
     assert starts == sorted(starts)
-    result = rp.score([out], "cgi_default")
-    assert result.n_truth == 4
-    correct, total = _manual_accuracy([out], "cgi_default")
-    assert (result.n_correct, result.n_truth) == (correct, total)
+    for cfg in cfgs:
+        result = rp.score([out], cfg)
+        assert result.n_truth == 4
+        correct, total = _manual_accuracy([out], cfg)
+        assert (result.n_correct, result.n_truth) == (correct, total)
+    # the thresholds went through the tool config: the same segments and fits, so only
+    # the fixed point's votes (its thresholds differ) may change
+    justified = out.reports["cgi_justified"]["segments"]
+    assert [(s["start"], s["end"]) for s in justified] == [(s["start"], s["end"])
+                                                          for s in reported]
+    for a, b in zip(reported, justified, strict=True):
+        assert {k: v for k, v in a["votes"].items() if k != "fixed_point"} == {
+            k: v for k, v in b["votes"].items() if k != "fixed_point"}
+    assert any(a["votes"]["fixed_point"] != b["votes"]["fixed_point"]
+               for a, b in zip(reported, justified, strict=True))
+
+
+def test_configured_replaces_options_and_thresholds(rp: ModuleType, tmp_path: Path) -> None:
+    rng = rp.trial_rng(0, "sabre", 0, 0)
+    demo = rp.simulate_demonstration(("planar",), rng, tool="constraint_sabre")
+    path = rp.write_demonstration(demo, tmp_path, "one", "mcap")
+    loaded = rp.api.load(path)
+    assert loaded.config.thresholds == rp.PAPER_THRESHOLDS  # the demo's written config
+    for cfg in ("paper", "cgi_justified", "cgi_free_space"):
+        new = rp.configured(loaded, cfg)
+        assert new.config.inference == rp.CONFIGS[cfg]
+        assert new.config.thresholds == rp.thresholds_of(cfg)
+        assert new.config.segmentation == loaded.config.segmentation
+        assert new.samples is loaded.samples
+    assert loaded.config.thresholds == rp.PAPER_THRESHOLDS  # the original is unchanged
 
 
 def test_sampling_experiment(rp: ModuleType) -> None:
@@ -146,7 +218,7 @@ def test_sampling_experiment(rp: ModuleType) -> None:
 def test_run_all_writes_markdown_and_json(rp: ModuleType, tmp_path: Path) -> None:
     out_dir = tmp_path / "out"
     doc = rp.run_all(out_dir, trials=1, seed=4, jobs=1, studies=["tongs"],
-                     configs=["kinematics"], sampling=True,
+                     configs=["kinematics", "cgi_free_space"], sampling=True,
                      sampling_repeats=1, sampling_sizes=(8, 10_000), figures=False)
     names = sorted(p.name for p in out_dir.iterdir())
     assert names == ["results.json", "results.md", "sampling.csv"]
@@ -154,7 +226,12 @@ def test_run_all_writes_markdown_and_json(rp: ModuleType, tmp_path: Path) -> Non
     assert data["summary"]["trials"] == 1
     trials = data["trials"]["tongs"]
     assert len(trials) == len(rp.TONGS_TYPES)
-    assert set(data["studies"]["tongs"]) == {"kinematics"}
+    assert set(data["studies"]["tongs"]) == {"kinematics"}  # cgi_free_space: sabre only
+    assert data["configs"]["kinematics"]["thresholds"] == "paper_table3"
+    assert data["configs"]["kinematics"]["studies"] == ["tongs"]
+    assert data["configs"]["cgi_free_space"]["studies"] == []
+    fp = data["thresholds"]["noise_justified"]["fixed_point"]
+    assert fp["position"] == rp.NOISE_JUSTIFIED_THRESHOLDS["fixed_point"].position
     for cfg in ("kinematics",):
         per_type = data["studies"]["tongs"][cfg]["per_type"]
         assert set(per_type) == set(rp.TONGS_TYPES)
