@@ -15,7 +15,8 @@ Three studies, each scored with the project's own evaluation code
   concentric_cylinder, planar) in a random order with free-space motion between them,
   simulated by :func:`cgi_infer.core.sim.demonstration.simulate_demonstration`, written as
   an MCAP recording with its tool config and run through the whole pipeline
-  (:func:`cgi_infer.api.infer`: readers, synchronisation, segmentation, inference).
+  (:func:`cgi_infer.api.load`: readers, synchronisation, once per demonstration; then per
+  configuration :func:`cgi_infer.api.run_inference`: segmentation, inference).
 
 Every trial is inferred under several configurations (:data:`CONFIGS`), WITH and WITHOUT
 the force and moment criteria:
