@@ -38,7 +38,11 @@ PAPER_THRESHOLDS: dict[str, Thresholds] = {
 #:   planar's threshold.
 #:
 #: With these, the true type wins every seeded trial of ``tests/core/test_classification``;
-#: with Table 3 one ball joint in twenty is taken for a hinge.
+#: with Table 3 one ball joint in twenty is taken for a hinge. The moment threshold
+#: assumes hinges carry moments well above it (the simulator's default 0.15 N m scale):
+#: in gentle interactions, where a hinge carries about 0.01 N m, a hinge also passes the
+#: fixed point's criteria and half of them are taken for ball joints (docs/results.md,
+#: "gentle interactions"). Thresholds stay a property of the tool and the task.
 NOISE_JUSTIFIED_THRESHOLDS: dict[str, Thresholds] = {
     **PAPER_THRESHOLDS,
     "fixed_point": Thresholds(position=0.0005, force=1.0, moment=0.02),
