@@ -17,6 +17,7 @@ from cgi_infer import api
 from cgi_infer.api import InferenceRun, PipelineError, load, run_inference
 from cgi_infer.errors import CgiError
 from cgi_infer.report import Report
+from tests.contract import CONTRACT_PARAMETERS
 
 SAMPLE_DATA = Path(__file__).resolve().parents[1] / "sample_data"
 TONGS = SAMPLE_DATA / "tongs_demo.mcap"
@@ -24,14 +25,7 @@ PRISMATIC = SAMPLE_DATA / "prismatic.mcap"
 TRUTH = {e["file"]: e for e in json.loads((SAMPLE_DATA / "truth.json").read_text("utf-8"))}
 
 # CONTRACT section 5 (parameters) and the README's DOF column
-PARAMS = {
-    "fixed_point": {"point_world", "point_body"},
-    "point_on_plane": {"plane_normal_world", "plane_offset", "point_body"},
-    "concentric_cylinder": {"axis_direction_world", "axis_point_world", "point_body"},
-    "planar": {"plane_normal_world", "plane_offset", "normal_body"},
-    "prismatic": {"axis_direction_world", "axis_point_world"},
-    "axial_rotation": {"axis_direction_world", "axis_point_world", "radius"},
-}
+PARAMS = CONTRACT_PARAMETERS
 DOF = {"fixed_point": 3, "point_on_plane": 5, "concentric_cylinder": 2, "planar": 3,
        "prismatic": 1, "axial_rotation": 1}
 REPORT_KEYS = {"schema_version", "generated_by", "recording", "config", "tool", "segments"}

@@ -16,17 +16,11 @@ import pytest
 import yaml
 
 from cgi_infer.cli.main import main
+from tests.contract import CONTRACT_PARAMETERS, DIRECTION_PARAMETERS
 
 # CONTRACT section 5: parameter names by constraint type
-PARAMS = {
-    "fixed_point": {"point_world", "point_body"},
-    "point_on_plane": {"plane_normal_world", "plane_offset", "point_body"},
-    "concentric_cylinder": {"axis_direction_world", "axis_point_world", "point_body"},
-    "planar": {"plane_normal_world", "plane_offset", "normal_body"},
-    "prismatic": {"axis_direction_world", "axis_point_world"},
-    "axial_rotation": {"axis_direction_world", "axis_point_world", "radius"},
-}
-DIRECTIONS = {"plane_normal_world", "axis_direction_world", "normal_body"}
+PARAMS = CONTRACT_PARAMETERS
+DIRECTIONS = DIRECTION_PARAMETERS
 # format -> where `cgi simulate --name demo` puts it (a directory when the name has no dot)
 # With several formats every recording gets its own stem (demo_<format>).
 FORMATS = {

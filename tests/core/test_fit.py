@@ -29,6 +29,7 @@ from cgi_infer.core.sim import (
     SimulationOptions,
     simulate_segment,
 )
+from tests.contract import CONTRACT_PARAMETERS, DIRECTION_PARAMETERS
 
 NOISE_FREE = SimulationOptions(noise=NoiseModel.none(), duration_s=4.0)
 DEFAULT_NOISE = SimulationOptions()  # 0.1 mm, 5e-4 rad, 1e-3 m/s, 5e-3 rad/s, 6 s at 120 Hz
@@ -90,15 +91,8 @@ def parameter_errors(sim: SimulatedSegment, fitted: dict[str, Any]) -> dict[str,
     return errors
 
 
-EXPECTED_KEYS = {
-    "fixed_point": {"point_world", "point_body"},
-    "point_on_plane": {"plane_normal_world", "plane_offset", "point_body"},
-    "concentric_cylinder": {"axis_direction_world", "axis_point_world", "point_body"},
-    "planar": {"plane_normal_world", "plane_offset", "normal_body"},
-    "prismatic": {"axis_direction_world", "axis_point_world"},
-    "axial_rotation": {"axis_direction_world", "axis_point_world", "radius"},
-}
-DIRECTION_KEYS = {"plane_normal_world", "axis_direction_world", "normal_body"}
+EXPECTED_KEYS = CONTRACT_PARAMETERS
+DIRECTION_KEYS = DIRECTION_PARAMETERS
 
 
 def assert_recovered(sim: SimulatedSegment, fitted: dict[str, Any], deg: float, metres: float

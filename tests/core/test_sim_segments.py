@@ -22,6 +22,7 @@ from cgi_infer.core.sim import (
     random_direction,
     simulate_segment,
 )
+from tests.contract import CONTRACT_PARAMETERS
 
 SEEDS = (0, 1, 7, 2024)
 QUIET = SimulationOptions(noise=NoiseModel.none())
@@ -64,14 +65,7 @@ def _assert_rotation_about(a: np.ndarray, axis: np.ndarray) -> None:
     np.testing.assert_allclose(np.cross(rv, axis), 0.0, atol=1e-9)
 
 
-EXPECTED_KEYS = {
-    "fixed_point": {"point_world", "point_body"},
-    "point_on_plane": {"plane_normal_world", "plane_offset", "point_body"},
-    "concentric_cylinder": {"axis_direction_world", "axis_point_world", "point_body"},
-    "planar": {"plane_normal_world", "plane_offset", "normal_body"},
-    "prismatic": {"axis_direction_world", "axis_point_world"},
-    "axial_rotation": {"axis_direction_world", "axis_point_world", "radius"},
-}
+EXPECTED_KEYS = CONTRACT_PARAMETERS
 
 
 def _check_geometry(seg: SimulatedSegment) -> None:
