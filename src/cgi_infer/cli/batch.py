@@ -20,6 +20,7 @@ from cgi_infer.batch import (
     write_summary,
 )
 from cgi_infer.cli.main import app
+from cgi_infer.cli.options import ToolOption
 
 
 class Progress:
@@ -76,7 +77,7 @@ def batch_command(
     inputs: Annotated[list[str], typer.Argument(help="Recordings, folders of recordings, or glob patterns.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the reports (<stem>.json) and summary.json.")],
     config: Annotated[Path | None, typer.Option("--config", "-c", help="One tool config for all (default: each recording's <stem>.yaml, else the tongs config).")] = None,
-    tool: Annotated[str | None, typer.Option("--tool", help="Built-in tool config by name, or a YAML path.")] = None,
+    tool: ToolOption = None,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Parallel processes (default: all cores).")] = os.cpu_count() or 1,
     skip_existing: Annotated[bool, typer.Option("--skip-existing", help="Keep reports already in --out (resume an interrupted batch).")] = False,
     scheduler: Annotated[str | None, typer.Option("--scheduler", help="Dask distributed scheduler address (needs cgi-infer[dask]); workers must share the file system.")] = None,

@@ -11,6 +11,7 @@ import typer
 
 from cgi_infer.api import Window, load, run_inference
 from cgi_infer.cli.main import app
+from cgi_infer.cli.options import ConfigOption, ToolOption
 from cgi_infer.io.report import render_report, report_format, summary_table, write_report
 
 
@@ -40,21 +41,8 @@ def infer_command(
     recording: Annotated[
         Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or CSV.")
     ],
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            "--config",
-            "-c",
-            help="Tool config YAML (default: <stem>.yaml beside the recording, else the tongs config).",
-        ),
-    ] = None,
-    tool: Annotated[
-        str | None,
-        typer.Option(
-            "--tool",
-            help="Built-in tool config by name (instrumented_tongs/tongs, constraint_sabre/sabre) or a YAML path.",
-        ),
-    ] = None,
+    config: ConfigOption = None,
+    tool: ToolOption = None,
     out: Annotated[
         Path | None,
         typer.Option(

@@ -12,6 +12,7 @@ from typing import Annotated
 import typer
 
 from cgi_infer.cli.main import app
+from cgi_infer.cli.options import ConfigOption, ToolOption
 
 _FIGURE_CHOICES = ("timeline", "errors", "trajectory", "sampling", "all")
 
@@ -45,18 +46,8 @@ def plot_command(
             help="Report of this recording (JSON/YAML); its segments are plotted. Default: run the inference.",
         ),
     ] = None,
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            "--config",
-            "-c",
-            help="Tool config YAML (default: <stem>.yaml beside the recording, else the tongs config).",
-        ),
-    ] = None,
-    tool: Annotated[
-        str | None,
-        typer.Option("--tool", help="Built-in tool config by name (tongs, sabre) or a YAML path."),
-    ] = None,
+    config: ConfigOption = None,
+    tool: ToolOption = None,
     figure: Annotated[
         list[str] | None,
         typer.Option(
