@@ -257,3 +257,12 @@ def perpendicular_unit(v: FloatArray) -> FloatArray:
     """A unit vector perpendicular to the 3-vector ``v``."""
     trial = np.eye(3)[int(np.argmin(np.abs(v)))]
     return unit(np.cross(v, trial))
+
+
+def unit_normal_to(axis: FloatArray, vec: FloatArray) -> FloatArray:
+    """A unit vector perpendicular to both 3-vectors (``axis x vec`` normalised), or to
+    ``axis`` alone when ``vec`` is (nearly) zero or parallel to it."""
+    normal = np.cross(axis, vec)
+    if float(np.linalg.norm(normal)) > 1e-9 * max(float(np.linalg.norm(axis)), 1.0):
+        return unit(normal)
+    return perpendicular_unit(axis)

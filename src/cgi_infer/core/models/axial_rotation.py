@@ -20,8 +20,8 @@ from cgi_infer.core.models._terms import (
     PoseBatch,
     TermStack,
     dot_residual,
-    perpendicular_unit,
     unit,
+    unit_normal_to,
     unit_residual,
 )
 from cgi_infer.core.models.base import (
@@ -53,10 +53,7 @@ def _alpha(
     a = upper(axis)
     w = exp_coords_from_axis(a)
     rot = matrices_from_rotvecs(np.array([w[0], w[1], 0.0]))
-    if np.linalg.norm(s_bar) > 1e-9:
-        t_bar = unit(np.cross(body_axis, s_bar))
-    else:
-        t_bar = perpendicular_unit(body_axis)
+    t_bar = unit_normal_to(body_axis, s_bar)
     return np.concatenate([t_bar, s_bar, rot.T @ point, w])
 
 
@@ -75,6 +72,7 @@ class AxialRotation(DirectionalModel):
     n_rows: ClassVar[int] = 5
     n_params: ClassVar[int] = 11
     parameters_type: ClassVar[type[ReportParameters]] = AxialRotationParameters
+    w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((3, True), (4, False))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
@@ -95,9 +93,6 @@ class AxialRotation(DirectionalModel):
         point = Frame.from_w(alpha[W]).R @ alpha[DP]
         out: FloatArray = np.linalg.norm(batch.r + batch.A @ alpha[S] - point, axis=1)
         return out
-
-    def direction(self, alpha: FloatArray) -> FloatArray:
-        return Frame.from_w(alpha[W]).col("z")
 
     def guess_for_direction(self, batch: PoseBatch, direction: FloatArray) -> FloatArray:
         a = upper(direction)

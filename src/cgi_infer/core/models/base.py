@@ -10,7 +10,7 @@ from typing import Any, ClassVar, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from cgi_infer.core.models._terms import Evaluation, PoseBatch, unit
+from cgi_infer.core.models._terms import Evaluation, Frame, PoseBatch, unit
 from cgi_infer.core.rotations import rotvecs_from_matrices
 
 FloatArray = NDArray[np.float64]
@@ -161,9 +161,12 @@ class DirectionalModel(ConstraintModel):
     the data suggest, and its restarts from random rotations of the fitted direction.
     """
 
-    @abstractmethod
+    #: Where ``(wx, wy)`` sit in ``alpha``: the direction is ``exp(skew([wx, wy, 0])) e_z``.
+    w_slice: ClassVar[slice]
+
     def direction(self, alpha: FloatArray) -> FloatArray:
         """The world direction (unit normal or axis) of ``alpha``."""
+        return Frame.from_w(alpha[self.w_slice]).col("z")
 
     @abstractmethod
     def guess_for_direction(self, batch: PoseBatch, direction: FloatArray) -> FloatArray:

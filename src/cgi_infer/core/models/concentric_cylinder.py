@@ -22,8 +22,8 @@ from cgi_infer.core.models._terms import (
     PoseBatch,
     TermStack,
     dot_residual,
-    perpendicular_unit,
     unit,
+    unit_normal_to,
     unit_residual,
 )
 from cgi_infer.core.models.base import (
@@ -71,10 +71,7 @@ def axis_point_and_body_vectors(
     sol = np.linalg.lstsq(design, rhs, rcond=1e-8)[0]
     body_axis = unit(np.einsum("nji,j->i", batch.A, a))
     s_bar = sol[:3] - (sol[:3] @ body_axis) * body_axis
-    if np.linalg.norm(s_bar) > 1e-6:
-        t_bar = unit(np.cross(body_axis, s_bar))
-    else:
-        t_bar = perpendicular_unit(body_axis)
+    t_bar = unit_normal_to(body_axis, s_bar)
     return np.array([sol[3], sol[4]]), s_bar, t_bar, rot
 
 
@@ -93,6 +90,7 @@ class ConcentricCylinder(DirectionalModel):
     n_rows: ClassVar[int] = 4
     n_params: ClassVar[int] = 10
     parameters_type: ClassVar[type[ReportParameters]] = ConcentricCylinderParameters
+    w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, False))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
@@ -115,9 +113,6 @@ class ConcentricCylinder(DirectionalModel):
         u = batch.r + batch.A @ alpha[S]
         out: FloatArray = np.hypot(alpha[DX] - u @ rot[:, 0], alpha[DY] - u @ rot[:, 1])
         return out
-
-    def direction(self, alpha: FloatArray) -> FloatArray:
-        return Frame.from_w(alpha[W]).col("z")
 
     def guess_for_direction(self, batch: PoseBatch, direction: FloatArray) -> FloatArray:
         dxy, s_bar, t_bar, rot = axis_point_and_body_vectors(batch, direction)
@@ -153,8 +148,5 @@ class ConcentricCylinder(DirectionalModel):
         if reference_pose is None:
             raise ValueError("concentric_cylinder parameters need a reference pose")
         body_axis = matrices_from_quats_xyzw(reference_pose[1]).T @ a
-        if np.linalg.norm(s_bar) > 1e-9:
-            t_bar = unit(np.cross(body_axis, s_bar))
-        else:
-            t_bar = perpendicular_unit(body_axis)
+        t_bar = unit_normal_to(body_axis, s_bar)
         return np.concatenate([t_bar, s_bar, [point @ rot[:, 0], point @ rot[:, 1]], w])

@@ -53,6 +53,7 @@ class Planar(DirectionalModel):
     n_rows: ClassVar[int] = 3
     n_params: ClassVar[int] = 6
     parameters_type: ClassVar[type[ReportParameters]] = PlanarParameters
+    w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((1, True), (2, True))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
@@ -72,9 +73,6 @@ class Planar(DirectionalModel):
         n = self.direction(alpha)
         out: FloatArray = np.abs(alpha[D] - batch.r @ n)
         return out
-
-    def direction(self, alpha: FloatArray) -> FloatArray:
-        return Frame.from_w(alpha[W]).col("z")
 
     def guess_for_direction(self, batch: PoseBatch, direction: FloatArray) -> FloatArray:
         n = upper(direction)

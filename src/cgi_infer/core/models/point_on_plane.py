@@ -54,6 +54,7 @@ class PointOnPlane(DirectionalModel):
     n_rows: ClassVar[int] = 1
     n_params: ClassVar[int] = 6
     parameters_type: ClassVar[type[ReportParameters]] = PointOnPlaneParameters
+    w_slice: ClassVar[slice] = W
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])
@@ -69,9 +70,6 @@ class PointOnPlane(DirectionalModel):
         n = Frame.from_w(alpha[W]).col("z")
         out: FloatArray = np.abs(alpha[D] - (batch.r + batch.A @ alpha[S]) @ n)
         return out
-
-    def direction(self, alpha: FloatArray) -> FloatArray:
-        return Frame.from_w(alpha[W]).col("z")
 
     def _solve(self, batch: PoseBatch, normals: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Best ``(s_bar, d)`` for each candidate normal ``(c, 3)``: ``(c, 4)`` and rms residual."""

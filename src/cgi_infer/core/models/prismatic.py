@@ -71,6 +71,7 @@ class Prismatic(DirectionalModel):
     n_rows: ClassVar[int] = 5
     n_params: ClassVar[int] = 10
     parameters_type: ClassVar[type[ReportParameters]] = PrismaticParameters
+    w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, True), (4, True))
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
@@ -94,9 +95,6 @@ class Prismatic(DirectionalModel):
         rot = Frame.from_w(alpha[W]).R
         out: FloatArray = np.hypot(alpha[DX] - batch.r @ rot[:, 0], alpha[DY] - batch.r @ rot[:, 1])
         return out
-
-    def direction(self, alpha: FloatArray) -> FloatArray:
-        return Frame.from_w(alpha[W]).col("z")
 
     def guess_for_direction(self, batch: PoseBatch, direction: FloatArray) -> FloatArray:
         a = upper(direction)
