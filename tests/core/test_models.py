@@ -186,3 +186,9 @@ def test_frozen_parameter_record_round_trips_through_alpha(name: str) -> None:
             np.testing.assert_allclose(np.sign(n_got @ n_want) * got, want_arr, atol=1e-9)
         else:
             np.testing.assert_allclose(got, want_arr, atol=1e-9)
+
+
+def test_registry_covers_the_contract_types_in_order() -> None:
+    from cgi_infer.core.constraint_types import CONSTRAINT_TYPES
+
+    assert tuple(MODELS) == CONSTRAINT_TYPES

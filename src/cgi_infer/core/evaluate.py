@@ -32,19 +32,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from cgi_infer.core.constraint_types import CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
 
 FloatArray = NDArray[np.float64]
 
 #: The constraint types of CONTRACT section 1, in the order tables list them.
-KNOWN_TYPES: tuple[str, ...] = (
-    "fixed_point",
-    "point_on_plane",
-    "concentric_cylinder",
-    "planar",
-    "prismatic",
-    "axial_rotation",
-)
+KNOWN_TYPES: tuple[str, ...] = CONSTRAINT_TYPES
 #: Reported type of a segment no model explains.
 UNKNOWN = "unknown"
 #: Reported type of a truth segment no reported segment matches.

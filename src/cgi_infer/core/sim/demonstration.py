@@ -115,29 +115,19 @@ OBJECT_POSE_TOPICS: dict[str, str] = {
 
 
 @dataclass(frozen=True)
-class SimulatedSensor:
-    """One force/torque sensor stream of a demonstration.
+class SimulatedSensor(SensorSetup):
+    """One force/torque sensor stream of a demonstration: its :class:`SensorSetup` plus
 
     Attributes:
-        name, wrench_topic: as in the config.
-        body: ``"object"`` or the tracked body it is mounted on (e.g. ``"tongs_left"``).
-        body_pose_topic: that body's pose topic, None for ``body == "object"``.
-        mount_translation: ``(3,)`` sensor origin in the body frame (m).
-        mount_quat_xyzw: ``(4,)`` sensor orientation in the body frame.
-        wrench_sign: +1: message = wrench the sensor applies to the object; -1: the
-            wrench the object applies to the sensor.
         t_ns: ``(m,)`` int64 stamps at the F/T rate.
         force: ``(m, 3)`` message force in the sensor frame (N).
         torque: ``(m, 3)`` message torque in the sensor frame about the sensor origin (N m).
+
+    ``body`` is ``"object"`` or the tracked body the sensor is mounted on (e.g.
+    ``"tongs_left"``), ``body_pose_topic`` None for ``body == "object"``; ``wrench_sign``
+    +1: message = wrench the sensor applies to the object, -1: the reverse.
     """
 
-    name: str
-    wrench_topic: str
-    body: str
-    body_pose_topic: str | None
-    mount_translation: FloatArray
-    mount_quat_xyzw: FloatArray
-    wrench_sign: int
     t_ns: IntArray
     force: FloatArray
     torque: FloatArray

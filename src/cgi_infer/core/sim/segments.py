@@ -33,6 +33,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.constraint_types import CONSTRAINT_TYPES as CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.rotations import (
     continuous_quats_xyzw,
@@ -46,14 +47,7 @@ from cgi_infer.core.samples import Samples
 
 FloatArray = NDArray[np.float64]
 
-CONSTRAINT_TYPES: tuple[str, ...] = (
-    "fixed_point",
-    "point_on_plane",
-    "concentric_cylinder",
-    "planar",
-    "prismatic",
-    "axial_rotation",
-)
+
 
 DOF: dict[str, int] = {
     "fixed_point": 3,

@@ -1,0 +1,13 @@
+"""The constraint type names of CONTRACT section 1 (these six never change)."""
+
+from __future__ import annotations
+
+#: In the order reports and tables list them.
+CONSTRAINT_TYPES: tuple[str, ...] = (
+    "fixed_point",
+    "point_on_plane",
+    "concentric_cylinder",
+    "planar",
+    "prismatic",
+    "axial_rotation",
+)
