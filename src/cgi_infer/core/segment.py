@@ -20,7 +20,8 @@ from cgi_infer.core.rotations import (
     multiply_quats_xyzw,
     rotvecs_from_quats_xyzw,
 )
-from cgi_infer.core.samples import Samples
+from cgi_infer.core.samples import Samples, SensorReadings
+from cgi_infer.core.sensor_bias import SensorBias, estimate_sensor_bias, remove_sensor_bias
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -76,6 +77,14 @@ class SegmentationParams:
             giving the acceleration of the inertia model.
         min_idle_s: an idle bias is accepted only when at least this much time (s) of
             resting samples agree on it.
+        sensor_contact: with sensors on separately tracked bodies (the tongs' arms), decide
+            contact from each sensor's own reading relative to its own idle bias (see
+            :func:`grasp_recognizer`) instead of from the object wrench alone.
+        grasp_enter_threshold_n: hysteresis high threshold (N) of a sensor's loaded score
+            ``|(f - b_f, (tau - b_tau) / L)|``; a grasp needs every such sensor loaded.
+        grasp_exit_threshold_n: hysteresis low threshold (N) of the loaded score.
+        bias_smoothing_s: averaging window (s) of the idle readings in a sensor's bias
+            track (drift is followed between idle periods).
     """
 
     method: str = "threshold"
@@ -101,6 +110,10 @@ class SegmentationParams:
     bias_max_n: float = 1.0
     inertia_window_s: float = 0.1
     min_idle_s: float = 0.5
+    sensor_contact: bool = True
+    grasp_enter_threshold_n: float = 0.5
+    grasp_exit_threshold_n: float = 0.2
+    bias_smoothing_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -166,6 +179,8 @@ class ContactScore:
         bias_body: ``(6,)`` idle bias in the body axes (force N, moment N m about the
             body origin), zeros if none was found.
         weight: the free-space weight model, or None when not used.
+        free_space_residual: ``(n,)`` smoothed distance (N) of the wrench from the
+            free-space model (inf where there is none).
     """
 
     score: FloatArray
@@ -173,6 +188,7 @@ class ContactScore:
     exit_threshold: float
     bias_body: FloatArray
     weight: WeightEstimate | None
+    free_space_residual: FloatArray | None = None
 
 
 # ---------------------------------------------------------------------------
@@ -433,7 +449,10 @@ def _fit_weight(
 
 
 def contact_score(
-    samples: Samples, params: SegmentationParams = SegmentationParams()
+    samples: Samples,
+    params: SegmentationParams = SegmentationParams(),
+    *,
+    free_space_pool: BoolArray | None = None,
 ) -> ContactScore:
     """The per-sample contact score of the threshold recognizer.
 
@@ -456,6 +475,9 @@ def contact_score(
     smaller norm (or, when smaller, the smoothed per-sample smaller norm, which follows
     a switch between the two explanations, as at a grasp). Without a wrench the score is
     the pose-difference speed (m/s).
+
+    ``free_space_pool`` ``(n,)``: fit the free-space model to these samples only (the
+    grasped, moving ones), with no idle bias (the sensors' own biases already removed).
     """
     n = len(samples)
     lo_b, hi_b = _blocks(samples.t_ns, params.max_gap_s)
@@ -482,7 +504,7 @@ def contact_score(
     min_count = round(params.min_idle_s / max(period_s, 1e-12))
     idle_bias = (
         _estimate_bias(_body_frame(rot, ws), at_rest, exit_, min_count, params)
-        if params.bias_removal
+        if params.bias_removal and free_space_pool is None
         else None
     )
     bias_body = np.zeros(6) if idle_bias is None else idle_bias
@@ -498,9 +520,10 @@ def contact_score(
         u, m_mat = _weight_matrices(rot, accel, params, length)
         # With an idle period the sensor bias is known: the stiff 4-unknown model of
         # w - A b; without one (a rigid tool) the bias is fitted with the weight.
-        with_bias = params.bias_removal and idle_bias is None
+        with_bias = params.bias_removal and idle_bias is None and free_space_pool is None
         design = _free_space_design(u, m_mat, rot, with_bias)
-        pool = np.flatnonzero(idle_res > enter).astype(np.int64)
+        pool_mask = idle_res > enter if free_space_pool is None else free_space_pool
+        pool = np.flatnonzero(pool_mask).astype(np.int64)
         idle_s = _moving_mean(idle_model, half, lo_b, hi_b)
         fitted = _fit_weight(ws - idle_s, design, pool, exit_, params)
         if fitted is not None:
@@ -520,7 +543,93 @@ def contact_score(
         exit_threshold=exit_,
         bias_body=np.concatenate((bias_body[:3], bias_body[3:] * length)),
         weight=weight,
+        free_space_residual=fs_res,
     )
+
+
+def sensor_bias(samples: Samples, params: SegmentationParams = SegmentationParams()
+                ) -> SensorBias | None:
+    """Each sensor's idle bias track (:func:`~cgi_infer.core.sensor_bias.estimate_sensor_bias`
+    with this recognizer's parameters), or None without per-sensor readings."""
+    if samples.sensors is None or len(samples) == 0:
+        return None
+    return estimate_sensor_bias(
+        samples.sensors,
+        samples.t_ns,
+        moment_length_m=params.moment_length_m,
+        smoothing_s=params.smoothing_s,
+        enter_n=params.grasp_enter_threshold_n,
+        exit_n=params.grasp_exit_threshold_n,
+        noise_factor=params.noise_factor,
+        bias_max_n=params.bias_max_n,
+        bias_smoothing_s=params.bias_smoothing_s,
+        min_idle_s=params.min_idle_s,
+        seed=params.seed,
+    )
+
+
+def _uses_grasp(samples: Samples, params: SegmentationParams) -> bool:
+    return (params.sensor_contact and samples.has_wrench and samples.sensors is not None
+            and any(samples.sensors.separate))
+
+
+def _mask_from_runs(n: int, starts: IntArray, ends: IntArray) -> BoolArray:
+    delta = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(delta, starts, 1)
+    np.add.at(delta, ends, -1)
+    out: BoolArray = np.cumsum(delta[:n]) > 0
+    return out
+
+
+def _long_runs(mask: BoolArray, t_ns: IntArray, block_start: IntArray, min_s: float
+               ) -> tuple[IntArray, IntArray]:
+    starts, ends = _runs(mask, block_start)
+    dur_s = (t_ns[ends - 1] - t_ns[starts]).astype(np.float64) * 1e-9 if starts.size else (
+        np.zeros(0))
+    keep = dur_s >= min_s
+    return starts[keep], ends[keep]
+
+
+def grasp_recognizer(samples: Samples, params: SegmentationParams) -> list[Segment]:
+    """Contact from the sensors on separately tracked bodies (the tongs' arms).
+
+    Each such sensor's reading in its own frame is compared with its own idle bias
+    track (:func:`sensor_bias`): the tongs grasp while every one of them is loaded (the
+    pinch loads both arms against each other; it cancels in the object wrench, which is
+    why the object wrench alone cannot show it). An open arm reads its bias however it
+    moves and turns, so released tongs are never contact, and a release splits the
+    interactions however short it is (beyond ``merge_gap_s``).
+
+    Grasped periods in which the object is carried through free space are not
+    constrained: with ``gravity_compensation`` the free-space weight model is fitted to
+    the grasped, moving samples (biases removed), and a grasped stretch of at least
+    ``min_duration_s`` that it explains while the object moves is cut out. Grasp runs
+    shorter than ``min_duration_s`` are dropped; segments never bridge a mocap hole.
+    """
+    n = len(samples)
+    t = samples.t_ns
+    lo_b, _hi_b = _blocks(t, params.max_gap_s)
+    bias = sensor_bias(samples, params)
+    assert bias is not None and samples.sensors is not None
+    sep = np.flatnonzero(np.asarray(samples.sensors.separate))
+    loaded = bias.loaded_score[sep].min(axis=0)
+    enter = float(bias.enter_threshold[sep].max())
+    exit_ = float(bias.exit_threshold[sep].max())
+    starts, ends = _contact_runs(loaded, enter, exit_, t, lo_b, params)
+    grasp = _mask_from_runs(n, starts, ends)
+    if params.gravity_compensation and np.any(grasp):
+        clean = remove_sensor_bias(samples, bias)
+        moving = _motion_speed(clean, params, lo_b, _hi_b) >= params.rest_speed_mps
+        cs = contact_score(clean, params, free_space_pool=grasp & moving)
+        if cs.weight is not None and cs.free_space_residual is not None:
+            free = grasp & moving & (cs.free_space_residual <= cs.exit_threshold)
+            f_starts, f_ends = _long_runs(free, t, lo_b, params.min_duration_s)
+            grasp &= ~_mask_from_runs(n, f_starts, f_ends)
+            starts, ends = _long_runs(grasp, t, lo_b, params.min_duration_s)
+    return [
+        Segment(int(a), int(b), int(t[a]), int(t[b - 1]))
+        for a, b in zip(starts.tolist(), ends.tolist(), strict=True)
+    ]
 
 
 def threshold_recognizer(samples: Samples, params: SegmentationParams) -> list[Segment]:
@@ -536,12 +645,17 @@ def threshold_recognizer(samples: Samples, params: SegmentationParams) -> list[S
     in which the object moves (pose-difference speed above ``rest_speed_mps``, entering
     at twice that). It cannot tell free-space transit from constrained motion; it
     only separates periods of motion by periods of rest.
+
+    With readings from sensors on separately tracked bodies (``sensor_contact``), the
+    contact evidence is theirs: see :func:`grasp_recognizer`.
     """
     n = len(samples)
     if n == 0:
         return []
     if np.any(np.diff(samples.t_ns) <= 0):
         raise CoreError("sample stamps are not strictly increasing")
+    if _uses_grasp(samples, params):
+        return grasp_recognizer(samples, params)
     lo_b, hi_b = _blocks(samples.t_ns, params.max_gap_s)
     cs = contact_score(samples, params)
     starts, ends = _contact_runs(

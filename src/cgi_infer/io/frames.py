@@ -72,13 +72,16 @@ def sensor_wrench_to_object(
 class SensorOnMocap:
     """One sensor's object wrench on the mocap stamps.
 
-    ``force``, ``moment``: ``(m, 3)`` (zeros where invalid); ``valid``: ``(m,)``;
+    ``force``, ``moment``: ``(m, 3)`` (zeros where invalid); ``reading``: ``(m, 6)`` the
+    sensor's own message force and torque (sensor axes, sign not applied), filtered and
+    resampled the same way; ``valid``: ``(m,)``;
     ``filtered``: whether the anti-alias low-pass was applied; ``wrench_valid``: how many
     of the sensor's own samples had both poses available.
     """
 
     force: FloatArray
     moment: FloatArray
+    reading: FloatArray
     valid: BoolArray
     filtered: bool
     wrench_valid: int
@@ -97,7 +100,7 @@ def sensor_object_wrench_on_mocap(
 
     Body and object poses are interpolated to the WRENCH stamps (``body`` None: the
     sensor is on the object, whose pose is used), the readings are transformed with
-    :func:`sensor_wrench_to_object`, low-passed at ``cutoff_hz`` (zero phase, per run of
+    :func:`sensor_wrench_to_object`, low-passed (together with the raw readings) at ``cutoff_hz`` (zero phase, per run of
     usable wrench samples) and linearly resampled onto the mocap stamps. A mocap stamp
     gets no value when it is not inside a run of usable wrench samples.
     """
@@ -115,13 +118,14 @@ def sensor_object_wrench_on_mocap(
         wrench.force, wrench.torque, body_pos, body_quat,
         sensor.mount_translation, sensor.mount_quat_xyzw, obj_pos, sensor.wrench_sign,
     )
-    values = np.concatenate([force, moment], axis=1)
+    values = np.concatenate([force, moment, wrench.force, wrench.torque], axis=1)
     values[~usable] = 0.0
     step_ok = steps_within(wrench.t_ns, max_gap) & usable[:-1] & usable[1:]
     values, filtered = lowpass_runs(wrench.t_ns, values, step_ok, cutoff_hz)
     br = bracket(wrench.t_ns, t_mocap, step_ok, usable)
     resampled = br.linear(values)
     return SensorOnMocap(
-        force=resampled[:, :3], moment=resampled[:, 3:], valid=br.valid,
+        force=resampled[:, :3], moment=resampled[:, 3:6], reading=resampled[:, 6:],
+        valid=br.valid,
         filtered=filtered, wrench_valid=int(usable.sum()),
     )

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from cgi_infer.core.samples import Samples
+from cgi_infer.core.rotations import matrices_from_quats_xyzw
+from cgi_infer.core.samples import Samples, SensorReadings
 from cgi_infer.io.config import ToolConfig
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.frames import SensorOnMocap, sensor_object_wrench_on_mocap
@@ -34,6 +35,7 @@ from cgi_infer.io.sync import (
     bracket,
     clean_pose_stream,
     clean_wrench_stream,
+    interpolate_poses,
     median_rate_hz,
     pose_velocities,
     steps_within,
@@ -169,6 +171,33 @@ def tare_wrench_stream(stream: WrenchStream, tare_s: float) -> tuple[WrenchStrea
     return tared, offset
 
 
+def sensor_readings(
+    config: ToolConfig,
+    parts: list[SensorOnMocap],
+    bodies: list[PoseStream | None],
+    obj: PoseStream,
+    t_ns: np.ndarray,
+) -> SensorReadings:
+    """Each sensor's own reading and its frame in the world on the mocap stamps ``t_ns``."""
+    rotations, origins = [], []
+    for sensor, body in zip(config.sensors, bodies, strict=True):
+        if body is None:
+            pos, quat = obj.position, obj.quat_xyzw
+        else:
+            pos, quat, _ok = interpolate_poses(body, t_ns, config.sync.max_gap_ns)
+        a_body = matrices_from_quats_xyzw(quat)
+        rotations.append(a_body @ matrices_from_quats_xyzw(sensor.mount_quat_xyzw))
+        origins.append(pos + a_body @ np.asarray(sensor.mount_translation, dtype=np.float64))
+    return SensorReadings(
+        names=tuple(s.name for s in config.sensors),
+        wrench=np.stack([part.reading for part in parts]),
+        separate=tuple(s.body_pose not in (None, config.object_pose) for s in config.sensors),
+        rotation=np.stack(rotations),
+        origin=np.stack(origins),
+        sign=tuple(int(s.wrench_sign) for s in config.sensors),
+    )
+
+
 def samples_from_streams(
     streams: RecordingStreams, config: ToolConfig, threads: int = 1
 ) -> tuple[Samples, StreamSummary]:
@@ -207,6 +236,7 @@ def samples_from_streams(
     velocity, omega, valid = pose_velocities(obj, opts)
     force: np.ndarray | None = None
     moment: np.ndarray | None = None
+    readings: SensorReadings | None = None
 
     if streams.object_frame_wrench:
         if streams.wrenches:
@@ -270,6 +300,7 @@ def samples_from_streams(
             if missing:
                 warnings.append(f"sensor {sensor.name}: {missing} of {n} mocap samples "
                                 f"have no wrench from {topic}")
+        readings = sensor_readings(config, parts, bodies, obj, t)
 
     n_valid = int(np.count_nonzero(valid))
     if n_valid < n:
@@ -284,6 +315,7 @@ def samples_from_streams(
         angular_velocity=omega[valid],
         force=None if force is None else force[valid],
         moment=None if moment is None else moment[valid],
+        sensors=None if readings is None else readings.select(valid),
     )
     summary = StreamSummary(topics=topics, n_samples=n, n_valid=n_valid,
                             n_excluded=n - n_valid, warnings=warnings)
