@@ -20,10 +20,12 @@ from typing import Any
 import numpy as np
 
 from cgi_infer.core.forces import GravityEstimate
-from cgi_infer.core.infer import SegmentResult, infer_segment
+from cgi_infer.core.infer import STATIC, SegmentResult, infer_segment
+from cgi_infer.core.merge import merge_adjacent
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
-from cgi_infer.core.segment import Segment, contact_score, segment
+from cgi_infer.core.segment import Segment, contact_score, segment, sensor_bias
+from cgi_infer.core.sensor_bias import remove_sensor_bias
 from cgi_infer.core.thresholds import Thresholds
 from cgi_infer.errors import CgiError
 from cgi_infer.io.config import ToolConfig, resolve_config
@@ -131,6 +133,63 @@ def _infer_segments(
     return results
 
 
+def _without_sensor_bias(
+    loaded: LoadedRecording,
+) -> tuple[LoadedRecording, list[str], dict[str, Any]]:
+    """``loaded`` with the separately tracked sensors' idle bias tracks removed from their
+    readings and the object wrench (``segmentation.sensor_bias_removal``), the warnings
+    of the estimate and its per-sensor summary for the report (empty when not done)."""
+    samples = loaded.samples
+    params = loaded.config.segmentation
+    sensors = samples.sensors
+    if (not params.sensor_bias_removal or sensors is None or not samples.has_wrench
+            or not any(sensors.separate)):
+        return loaded, [], {}
+    bias = sensor_bias(samples, params)
+    if bias is None:
+        return loaded, [], {}
+    names = tuple(n for n, sep in zip(sensors.names, sensors.separate, strict=True) if sep)
+    summary = {k: v for k, v in bias.summary(sensors.names, samples.t_ns).items() if k in names}
+    cleaned = replace(loaded, samples=remove_sensor_bias(samples, bias))
+    return cleaned, list(bias.warnings), summary
+
+
+def _tidy_recognized(
+    loaded: LoadedRecording, segs: Sequence[Segment], results: Sequence[SegmentResult]
+) -> tuple[list[Segment], list[SegmentResult], list[str]]:
+    """Recognized segments less the static ones (dropped with a warning: nothing moved,
+    nothing to classify), with neighbours one constraint explains merged."""
+    config = loaded.config
+    samples = loaded.samples
+    t0 = int(samples.t_ns[0])
+    notes: list[str] = []
+    kept_s: list[Segment] = []
+    kept_r: list[SegmentResult] = []
+    for seg, res in zip(segs, results, strict=True):
+        if res.constraint == STATIC:
+            extent = float(res.extra.get("motion_extent_m", 0.0))
+            notes.append(
+                f"segment {(seg.start_ns - t0) * 1e-9:.2f}-{(seg.end_ns - t0) * 1e-9:.2f} s "
+                f"dropped: the object moved {extent * 1e3:.1f} mm (< inference.min_motion_m "
+                f"{config.inference.min_motion_m * 1e3:g} mm), too little to classify"
+            )
+            continue
+        kept_s.append(seg)
+        kept_r.append(res)
+    opts = config.inference
+    prior = (
+        free_space_gravity(loaded) if opts.gravity and opts.gravity_source == "free_space" else None
+    )
+
+    def infer_union(part: Samples) -> SegmentResult:
+        return infer_segment(part, config.thresholds, opts, gravity_prior=prior)
+
+    merged = merge_adjacent(samples, kept_s, kept_r, infer_union, config.segmentation,
+                            config.thresholds, opts, prior)
+    notes.extend(merged.notes)
+    return list(merged.segments), list(merged.results), notes
+
+
 def run_inference(
     loaded: LoadedRecording,
     *,
@@ -147,10 +206,16 @@ def run_inference(
     ``jobs`` > 1 infers the segments in that many processes (the result is the same).
     """
     config = loaded.config
-    samples = loaded.samples
     name = recording_name if recording_name is not None else str(loaded.path)
-    if len(samples) < MIN_SEGMENT_SAMPLES:
-        raise PipelineError(f"{name}: only {len(samples)} valid samples")
+    if len(loaded.samples) < MIN_SEGMENT_SAMPLES:
+        raise PipelineError(f"{name}: only {len(loaded.samples)} valid samples")
+    warnings = list(loaded.summary.warnings)
+    streams: dict[str, Any] = {"format": loaded.format, **loaded.summary.to_dict()}
+    loaded, bias_warnings, bias_summary = _without_sensor_bias(loaded)
+    if bias_summary:
+        streams["sensor_bias"] = bias_summary
+    warnings.extend(bias_warnings)
+    samples = loaded.samples
     if windows:
         segs = _window_segments(samples.t_ns, windows, relative_windows, name)
         how = {
@@ -167,6 +232,9 @@ def run_inference(
         ]
         how = {"method": config.segmentation.method}
     results = _infer_segments(loaded, segs, jobs, progress)
+    if not windows and not whole:
+        segs, results, notes = _tidy_recognized(loaded, segs, results)
+        warnings.extend(notes)
     mode = results[0].mode if results else ("force" if samples.has_wrench else "kinematics")
     report = Report(
         recording=name,
@@ -178,9 +246,9 @@ def run_inference(
             k: {"position": t.position, "force": t.force, "moment": t.moment}
             for k, t in config.thresholds.items()
         },
-        streams={"format": loaded.format, **loaded.summary.to_dict()},
+        streams=streams,
         segmentation={**how, "n_segments": len(segs)},
-        warnings=tuple(loaded.summary.warnings),
+        warnings=tuple(warnings),
     )
     return InferenceRun(report=report, loaded=loaded, segments=tuple(segs), results=tuple(results))
 

@@ -14,6 +14,7 @@ from cgi_infer.core.fit import FitResult, batch_from_samples, fit_model, fit_sam
 from cgi_infer.core.forces import GravityEstimate, WrenchCriteria, wrench_criteria
 from cgi_infer.core.models import MODELS, ConstraintModel, ReportParameters
 from cgi_infer.core.options import InferenceOptions
+from cgi_infer.core.rotations import continuous_quats_xyzw, normalize_quats_xyzw
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.select import SELECTION_MODES, Votes, select, vote_counts
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
@@ -149,6 +150,41 @@ class SegmentResult:
         }
 
 
+#: The constraint reported for a segment whose object does not move enough to excite any
+#: constraint (``InferenceOptions.min_motion_m``).
+STATIC = "static"
+_MOTION_LENGTH_M = 0.1  # turns count as the arc they sweep at this distance
+
+
+def motion_extent(samples: Samples, smoothing_s: float = 0.1) -> float:
+    """How far the object moves within ``samples`` (m), robust to mocap noise.
+
+    The poses are averaged over ``smoothing_s`` (a box window, which divides white noise
+    by the square root of its length); then the 95th percentiles of the body origin's
+    distance from its median position and of the turn from the mean orientation (rad,
+    times 0.1 m) are taken, and the larger is returned. An object resting within a few
+    tenths of a millimetre gives about zero; a 6 degree swing about a hinge gives 5 mm.
+    """
+    n = len(samples)
+    if n < 2:
+        return 0.0
+    period_s = float(np.median(np.diff(samples.t_ns))) * 1e-9
+    half = max(0, round(0.5 * smoothing_s / max(period_s, 1e-12)))
+    idx = np.arange(n)
+    lo = np.maximum(idx - half, 0)
+    hi = np.minimum(idx + half + 1, n)
+    q = continuous_quats_xyzw(samples.quat_xyzw)
+    cols = np.concatenate((samples.position, q), axis=1)
+    csum = np.concatenate((np.zeros((1, 7)), np.cumsum(cols, axis=0)))
+    smooth = (csum[hi] - csum[lo]) / (hi - lo)[:, None]
+    r, qs = smooth[:, :3], normalize_quats_xyzw(smooth[:, 3:])
+    trans = np.percentile(np.linalg.norm(r - np.median(r, axis=0), axis=1), 95)
+    q_mean = normalize_quats_xyzw(np.sum(qs, axis=0)[None])[0]
+    cos_half = np.clip(np.abs(qs @ q_mean), 0.0, 1.0)
+    turn = np.percentile(2.0 * np.arccos(cos_half), 95)
+    return float(max(trans, turn * _MOTION_LENGTH_M))
+
+
 def resolve_mode(samples: Samples, options: InferenceOptions) -> str:
     """The selection mode for ``samples`` (see ``InferenceOptions.selection``)."""
     mode = options.selection
@@ -224,6 +260,18 @@ def infer_segment(
     if n < 10:
         raise CoreError(f"segment has {n} samples; at least 10 are needed")
     mode = resolve_mode(samples, options)
+    if options.min_motion_m > 0.0:
+        extent = motion_extent(samples)
+        if extent < options.min_motion_m:
+            return SegmentResult(
+                start_ns=int(samples.t_ns[0]),
+                end_ns=int(samples.t_ns[-1]),
+                n_samples=n,
+                constraint=STATIC,
+                mode=mode,
+                candidates=(),
+                extra={"motion_extent_m": extent},
+            )
     use_wrench = mode == "force"
     rng = np.random.default_rng(options.seed)
     fit_batch = batch_from_samples(samples.select(fit_sample_indices(n, options.fit_samples, rng)))
@@ -256,6 +304,7 @@ def infer_segment(
         mode,
         min_fraction=options.min_eligible_fraction,
         kinematic_fraction=options.kinematic_fraction,
+        undecided_ties=options.undecided_ties,
     )
     return SegmentResult(
         start_ns=int(samples.t_ns[0]),

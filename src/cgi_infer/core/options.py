@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from cgi_infer.core.fit import OPTIMIZERS
 from cgi_infer.core.forces import FRICTION_MODES
 from cgi_infer.core.select import SELECTION_MODES
@@ -48,6 +50,14 @@ class InferenceOptions:
             the reaction) or "joint" (friction magnitudes fitted with the multipliers).
         rest_speed: below this speed (m/s) / angular speed (rad/s, same number) a sample is
             at rest and no friction direction is removed.
+        min_motion_m: a segment whose object moves less than this (m; the larger of the
+            body origin's excursion and the turn times 0.1 m, see
+            :func:`~cgi_infer.core.infer.motion_extent`) does not excite any constraint:
+            it is reported as ``static``, with no fits. 0 = classify every segment (the
+            paper). A departure from the paper.
+        undecided_ties: when every model gets the same votes the data cannot tell the
+            models apart: report ``unknown`` instead of the fewest-DOF model (False = the
+            paper's tie-break). A departure from the paper.
     """
 
     gravity: bool = True
@@ -65,6 +75,8 @@ class InferenceOptions:
     selection: str = "auto"
     friction: str = "sequential"
     rest_speed: float = 1e-3
+    min_motion_m: float = 0.005
+    undecided_ties: bool = True
 
     def __post_init__(self) -> None:
         choices = {
@@ -89,5 +101,7 @@ class InferenceOptions:
                                ("kinematic_fraction", self.kinematic_fraction)):
             if not 0.0 <= fraction <= 1.0:
                 raise ValueError(f"{name}: must be within [0, 1] (got {fraction})")
+        if not (np.isfinite(self.min_motion_m) and self.min_motion_m >= 0.0):
+            raise ValueError(f"min_motion_m: must be zero or positive (got {self.min_motion_m})")
         if not self.rest_speed >= 0.0:
             raise ValueError(f"rest_speed: must be zero or positive (got {self.rest_speed})")

@@ -85,6 +85,17 @@ class SegmentationParams:
         grasp_exit_threshold_n: hysteresis low threshold (N) of the loaded score.
         bias_smoothing_s: averaging window (s) of the idle readings in a sensor's bias
             track (drift is followed between idle periods).
+        sensor_bias_removal: remove each separately tracked sensor's estimated bias
+            track from its readings and from the object wrench before inference (the
+            pipeline's job, :func:`cgi_infer.api.run_inference`; the bias of a sensor on
+            the object is absorbed by the free-space model instead).
+        merge_max_gap_s: neighbouring segments at most this far apart (s) are merged
+            when one fitted model explains both (:mod:`cgi_infer.core.merge`; the
+            pipeline's job); 0 = never merge.
+        merge_short_s: a segment this short (s) may merge with a neighbour of another
+            type (a short piece at the end of a motion is typed by its noise).
+        merge_explained_fraction: the merged model must explain each part at least this
+            fraction as well as the part's own winner did.
     """
 
     method: str = "threshold"
@@ -114,6 +125,10 @@ class SegmentationParams:
     grasp_enter_threshold_n: float = 0.5
     grasp_exit_threshold_n: float = 0.2
     bias_smoothing_s: float = 0.5
+    sensor_bias_removal: bool = True
+    merge_max_gap_s: float = 2.0
+    merge_short_s: float = 2.0
+    merge_explained_fraction: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -549,8 +564,9 @@ def contact_score(
 
 def sensor_bias(samples: Samples, params: SegmentationParams = SegmentationParams()
                 ) -> SensorBias | None:
-    """Each sensor's idle bias track (:func:`~cgi_infer.core.sensor_bias.estimate_sensor_bias`
-    with this recognizer's parameters), or None without per-sensor readings."""
+    """The idle bias track of each sensor on a separately tracked body
+    (:func:`~cgi_infer.core.sensor_bias.estimate_sensor_bias` with this recognizer's
+    parameters; sensors on the object keep a zero track), or None without readings."""
     if samples.sensors is None or len(samples) == 0:
         return None
     return estimate_sensor_bias(
@@ -565,6 +581,7 @@ def sensor_bias(samples: Samples, params: SegmentationParams = SegmentationParam
         bias_smoothing_s=params.bias_smoothing_s,
         min_idle_s=params.min_idle_s,
         seed=params.seed,
+        which=samples.sensors.separate,
     )
 
 

@@ -55,6 +55,13 @@ def vote_counts(votes: Sequence[Votes], mode: str) -> Mapping[str, int]:
     return {v.constraint: v.eligible for v in votes}
 
 
+def all_tied(votes: Sequence[Votes], mode: str) -> bool:
+    """True when two or more models all got the same votes: the segment's data does not
+    tell them apart (e.g. an object that does not move satisfies every constraint)."""
+    counts = set(vote_counts(votes, mode).values())
+    return len(votes) > 1 and len(counts) == 1
+
+
 def select(
     votes: Sequence[Votes],
     n_samples: int,
@@ -62,8 +69,15 @@ def select(
     *,
     min_fraction: float,
     kinematic_fraction: float,
+    undecided_ties: bool = False,
 ) -> str:
-    """Dispatch on the selection ``mode`` ("force", "kinematics" or "position_votes")."""
+    """Dispatch on the selection ``mode`` ("force", "kinematics" or "position_votes").
+
+    ``undecided_ties``: "unknown" when every model has the same votes (:func:`all_tied`)
+    instead of the fewest-DOF tie-break.
+    """
+    if undecided_ties and all_tied(votes, mode):
+        return "unknown"
     if mode == "force":
         return select_by_votes(votes, n_samples, min_fraction)
     if mode == "kinematics":

@@ -169,6 +169,7 @@ def estimate_sensor_bias(
     bias_smoothing_s: float = 0.5,
     min_idle_s: float = 0.5,
     seed: int = 0,
+    which: tuple[bool, ...] | None = None,
 ) -> SensorBias:
     """Each sensor's idle bias track (see the module docstring).
 
@@ -182,6 +183,9 @@ def estimate_sensor_bias(
         bias_smoothing_s: averaging window (s) of the idle readings in the bias track.
         min_idle_s: idle time (s) needed to accept a bias.
         seed: seed of the voting subsample.
+        which: ``(k,)`` the sensors to estimate (default all); the others keep a zero
+            track, are never idle and are not warned about (a sensor on the object
+            always carries its weight: it has no idle reading).
     """
     k, n = sensors.wrench.shape[0], sensors.wrench.shape[1]
     period = _period_s(t_ns)
@@ -199,6 +203,10 @@ def estimate_sensor_bias(
     t_s = (t_ns - (t_ns[0] if n else 0)).astype(np.float64) * 1e-9
     for i in range(k):  # a handful of sensors; everything inside is batched over samples
         v = sensors.wrench[i] * scale
+        if which is not None and not which[i]:
+            estimated.append(False)
+            score[i] = np.linalg.norm(v, axis=1)
+            continue
         sigma = _white_sigma(v) / np.sqrt(2 * half + 1)
         enter = max(enter_n, noise_factor * sigma)
         exit_ = min(enter, max(exit_n, 0.5 * noise_factor * sigma))
