@@ -1,11 +1,12 @@
 """``cgi simulate`` end to end: recordings in every format with sibling configs, the
 truth file of CONTRACT section 6, `cgi infer` finding the simulated constraints,
---count, merging of truth entries across runs, usage errors."""
+--count, merging of truth entries across runs, sessions with dropouts, usage errors."""
 
 from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import json
 import os
 from pathlib import Path
@@ -241,3 +242,40 @@ def test_bad_choices_are_usage_errors(
     assert "Traceback" not in err
     assert stdout == ""
     assert not out.exists()
+
+
+def test_session_with_dropouts(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run(["simulate", "--out", str(tmp_path), "--session", "30", "--interactions",
+                        "4", "--type", "planar", "--type", "prismatic", "--dropouts", "3",
+                        "--format", "csv", "--seed", "4", *SMALL], capsys)
+    assert code == 0, err
+    (entry,) = read_truth(tmp_path / "truth.json")
+    segs = entry["segments"]
+    assert sorted(s["type"] for s in segs) == ["planar", "planar", "prismatic", "prismatic"]
+    check_entry(entry, tmp_path, [s["type"] for s in segs], "instrumented_tongs")
+    assert all(s["end"] - s["start"] >= 1.5 for s in segs)
+    assert all(b["start"] - a["end"] >= 0.5 for a, b in itertools.pairwise(segs))
+    rows = (tmp_path / "demo.csv").read_text("utf-8").splitlines()[1:]
+    t = np.array([float(r.split(",", 1)[0]) for r in rows])
+    duration = t[-1] - t[0]
+    assert duration == pytest.approx(30.0, rel=0.1)
+    # 100 Hz mocap with dropouts: fewer rows than frames, no gap longer than 30 ms + a period
+    assert len(t) < round(duration * 100) + 1 - 10
+    assert np.diff(t).max() <= 0.03 + 0.01 + 1e-6
+
+
+def test_session_default_interactions_and_usage(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = run(["simulate", "--out", str(tmp_path / "a"), "--session", "40", "--seed",
+                        "1", "--tool", "sabre", *SMALL], capsys)
+    assert code == 0, err
+    (entry,) = read_truth(tmp_path / "a" / "truth.json")
+    assert len(entry["segments"]) == 6  # 0.15 per second
+    check_entry(entry, tmp_path / "a", [s["type"] for s in entry["segments"]], "constraint_sabre")
+    assert {s["type"] for s in entry["segments"]} == set(PARAMS)
+    # --interactions without --session is a usage error; nothing written
+    code, stdout, err = run(["simulate", "--out", str(tmp_path / "b"), "--interactions", "3"],
+                            capsys)
+    assert code == 2 and "--session" in err and stdout == ""
+    assert not (tmp_path / "b").exists()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,8 +12,9 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from cgi_infer.core.errors import CoreError
-from cgi_infer.core.sim import NoiseModel, SimulationOptions
+from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_session
 from cgi_infer.core.sim.demonstration import SimulatedDemonstration, simulate_demonstration
+from cgi_infer.io.demonstrations import demonstration_streams, write_demonstration
 
 TYPES = ["axial_rotation", "prismatic", "planar", "point_on_plane", "fixed_point",
          "concentric_cylinder"]
@@ -270,3 +273,329 @@ def test_bad_arguments_raise_core_error() -> None:
         simulate_demonstration(["hinge"], rng)
     with pytest.raises(CoreError):
         simulate_demonstration([], rng)
+
+
+# ---------------------------------------------------------------------------------------
+# free arms, untared bias and drift, no carry, inertia, dropouts, sessions
+
+GYRATION_M = 0.04  # the simulator's isotropic radius of gyration (module doc)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``[start, stop)`` of the runs of True in a 1-d bool mask."""
+    m = np.concatenate(([0], mask.astype(int), [0]))
+    e = np.flatnonzero(np.diff(m))
+    return [(int(a), int(b)) for a, b in zip(e[::2], e[1::2], strict=True)]
+
+
+def _grip_poses(demo: SimulatedDemonstration, sign: float) -> tuple[np.ndarray, Rotation]:
+    rot = Rotation.from_quat(demo.truth.quat_xyzw)
+    return demo.truth.position + rot.apply(np.array([0.0, sign * 0.03, 0.0])), rot
+
+
+def _open_ft(demo: SimulatedDemonstration, sensor_t_ns: np.ndarray) -> np.ndarray:
+    """F/T samples whose neighbouring mocap samples are both open (not grasped)."""
+    grasped = (demo.pinch > 0).astype(float)
+    return np.interp(sensor_t_ns, demo.t_ns, grasped) == 0.0
+
+
+@pytest.mark.parametrize(("seed", "idle_s"), [(0, (1.0, 2.0)), (1, (1.0, 2.0)), (2, (0.5, 0.5))])
+def test_free_arms_leave_turn_and_come_back(seed: int, idle_s: tuple[float, float]) -> None:
+    rng = np.random.default_rng(seed)
+    demo = simulate_demonstration(["planar", "prismatic", "fixed_point"], rng, options=QUIET,
+                                  ft_rate_hz=240.0, free_arms=True, idle_s=idle_s)
+    grasp = demo.pinch > 0
+    idle_runs = _runs(~grasp)
+    assert len(idle_runs) == 6  # lead-in, 2 x (before and after the carry), lead-out
+    for name, sign in (("tongs_left", 1.0), ("tongs_right", -1.0)):
+        _topic, _t, pos, quat = demo.bodies[name]
+        grip, rot = _grip_poses(demo, sign)
+        rot_arm = Rotation.from_quat(quat)
+        dist = np.linalg.norm(pos - grip, axis=1)
+        turn = np.rad2deg((rot.inv() * rot_arm).magnitude())
+        # rigid grip while grasped
+        assert dist[grasp].max() < 1e-9 and turn[grasp].max() < 1e-6
+        for a, b in idle_runs:
+            # at the grip pose on the idle period's first and last sample (< 1 mm, 0.1 deg)
+            assert max(dist[a], dist[b - 1]) < 1e-3 and max(turn[a], turn[b - 1]) < 0.1
+            if idle_s[0] >= 1.0:
+                assert np.mean(dist[a:b] >= 0.08) > 0.4, (name, a, b)
+                assert turn[a:b].max() > 25.0
+            else:  # 0.5 s: a smaller, still smooth excursion
+                assert dist[a:b].max() > 0.05 and turn[a:b].max() > 15.0
+            assert dist[a:b].max() < 0.25 and turn[a:b].max() < 120.0
+        # continuous: per-sample steps within a fast hand motion (1.8 m/s, 10 rad/s)
+        step = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+        assert step.max() < 1.8 / 120.0
+        ang_step = (rot_arm[:-1].inv() * rot_arm[1:]).magnitude()
+        assert ang_step.max() < 10.0 / 120.0
+    # the object stays at rest while idle, the open sensors read nothing (no noise, bias)
+    assert np.all(demo.truth.velocity[~grasp] == 0.0)
+    assert np.all(demo.truth.force[~grasp] == 0.0)
+    for sensor in demo.sensors:
+        open_ft = _open_ft(demo, sensor.t_ns)
+        assert open_ft.sum() > 0.05 * open_ft.size
+        assert np.all(sensor.force[open_ft] == 0.0) and np.all(sensor.torque[open_ft] == 0.0)
+
+
+def test_free_arm_sensors_read_bias_and_noise_only_while_open() -> None:
+    rng = np.random.default_rng(20)
+    demo = simulate_demonstration(["axial_rotation", "planar"], rng, ft_rate_hz=500.0,
+                                  free_arms=True, sensor_bias_axis=(0.04, 0.002))
+    sd_f = NoiseModel().force_n * np.sqrt(500.0 / 60.0)
+    sd_t = NoiseModel().moment_nm * np.sqrt(500.0 / 60.0)
+    for sensor in demo.sensors:
+        open_ft = _open_ft(demo, sensor.t_ns)
+        dev_f = sensor.force[open_ft] - sensor.bias_force
+        dev_t = sensor.torque[open_ft] - sensor.bias_torque
+        assert np.abs(dev_f).max() < 6.0 * sd_f and np.abs(dev_t).max() < 6.0 * sd_t
+        np.testing.assert_allclose(dev_f.std(axis=0), sd_f, rtol=0.15)
+        assert np.linalg.norm(dev_f.mean(axis=0)) < 0.1 * sd_f
+
+
+def test_per_axis_bias_is_constant_and_within_bounds() -> None:
+    bounds = (0.04, 0.002)
+    biggest = 0.0
+    for seed in range(3):
+        kinds = ["prismatic", "concentric_cylinder"]
+        plain = simulate_demonstration(kinds, np.random.default_rng(seed), options=QUIET,
+                                       ft_rate_hz=240.0)
+        biased = simulate_demonstration(kinds, np.random.default_rng(seed), options=QUIET,
+                                        ft_rate_hz=240.0, sensor_bias_axis=bounds)
+        for s0, s1 in zip(plain.sensors, biased.sensors, strict=True):
+            # noise-free: the biased message is the plain one plus a constant, everywhere
+            df, dt = s1.force - s0.force, s1.torque - s0.torque
+            np.testing.assert_allclose(df, np.broadcast_to(s1.bias_force, df.shape), atol=1e-12)
+            np.testing.assert_allclose(dt, np.broadcast_to(s1.bias_torque, dt.shape),
+                                       atol=1e-12)
+            assert np.all(np.abs(s1.bias_force) <= bounds[0])
+            assert np.all(np.abs(s1.bias_torque) <= bounds[1])
+            assert np.all(s1.drift_force == 0.0)
+            biggest = max(biggest, float(np.abs(s1.bias_force).max() / bounds[0]))
+        assert len({tuple(s.bias_force) for s in biased.sensors}) == 2  # one per sensor
+    assert biggest > 0.3  # uniform in the whole +-bound, not a tiny offset
+
+
+@pytest.mark.parametrize("rate", [0.0, 0.3])
+def test_bias_drifts_at_the_given_rate(rate: float) -> None:
+    """Open-tongs readings of the first and last minute differ by rate x elapsed time."""
+    rng = np.random.default_rng(21)
+    kinds = [TYPES[k % 6] for k in range(24)]
+    demo = simulate_demonstration(kinds, rng, options=replace(SimulationOptions(), rate_hz=60.0),
+                                  ft_rate_hz=120.0, carry=False, interaction_s=(3.0, 4.0),
+                                  idle_s=(1.0, 3.0), sensor_bias_axis=(0.04, 0.002),
+                                  sensor_drift_n_per_min=rate)
+    for sensor in demo.sensors:
+        t_min = (sensor.t_ns - sensor.t_ns[0]) * 1e-9 / 60.0
+        assert t_min[-1] > 2.0
+        open_ft = _open_ft(demo, sensor.t_ns)
+        first = open_ft & (t_min < 1.0)
+        last = open_ft & (t_min > t_min[-1] - 1.0)
+        elapsed_min = t_min[last].mean() - t_min[first].mean()
+        diff_f = sensor.force[last].mean(axis=0) - sensor.force[first].mean(axis=0)
+        diff_t = sensor.torque[last].mean(axis=0) - sensor.torque[first].mean(axis=0)
+        assert np.linalg.norm(diff_f) == pytest.approx(rate * elapsed_min, abs=0.01)
+        assert np.linalg.norm(diff_t) == pytest.approx(0.01 * rate * elapsed_min, abs=5e-4)
+        np.testing.assert_allclose(diff_f, 60.0 * sensor.drift_force * elapsed_min, atol=0.01)
+        assert np.linalg.norm(sensor.drift_force) == pytest.approx(rate / 60.0)
+
+
+def test_no_carry_object_rests_between_interactions() -> None:
+    rng = np.random.default_rng(22)
+    kinds = ["fixed_point", "planar", "axial_rotation", "prismatic", "point_on_plane"]
+    demo = simulate_demonstration(kinds, rng, options=QUIET, ft_rate_hz=240.0, carry=False,
+                                  free_arms=True, idle_s=(0.5, 3.0))
+    tr = demo.truth
+    assert [s.constraint for s in demo.segments] == kinds
+    inside = np.zeros(len(tr), dtype=bool)
+    for s in demo.segments:
+        inside[s.start_index : s.end_index] = True
+    # everything outside the interactions is idle: open tongs, object at rest, no wrench
+    assert np.array_equal(inside, demo.pinch > 0)
+    assert np.all(tr.velocity[~inside] == 0.0) and np.all(tr.angular_velocity[~inside] == 0.0)
+    assert np.all(tr.force[~inside] == 0.0)
+    gaps = _runs(~inside)
+    assert len(gaps) == len(kinds) + 1  # lead-in, one release between each pair, lead-out
+    for a, b in gaps:
+        assert np.ptp(tr.position[a:b], axis=0).max() == 0.0
+        assert np.ptp(tr.quat_xyzw[a:b], axis=0).max() == 0.0
+    for prev, nxt in itertools.pairwise(demo.segments):
+        # the next interaction starts where the previous one left the object
+        np.testing.assert_allclose(tr.position[nxt.start_index],
+                                   tr.position[prev.end_index - 1], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(tr.quat_xyzw[nxt.start_index],
+                                   tr.quat_xyzw[prev.end_index - 1], atol=1e-12)
+        release = (nxt.start_ns - prev.end_ns) * 1e-9
+        assert 0.5 <= release <= 3.0 + 2.0 / 120.0
+    # poses continuous through the junctions
+    step = np.linalg.norm(np.diff(tr.position, axis=0), axis=1)
+    assert step.max() < 0.02
+    # with the carry, the object moves between interactions
+    carried = simulate_demonstration(kinds, np.random.default_rng(22), options=QUIET)
+    inside_c = np.zeros(len(carried.truth), dtype=bool)
+    for s in carried.segments:
+        inside_c[s.start_index : s.end_index] = True
+    assert np.abs(carried.truth.velocity[~inside_c]).max() > 0.05
+
+
+@pytest.mark.parametrize("tool", ["instrumented_tongs", "constraint_sabre"])
+def test_inertia_adds_m_a_c_and_its_moment(tool: str) -> None:
+    kinds = ["planar", "concentric_cylinder", "fixed_point"]
+    off = simulate_demonstration(kinds, np.random.default_rng(23), tool=tool, options=QUIET,
+                                 ft_rate_hz=240.0)
+    on = simulate_demonstration(kinds, np.random.default_rng(23), tool=tool, options=QUIET,
+                                ft_rate_hz=240.0, inertia=True)
+    np.testing.assert_array_equal(on.truth.position, off.truth.position)
+    np.testing.assert_array_equal(on.truth.velocity, off.truth.velocity)
+    idx = np.arange(len(on.truth))
+    f_on, n_on, _ = _object_wrench_from_sensors(on, idx, 2 * idx)
+    f_off, n_off, _ = _object_wrench_from_sensors(off, idx, 2 * idx)
+    d_f, d_n = f_on - f_off, n_on - n_off
+    np.testing.assert_allclose(d_f, on.truth.force - off.truth.force, atol=1e-9)
+    np.testing.assert_allclose(d_n, on.truth.moment - off.truth.moment, atol=1e-9)
+    tr = on.truth
+    t = (tr.t_ns - tr.t_ns[0]) * 1e-9
+    inside = np.zeros(len(tr), dtype=bool)
+    biggest = 0.0
+    for s in on.segments:
+        inside[s.start_index : s.end_index] = True
+        i = np.arange(s.start_index + 1, s.end_index - 1)  # central differences
+        dt = (t[i + 1] - t[i - 1])[:, None]
+        acc = (tr.velocity[i + 1] - tr.velocity[i - 1]) / dt
+        alpha = (tr.angular_velocity[i + 1] - tr.angular_velocity[i - 1]) / dt
+        w = tr.angular_velocity[i]
+        com_w = Rotation.from_quat(tr.quat_xyzw[i]).apply(on.com_body)
+        a_c = acc + np.cross(alpha, com_w) + np.cross(w, np.cross(w, com_w))
+        m_a = on.mass_kg * a_c
+        np.testing.assert_allclose(d_f[i], m_a, atol=1e-6)
+        np.testing.assert_allclose(d_n[i], np.cross(com_w, m_a)
+                                   + on.mass_kg * GYRATION_M**2 * alpha, atol=1e-7)
+        biggest = max(biggest, float(np.abs(m_a).max()))
+    assert biggest > 0.01  # a visible term
+    assert np.all(d_f[~inside] == 0.0) and np.all(d_n[~inside] == 0.0)
+
+
+def test_dropouts_thin_the_written_pose_streams(tmp_path: Path) -> None:
+    kinds = ["planar", "prismatic"]
+    opts = replace(QUIET, rate_hz=120.0)
+    demo = simulate_demonstration(kinds, np.random.default_rng(24), options=opts,
+                                  ft_rate_hz=240.0, dropout_rate_hz=4.0)
+    n = len(demo.t_ns)
+    assert demo.pose_keep.shape == (n,) and demo.pose_keep[0] and demo.pose_keep[-1]
+    assert len(demo.truth) == n and demo.object_position.shape == (n, 3)  # full time base
+    poses, wrenches = demonstration_streams(demo)
+    assert len(poses) == 3
+    lost = n - len(poses[0].t_ns)
+    duration = (demo.t_ns[-1] - demo.t_ns[0]) * 1e-9
+    assert 4.0 * duration * 0.5 < lost < 4.0 * duration * 3.0  # 1-3 frames per dropout
+    for p in poses:
+        np.testing.assert_array_equal(p.t_ns, poses[0].t_ns)  # one tracker, one mask
+        assert p.t_ns[0] == demo.t_ns[0] and p.t_ns[-1] == demo.t_ns[-1]
+        assert np.diff(p.t_ns).max() * 1e-9 <= 0.03 + 1.0 / 120.0 + 1e-9
+        assert p.position.shape == (len(p.t_ns), 3) and p.quat_xyzw.shape == (len(p.t_ns), 4)
+    np.testing.assert_array_equal(poses[0].position, demo.object_position[demo.pose_keep])
+    for w, s in zip(wrenches, demo.sensors, strict=True):
+        np.testing.assert_array_equal(w.t_ns, s.t_ns)  # the F/T streams are complete
+    # the wide CSV loses those rows
+    path = write_demonstration(demo, tmp_path, "drop", "csv")
+    rows = path.read_text("utf-8").splitlines()
+    assert len(rows) == 1 + int(demo.pose_keep.sum())
+    # long dropouts: overlapping ones are split so no gap exceeds dropout_max_s
+    many = simulate_demonstration(kinds, np.random.default_rng(25), options=opts,
+                                  ft_rate_hz=240.0, dropout_rate_hz=30.0, dropout_max_s=0.1)
+    gaps = np.diff(demonstration_streams(many)[0][0].t_ns) * 1e-9
+    assert gaps.max() <= 0.1 + 1.0 / 120.0 + 1e-9 and gaps.max() > 0.09
+    # rate 0: nothing dropped, and the streams are the arrays themselves
+    none = simulate_demonstration(kinds, np.random.default_rng(24), options=opts,
+                                  ft_rate_hz=240.0)
+    assert none.pose_keep.all()
+    assert all(len(p.t_ns) == len(none.t_ns) for p in demonstration_streams(none)[0])
+
+
+def test_defaults_keep_every_frame_and_no_bias() -> None:
+    demo = _demo("instrumented_tongs", 0)
+    assert demo.pose_keep.dtype == bool and demo.pose_keep.all()
+    for s in demo.sensors:
+        assert np.all(s.bias_force == 0.0) and np.all(s.drift_force == 0.0)
+    built = SimulatedDemonstration(demo.tool, demo.t_ns, demo.object_pose_topic,
+                                   demo.object_position, demo.object_quat_xyzw, demo.bodies,
+                                   demo.sensors, demo.truth, demo.segments)
+    assert built.pose_keep.shape == demo.t_ns.shape and built.pose_keep.all()
+
+
+def test_session_timeline() -> None:
+    rng = np.random.default_rng(26)
+    demo = simulate_session(rng, duration_s=60.0, n_interactions=9, ft_rate_hz=240.0)
+    duration = (demo.t_ns[-1] - demo.t_ns[0]) * 1e-9
+    assert duration == pytest.approx(60.0, rel=0.1)
+    segs = demo.segments
+    assert len(segs) == 9
+    assert {s.constraint for s in segs} == set(TYPES)
+    assert {s.constraint for s in segs[:6]} == set(TYPES)  # each cycle covers all six
+    seg_s = np.array([(s.end_ns - s.start_ns) * 1e-9 for s in segs])
+    assert np.all(seg_s >= 1.5) and np.all(seg_s <= 4.0 + 2.0 / 120.0)
+    release = np.array([(b.start_ns - a.end_ns) * 1e-9 for a, b in itertools.pairwise(segs)])
+    assert np.all(release >= 0.5) and np.all(release <= 3.0 + 2.0 / 120.0)
+    lead_in, lead_out = (segs[0].start_ns - demo.t_ns[0]) * 1e-9, (demo.t_ns[-1] -
+                                                                    segs[-1].end_ns) * 1e-9
+    assert 1.0 <= lead_in <= 2.0 + 2.0 / 120.0 and 1.0 <= lead_out <= 2.0 + 2.0 / 120.0
+    # no carry: the object rests between interactions; tongs open, arms away
+    tr = demo.truth
+    grasp = demo.pinch > 0
+    assert np.all(tr.velocity[~grasp] == 0.0) and np.all(tr.force[~grasp] == 0.0)
+    for a, b in itertools.pairwise(segs):
+        np.testing.assert_allclose(tr.position[b.start_index], tr.position[a.end_index - 1],
+                                   rtol=0, atol=1e-12)
+    grip, _ = _grip_poses(demo, 1.0)
+    away = np.linalg.norm(demo.bodies["tongs_left"][2] - grip, axis=1)
+    assert away[~grasp].max() > 0.08 and away[grasp].max() < 0.01  # (mocap noise 0.1 mm)
+    # untared, drifting sensors; no dropouts by default
+    for s in demo.sensors:
+        assert np.all(np.abs(s.bias_force) <= 0.04)
+        assert np.all(np.abs(s.bias_torque) <= 0.002)
+        assert np.linalg.norm(s.drift_force) == pytest.approx(0.03 / 60.0)
+    assert demo.pose_keep.all()
+    # deterministic
+    again = simulate_session(np.random.default_rng(26), duration_s=60.0, n_interactions=9,
+                             ft_rate_hz=240.0)
+    np.testing.assert_array_equal(again.sensors[0].force, demo.sensors[0].force)
+
+
+def test_session_options() -> None:
+    rng = np.random.default_rng(27)
+    demo = simulate_session(rng, duration_s=40.0, n_interactions=6, rate_hz=100.0,
+                            ft_rate_hz=200.0, tool="constraint_sabre", gentle=True,
+                            dropout_rate_hz=2.0, types=["planar", "prismatic"])
+    assert np.diff(demo.t_ns).max() == 10_000_000
+    assert [s.constraint for s in demo.segments].count("planar") == 3
+    assert (demo.t_ns[-1] - demo.t_ns[0]) * 1e-9 == pytest.approx(40.0, rel=0.1)
+    assert not demo.pose_keep.all()
+    inside = np.zeros(len(demo.truth), dtype=bool)
+    for s in demo.segments:
+        inside[s.start_index : s.end_index] = True
+    assert np.abs(demo.truth.velocity[~inside]).max() > 0.05  # the sabre carries between
+    w = demo.mass_kg * 9.81
+    for s in demo.segments:  # gentle pushes (plus the inertia of a short interaction)
+        f = demo.truth.force[s.start_index : s.end_index]
+        assert np.linalg.norm(f - np.array([0.0, 0.0, w]), axis=1).max() < 1.5 + 0.5 * w
+
+
+def test_new_options_are_checked() -> None:
+    rng = np.random.default_rng(0)
+    with pytest.raises(CoreError, match="sensor_drift"):
+        simulate_demonstration(["planar"], rng, sensor_drift_n_per_min=-1.0)
+    with pytest.raises(CoreError, match="dropout_rate"):
+        simulate_demonstration(["planar"], rng, dropout_rate_hz=float("nan"))
+    with pytest.raises(CoreError, match="dropout_max"):
+        simulate_demonstration(["planar"], rng, dropout_rate_hz=1.0, dropout_max_s=0.0)
+    with pytest.raises(CoreError, match="sensor_bias_axis"):
+        simulate_demonstration(["planar"], rng, sensor_bias_axis=(-0.1, 0.0))
+    for kw in ({"free_arms": True}, {"carry": False}):
+        with pytest.raises(CoreError, match="tongs"):
+            simulate_demonstration(["planar"], rng, tool="constraint_sabre", **kw)
+    with pytest.raises(CoreError, match="interaction"):
+        simulate_session(rng, n_interactions=0)
+    with pytest.raises(CoreError, match="hinge"):
+        simulate_session(rng, types=["hinge"])
+    with pytest.raises(CoreError, match="tool"):
+        simulate_session(rng, tool="spoon")

@@ -13,7 +13,7 @@ import typer
 
 from cgi_infer.cli.main import app
 from cgi_infer.core.sim import CONSTRAINT_TYPES, NoiseModel, SimulationOptions
-from cgi_infer.core.sim.demonstration import TOOLS, simulate_demonstration
+from cgi_infer.core.sim.demonstration import TOOLS, simulate_demonstration, simulate_session
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.config import canonical_tool_name
 from cgi_infer.io.demonstrations import RECORDING_FORMATS, write_demonstration
@@ -60,7 +60,7 @@ def simulate_command(
         typer.Option(
             "--type",
             "-t",
-            help="Constraint type of an interaction; repeat for a sequence in one recording (default: all six).",
+            help="Constraint type of an interaction; repeat for a sequence in one recording (default: all six). With --session: the types cycled through.",
         ),
     ] = None,
     tool: Annotated[
@@ -94,7 +94,11 @@ def simulate_command(
         ),
     ] = 1.0,
     gentle: Annotated[
-        bool, typer.Option("--gentle", help="Short (1.5 s) interactions with small forces.")
+        bool,
+        typer.Option(
+            "--gentle",
+            help="Short (1.5 s) interactions with small forces (with --session: small forces only).",
+        ),
     ] = False,
     rate_hz: Annotated[float, typer.Option("--rate", help="Mocap rate (Hz).")] = 120.0,
     ft_rate_hz: Annotated[
@@ -104,6 +108,33 @@ def simulate_command(
         Path | None,
         typer.Option("--truth", help="Truth file to write or update (default: OUT/truth.json)."),
     ] = None,
+    session: Annotated[
+        float | None,
+        typer.Option(
+            "--session",
+            metavar="SECONDS",
+            min=1.0,
+            help="Write a recording session of about SECONDS instead: interactions of 1.5-4 s cycling through the --type list in random order, with releases of 0.5-3 s between them (tongs: open, arms moving freely, no carry; sabre: free-space transits); untared, drifting sensors; object inertia in the wrench.",
+        ),
+    ] = None,
+    interactions: Annotated[
+        int | None,
+        typer.Option(
+            "--interactions",
+            metavar="N",
+            min=1,
+            help="Number of interactions of a --session (default: 0.15 per second, 90 for 600 s).",
+        ),
+    ] = None,
+    dropouts: Annotated[
+        float,
+        typer.Option(
+            "--dropouts",
+            metavar="HZ",
+            min=0.0,
+            help="Random mocap dropouts per second (up to 30 ms each) in every pose stream.",
+        ),
+    ] = 0.0,
 ) -> None:
     """Write simulated demonstrations (CONTRACT section 6 truth file beside them)."""
     tool_name = canonical_tool_name(tool)
@@ -111,10 +142,12 @@ def simulate_command(
         raise typer.BadParameter(
             f"--tool {tool!r}: use one of {', '.join(TOOLS)} (or tongs, sabre)"
         )
-    interactions = list(types) if types else list(CONSTRAINT_TYPES)
-    for t in interactions:
+    kinds = list(types) if types else list(CONSTRAINT_TYPES)
+    for t in kinds:
         if t not in CONSTRAINT_TYPES:
             raise typer.BadParameter(f"--type {t!r}: use one of {', '.join(CONSTRAINT_TYPES)}")
+    if interactions is not None and session is None:
+        raise typer.BadParameter("--interactions needs --session")
     formats = list(fmt) if fmt else ["mcap"]
     for f in formats:
         if f not in RECORDING_FORMATS:
@@ -126,14 +159,31 @@ def simulate_command(
     entries = []
     for k in range(count):
         s = seed + k
-        demo = simulate_demonstration(
-            interactions,
-            np.random.default_rng(s),
-            tool=tool_name,
-            options=options,
-            ft_rate_hz=ft_rate_hz,
-            gentle=gentle,
-        )
+        if session is not None:
+            demo = simulate_session(
+                np.random.default_rng(s),
+                duration_s=session,
+                n_interactions=(
+                    interactions if interactions is not None else max(1, round(0.15 * session))
+                ),
+                tool=tool_name,
+                rate_hz=rate_hz,
+                ft_rate_hz=ft_rate_hz,
+                options=options,
+                types=kinds,
+                gentle=gentle,
+                dropout_rate_hz=dropouts,
+            )
+        else:
+            demo = simulate_demonstration(
+                kinds,
+                np.random.default_rng(s),
+                tool=tool_name,
+                options=options,
+                ft_rate_hz=ft_rate_hz,
+                gentle=gentle,
+                dropout_rate_hz=dropouts,
+            )
         stem = name if count == 1 else f"{name}_{s}"
         for f in formats:
             # Several formats: one stem each (demo_mcap.mcap, demo_ros1bag.bag, ...), so

@@ -5,7 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
+from numpy.typing import NDArray
 
 from cgi_infer.core.sim.demonstration import SimulatedDemonstration
 from cgi_infer.io import writers
@@ -27,23 +29,41 @@ RECORDING_FORMATS: dict[str, str] = {
 def demonstration_streams(
     demo: SimulatedDemonstration,
 ) -> tuple[list[PoseStream], list[WrenchStream]]:
-    """The demonstration's mocap and F/T topics as columnar streams."""
+    """The demonstration's mocap and F/T topics as columnar streams.
+
+    Mocap frames lost to dropouts (``demo.pose_keep`` False) are left out of every pose
+    stream; the F/T streams are complete.
+    """
+    keep = demo.pose_keep
     poses = [
         PoseStream(
             demo.object_pose_topic,
-            demo.t_ns,
-            demo.object_position,
-            demo.object_quat_xyzw,
+            *_kept(keep, demo.t_ns, demo.object_position, demo.object_quat_xyzw),
             frame_id="world",
         )
     ]
     for topic, t_ns, position, quat in demo.bodies.values():
-        poses.append(PoseStream(topic, t_ns, position, quat, frame_id="world"))
+        poses.append(PoseStream(topic, *_kept(keep, t_ns, position, quat), frame_id="world"))
     wrenches = [
         WrenchStream(s.wrench_topic, s.t_ns, s.force, s.torque, frame_id=s.name)
         for s in demo.sensors
     ]
     return poses, wrenches
+
+
+def _kept(
+    keep: NDArray[np.bool_], t_ns: NDArray[np.int64], position: NDArray[np.float64],
+    quat_xyzw: NDArray[np.float64],
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """A pose stream's ``(n,)`` stamps, ``(n, 3)`` positions, ``(n, 4)`` quaternions without
+    the dropped frames (the arrays themselves when nothing is dropped)."""
+    if keep.all():
+        return t_ns, position, quat_xyzw
+    if keep.shape != t_ns.shape:
+        raise OutputError(
+            f"pose_keep has {keep.shape[0]} frames but a pose stream has {t_ns.shape[0]}"
+        )
+    return t_ns[keep], position[keep], quat_xyzw[keep]
 
 
 def recording_path(folder: Path, stem: str, fmt: str) -> Path:
@@ -66,15 +86,19 @@ def write_demonstration(
     (``<recording stem>.yaml``, found automatically by ``cgi infer``); returns the path.
 
     The wide CSV holds the object samples with the total object wrench (CONTRACT
-    section 2), the other formats the raw mocap and F/T topics.
+    section 2), the other formats the raw mocap and F/T topics. Mocap dropouts
+    (``demo.pose_keep``) are left out of the pose streams, and their rows out of the CSV.
     """
     path = recording_path(folder, stem, fmt)
     if fmt == "csv":
         truth = demo.truth
+        keep = demo.pose_keep
+        t_ns, position, quat = _kept(keep, demo.t_ns, demo.object_position, demo.object_quat_xyzw)
+        force, moment = truth.force, truth.moment
+        if force is not None and moment is not None and not keep.all():
+            force, moment = force[keep], moment[keep]
         # The CSV carries measured (noisy) poses and the applied object wrench.
-        writers.write_wide_csv(
-            path, demo.t_ns, demo.object_position, demo.object_quat_xyzw, truth.force, truth.moment
-        )
+        writers.write_wide_csv(path, t_ns, position, quat, force, moment)
     else:
         poses, wrenches = demonstration_streams(demo)
         if fmt == "mcap":

@@ -4,7 +4,7 @@ A demonstration chains constrained interactions (each a :func:`simulate_segment`
 the periods between them:
 
 * ``instrumented_tongs``: idle (tongs open, object at rest, the sensors read only noise
-  and an optional constant bias) -> grasp -> interaction -> release -> idle -> free-space
+  and an optional bias) -> grasp -> interaction -> release -> idle -> free-space
   carry to the next mechanism (the tongs carry the weight, plus the inertia) -> idle ->
   next interaction ... The two arms are tracked separately; while grasping each holds the
   object rigidly at a grip point (arm pose = object pose o grip transform) and while idle
@@ -23,6 +23,22 @@ in orientation (about a fixed body axis) from the end pose of one interaction to
 start pose of the next, so poses are continuous and the object starts and ends at rest.
 Free-space wrench: ``f = m (a_c - g)``, ``n = (A c) x f + I alpha`` (I = m k^2 isotropic).
 
+Options of :func:`simulate_demonstration`, all off by default (the default output is that
+of the original simulator, bit for bit), for the situations of real recording sessions:
+
+* ``free_arms`` (tongs): while open, each arm leaves the object (minimum jerk) for a
+  random pose 10-20 cm from its grip point, turns by 30-90 deg, wanders, and returns to
+  its grip pose by the end of the idle period;
+* ``sensor_bias_axis`` / ``sensor_drift_n_per_min``: untared per-axis sensor bias and a
+  linear drift of it;
+* ``carry=False`` (tongs): no free-space carry, the object rests where an interaction left
+  it and the next one starts there;
+* ``inertia``: ``m a_c`` and its moment plus ``I alpha`` in the interaction wrench too;
+* ``dropout_rate_hz``: mocap frames lost in every pose stream (``pose_keep``; the writers
+  in ``io.demonstrations`` leave them out).
+
+:func:`simulate_session` chains many interactions with all of these into a long session.
+
 Conventions (CONTRACT section 1): pose (r, q), q stored x, y, z, w, ``A(q)`` body ->
 world; world-frame angular velocity; int64 ns stamps; the object wrench is applied TO
 the object BY the tool about its body origin in world axes. Sensor messages are in the
@@ -31,7 +47,7 @@ sensor frame, moment about the sensor origin, sign per ``wrench_sign``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -60,6 +76,7 @@ from cgi_infer.core.thresholds import PAPER_THRESHOLDS
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 __all__ = [
     "OBJECT_POSE_TOPICS",
@@ -71,6 +88,7 @@ __all__ = [
     "SimulatedSensor",
     "TruthSegment",
     "simulate_demonstration",
+    "simulate_session",
 ]
 
 TOOLS: tuple[str, ...] = ("instrumented_tongs", "constraint_sabre")
@@ -83,6 +101,18 @@ _OPEN_RAMP_S = 0.25  # opening / closing time at the ends of an idle period
 _GYRATION_M = 0.04  # radius of gyration of the object (isotropic inertia)
 _COM_OFFSET_M = 0.04
 _FT_CUTOFF_HZ = 30.0  # the low-pass after which F/T noise equals the NoiseModel s.d.
+# Free arms (free_arms=True): excursion while the tongs are open.
+_ARM_AWAY_M = (0.10, 0.20)  # distance of the away pose from the grip point
+_ARM_TURN_RAD = (float(np.deg2rad(30.0)), float(np.deg2rad(90.0)))  # turn while away
+_ARM_RAMP_S = 0.6  # longest leave / return time
+_ARM_RAMP_FRACTION = 0.4  # ... and at most this fraction of the idle period each
+_ARM_SPEED_MPS = 1.0  # peak speed of a ramp (longer excursions are scaled down)
+_ARM_SPIN_RADPS = 6.0  # peak angular speed of a ramp
+_ARM_WANDER_FREQ_HZ = (0.2, 1.0)
+# simulate_session period ranges (s).
+_SESSION_INTERACTION_S = (1.5, 4.0)
+_SESSION_RELEASE_S = (0.5, 3.0)
+_SESSION_LEAD_S = (1.0, 2.0)
 
 
 @dataclass(frozen=True)
@@ -122,6 +152,11 @@ class SimulatedSensor(SensorSetup):
         t_ns: ``(m,)`` int64 stamps at the F/T rate.
         force: ``(m, 3)`` message force in the sensor frame (N).
         torque: ``(m, 3)`` message torque in the sensor frame about the sensor origin (N m).
+        bias_force, bias_torque: ``(3,)`` the constant (untared) bias in the message, sensor
+            frame (N, N m), zeros when unbiased.
+        drift_force, drift_torque: ``(3,)`` the linear drift of that bias, sensor frame
+            (N/s, N m/s): the message bias at stamp ``t`` is
+            ``bias + drift * (t - t_ns[0]) * 1e-9``.
 
     ``body`` is ``"object"`` or the tracked body the sensor is mounted on (e.g.
     ``"tongs_left"``), ``body_pose_topic`` None for ``body == "object"``; ``wrench_sign``
@@ -131,6 +166,10 @@ class SimulatedSensor(SensorSetup):
     t_ns: IntArray
     force: FloatArray
     torque: FloatArray
+    bias_force: FloatArray = field(default_factory=lambda: np.zeros(3))
+    bias_torque: FloatArray = field(default_factory=lambda: np.zeros(3))
+    drift_force: FloatArray = field(default_factory=lambda: np.zeros(3))
+    drift_torque: FloatArray = field(default_factory=lambda: np.zeros(3))
 
 
 @dataclass(frozen=True)
@@ -170,6 +209,10 @@ class SimulatedDemonstration:
         segments: the constrained interactions in time order.
         mass_kg: the object's mass; com_body: ``(3,)`` its centre of mass (m).
         pinch: ``(n,)`` internal pinch force of the tongs (N), zeros for the sabre.
+        pose_keep: ``(n,)`` bool, False where the mocap lost the frame (a dropout of every
+            pose stream: object and tool bodies alike). The fields above stay on the full
+            time base; writers drop those frames (``io.demonstrations``). Default (and
+            when given empty): all True.
     """
 
     tool: str
@@ -184,6 +227,16 @@ class SimulatedDemonstration:
     mass_kg: float = 0.0
     com_body: FloatArray = field(default_factory=lambda: np.zeros(3))
     pinch: FloatArray = field(default_factory=lambda: np.zeros(0))
+    pose_keep: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    def __post_init__(self) -> None:
+        n = self.t_ns.shape[0]
+        keep = np.asarray(self.pose_keep, dtype=bool)
+        if keep.size == 0:
+            keep = np.ones(n, dtype=bool)
+        if keep.shape != (n,):
+            raise CoreError(f"pose_keep has shape {keep.shape}, expected ({n},)")
+        object.__setattr__(self, "pose_keep", keep)
 
     def config_dict(self) -> dict[str, Any]:
         """The CONTRACT section 3 tool config describing this setup (plain YAML types)."""
@@ -365,10 +418,17 @@ def _interp_quats(t_src: IntArray, quat: FloatArray, t_dst: IntArray) -> FloatAr
 def _sensor_stream(setup: SensorSetup, t_ns: IntArray, body_pos: FloatArray,
                    body_quat: FloatArray, force_w: FloatArray, point_w: FloatArray,
                    couple_w: FloatArray, t_ft: IntArray, rng: np.random.Generator,
-                   noise: NoiseModel, ft_rate_hz: float, bias_n: float) -> SimulatedSensor:
+                   noise: NoiseModel, ft_rate_hz: float, bias_n: float,
+                   bias_axis: tuple[float, float] | None = None,
+                   drift_n_per_min: float = 0.0) -> SimulatedSensor:
     """The message stream of one sensor from its body's noise-free pose and the wrench
     (force ``force_w`` applied at ``point_w`` plus ``couple_w``, world) it applies to the
-    object, all at the mocap stamps; interpolated to the F/T stamps."""
+    object, all at the mocap stamps; interpolated to the F/T stamps.
+
+    On top: white noise, a constant bias (``bias_n`` in a random direction and/or
+    per-axis uniform in +-``bias_axis`` = (N, N m)) and a linear drift of
+    ``drift_n_per_min`` N/min (torque 0.01 m times it), random directions, sensor frame.
+    Random numbers for the bias_axis / drift terms are only drawn when they are on."""
     a_body = matrices_from_quats_xyzw(body_quat)
     origin = body_pos + np.einsum("nij,j->ni", a_body, setup.mount_translation)
     sensor_quat = continuous_quats_xyzw(
@@ -383,17 +443,156 @@ def _sensor_stream(setup: SensorSetup, t_ns: IntArray, body_pos: FloatArray,
     scale = np.sqrt(ft_rate_hz / (2.0 * _FT_CUTOFF_HZ))
     f_s = f_s + scale * noise.force_n * rng.normal(size=(m, 3))
     n_s = n_s + scale * noise.moment_nm * rng.normal(size=(m, 3))
+    bias_f, bias_t = np.zeros(3), np.zeros(3)
+    drift_f, drift_t = np.zeros(3), np.zeros(3)
     if bias_n > 0.0:
         bias_dir = rng.normal(size=(2, 3))
-        f_s = f_s + bias_n * bias_dir[0] / np.linalg.norm(bias_dir[0])
-        n_s = n_s + 0.01 * bias_n * bias_dir[1] / np.linalg.norm(bias_dir[1])
+        bias_f = bias_n * bias_dir[0] / np.linalg.norm(bias_dir[0])
+        bias_t = 0.01 * bias_n * bias_dir[1] / np.linalg.norm(bias_dir[1])
+        f_s = f_s + bias_f
+        n_s = n_s + bias_t
+    if bias_axis is not None:
+        axis_f = bias_axis[0] * rng.uniform(-1.0, 1.0, size=3)
+        axis_t = bias_axis[1] * rng.uniform(-1.0, 1.0, size=3)
+        f_s, n_s = f_s + axis_f, n_s + axis_t
+        bias_f, bias_t = bias_f + axis_f, bias_t + axis_t
+    if drift_n_per_min > 0.0:
+        drift_dir = rng.normal(size=(2, 3))
+        drift_dir /= np.linalg.norm(drift_dir, axis=1, keepdims=True)
+        drift_f = (drift_n_per_min / 60.0) * drift_dir[0]
+        drift_t = (0.01 * drift_n_per_min / 60.0) * drift_dir[1]
+        elapsed = (t_ft - t_ft[0]).astype(np.float64) * 1e-9
+        f_s = f_s + elapsed[:, None] * drift_f[None, :]
+        n_s = n_s + elapsed[:, None] * drift_t[None, :]
     return SimulatedSensor(setup.name, setup.wrench_topic, setup.body, setup.body_pose_topic,
                            setup.mount_translation.copy(), setup.mount_quat_xyzw.copy(),
-                           setup.wrench_sign, t_ft, f_s, n_s)
+                           setup.wrench_sign, t_ft, f_s, n_s, bias_f, bias_t, drift_f,
+                           drift_t)
 
 
 # ---------------------------------------------------------------------------------------
-# public entry point
+# free arms, dropouts, session durations
+
+
+def _min_jerk(x: FloatArray) -> FloatArray:
+    """The minimum-jerk profile ``10 x^3 - 15 x^4 + 6 x^5`` of ``x`` in [0, 1]."""
+    out: FloatArray = x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
+    return out
+
+
+def _unit_rows(v: FloatArray) -> FloatArray:
+    out: FloatArray = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    return out
+
+
+def _wander(rng: np.random.Generator, t_s: FloatArray, k: int) -> FloatArray:
+    """``(n, k)`` smooth zero-mean random signals in [-1, 1] (two sinusoids each)."""
+    f = rng.uniform(*_ARM_WANDER_FREQ_HZ, size=(k, 2))
+    phi = rng.uniform(0.0, 2.0 * np.pi, size=(k, 2))
+    a = rng.uniform(0.3, 1.0, size=(k, 2))
+    arg = 2.0 * np.pi * f[None, :, :] * t_s[:, None, None] + phi[None, :, :]
+    out: FloatArray = np.einsum("nki,ki->nk", np.sin(arg), a) / a.sum(axis=1)[None, :]
+    return out
+
+
+def _arm_excursion(rng: np.random.Generator, k: int, rate_hz: float,
+                   outward: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """A free arm's excursion over an idle period of ``k`` samples, relative to its grip pose.
+
+    Returns ``offset (k, 3)`` (m, world) and ``rotvec (k, 3)`` (rad, world): the arm is at
+    ``grip + offset`` turned by ``exp(rotvec)`` (left-multiplied). Both are exactly zero at
+    the first and last sample: a minimum-jerk ramp of ``min(0.6 s, 0.4 T)`` leaves towards a
+    pose 10-20 cm away (in the half space of ``outward``) turned by 30-90 deg about a random
+    axis, a smooth wander (10 % of the distance, 20 % of the angle) rides on top, and a
+    mirrored ramp returns. The distance and angle are scaled down so the ramps' peak speeds
+    stay below 1 m/s and 6 rad/s (short idle periods get smaller excursions).
+    """
+    tt = np.arange(k, dtype=np.float64) / rate_hz
+    duration = float(tt[-1])
+    ramp = max(1e-9, min(_ARM_RAMP_S, _ARM_RAMP_FRACTION * duration))
+    env = _min_jerk(np.clip(np.minimum(tt, duration - tt) / ramp, 0.0, 1.0))
+    env[0] = env[-1] = 0.0
+    away = rng.normal(size=3)
+    away /= np.linalg.norm(away)
+    if float(np.dot(away, outward)) < 0.0:
+        away = -away
+    dist = min(float(rng.uniform(*_ARM_AWAY_M)), _ARM_SPEED_MPS * ramp / 1.875)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = min(float(rng.uniform(*_ARM_TURN_RAD)), _ARM_SPIN_RADPS * ramp / 1.875)
+    w = _wander(rng, tt, 6)
+    offset = env[:, None] * (dist * away[None, :] + 0.1 * dist * w[:, :3])
+    rotvec = env[:, None] * (angle * axis[None, :] + 0.2 * angle * w[:, 3:])
+    return offset, rotvec
+
+
+def _dropout_mask(rng: np.random.Generator, n: int, rate_hz: float, dropout_rate_hz: float,
+                  dropout_max_s: float) -> BoolArray:
+    """``(n,)`` bool keep-mask of mocap frames under random dropouts.
+
+    Poisson dropouts (``dropout_rate_hz`` per second of recording, uniform in time) each
+    lose 1 to ``floor(dropout_max_s * rate_hz)`` (at least 1) consecutive frames; where
+    dropouts overlap, frames are kept so that no run of lost frames is longer than that.
+    The first and last frames are always kept. No random numbers are drawn at rate 0.
+    """
+    keep = np.ones(n, dtype=bool)
+    if dropout_rate_hz <= 0.0 or n < 3:
+        return keep
+    max_frames = max(1, int(np.floor(dropout_max_s * rate_hz + 1e-9)))
+    count = int(rng.poisson(dropout_rate_hz * (n - 1) / rate_hz))
+    starts = rng.integers(1, n - 1, size=count)
+    stops = np.minimum(starts + rng.integers(1, max_frames + 1, size=count), n - 1)
+    delta = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(delta, starts, 1)
+    np.add.at(delta, stops, -1)
+    lost = np.cumsum(delta[:n]) > 0
+    # split runs longer than max_frames: keep every (max_frames + 1)-th frame of a run
+    idx = np.arange(n)
+    run_start = np.maximum.accumulate(np.where(lost & ~np.concatenate(([False], lost[:-1])),
+                                               idx, 0))
+    lost &= (idx - run_start) % (max_frames + 1) != max_frames
+    lost[0] = lost[-1] = False
+    out: BoolArray = ~lost
+    return out
+
+
+def _fit_durations(draws: FloatArray, lo: FloatArray, hi: FloatArray,
+                   total: float) -> FloatArray:
+    """Durations ``(k,)`` summing to ``total``: each draw is moved towards its upper (or
+    lower) bound by the same fraction of its room, so all stay in ``[lo, hi]``; when
+    ``total`` is out of ``[sum lo, sum hi]`` the bounds themselves are scaled."""
+    s = float(draws.sum())
+    if total >= s:
+        if total >= float(hi.sum()):
+            out: FloatArray = hi * (total / float(hi.sum()))
+            return out
+        room = float((hi - draws).sum())
+        lam = (total - s) / room if room > 0.0 else 0.0
+        out = draws + lam * (hi - draws)
+        return out
+    if total <= float(lo.sum()):
+        out = lo * (total / float(lo.sum()))
+        return out
+    room = float((draws - lo).sum())
+    lam = (s - total) / room if room > 0.0 else 0.0
+    out = draws - lam * (draws - lo)
+    return out
+
+
+def _session_order(rng: np.random.Generator, types: Sequence[str], n: int) -> list[str]:
+    """``n`` constraint types: consecutive random permutations of ``types`` (each cycle
+    covers all), no type twice in a row across a cycle boundary when avoidable."""
+    order: list[str] = []
+    while len(order) < n:
+        cycle = [types[i] for i in rng.permutation(len(types))]
+        if order and len(cycle) > 1 and cycle[0] == order[-1]:
+            cycle[0], cycle[-1] = cycle[-1], cycle[0]
+        order.extend(cycle)
+    return order[:n]
+
+
+# ---------------------------------------------------------------------------------------
+# public entry points
 
 _DEFAULT_OPTIONS = SimulationOptions()
 
@@ -410,8 +609,18 @@ def simulate_demonstration(
     interaction_s: tuple[float, float] = (3.0, 6.0),
     gentle: bool = False,
     sensor_bias_n: float = 0.0,
+    sensor_bias_axis: tuple[float, float] | None = None,
+    sensor_drift_n_per_min: float = 0.0,
+    free_arms: bool = False,
+    carry: bool = True,
+    inertia: bool = False,
+    dropout_rate_hz: float = 0.0,
+    dropout_max_s: float = 0.03,
 ) -> SimulatedDemonstration:
     """Simulate a demonstration of the given interactions in order (see the module doc).
+
+    With every option from ``sensor_bias_axis`` on at its default the result (and the
+    generator's consumption) is that of the original simulator, bit for bit.
 
     Args:
         interactions: constraint types, one per interaction (at least one).
@@ -425,6 +634,30 @@ def simulate_demonstration(
         gentle: 1.5 s interactions with small reaction forces (0.3-0.5 N).
         sensor_bias_n: a constant bias of this magnitude (random direction; torque
             bias 0.01 m times it) on every sensor's message, in the sensor frame.
+        sensor_bias_axis: ``(force N, torque N m)`` bounds of an untared per-axis bias:
+            each sensor gets a constant bias uniform in +-bound on each of its own axes
+            (added to the ``sensor_bias_n`` one). None: none.
+        sensor_drift_n_per_min: each sensor's force bias drifts linearly at this rate
+            (N/min, random direction; torque drift 0.01 m times it, N m/min) from the first
+            F/T stamp on.
+        free_arms: tongs only: while open (idle) each arm leaves the object (minimum jerk)
+            for a pose 10-20 cm from its grip point, turned by 30-90 deg about a random
+            axis with some smooth wandering, and is back at its grip pose at the idle
+            period's first and last sample (short periods get smaller excursions); the
+            sensors then read only bias + drift + noise. False: the arms just open by
+            25 mm / 12 deg.
+        carry: tongs only: False drops the free-space carry between interactions: after a
+            release the object rests (one idle period of ``idle_s``, tongs open) where the
+            interaction left it and the next interaction starts from that pose.
+        inertia: add the object's inertia to the interaction wrench: ``m a_c`` to the
+            force and ``(A c) x m a_c + I alpha`` (``I = m k^2``, k = 4 cm) to the moment,
+            ``a_c`` / ``alpha`` from ``np.gradient`` of the noise-free velocity / angular
+            velocity over the stamps of each interaction. (Free-space transit always has
+            it.)
+        dropout_rate_hz: random mocap dropouts per second (Poisson), shared by every pose
+            stream (``SimulatedDemonstration.pose_keep``); each loses 1 to
+            ``floor(dropout_max_s * rate)`` consecutive frames, never the first or last.
+        dropout_max_s: the longest dropout (s).
     """
     if tool not in TOOLS:
         raise CoreError(f"unknown tool {tool!r}; expected one of {', '.join(TOOLS)}")
@@ -433,15 +666,164 @@ def simulate_demonstration(
     for c in interactions:
         if c not in CONSTRAINT_TYPES:
             raise CoreError(f"unknown constraint type {c!r}")
+    rate = options.rate_hz
+
+    def draw(kind: str) -> int:
+        if kind == "idle":
+            return _n_samples(rng.uniform(*idle_s), rate)
+        if kind == "free":
+            return _n_samples(rng.uniform(*free_space_s), rate)
+        return _n_samples(1.5, rate) if gentle else _n_samples(rng.uniform(*interaction_s),
+                                                               rate)
+
+    return _simulate(
+        interactions, rng, draw, tool=tool, options=options, ft_rate_hz=ft_rate_hz,
+        gentle=gentle, sensor_bias_n=sensor_bias_n, sensor_bias_axis=sensor_bias_axis,
+        sensor_drift_n_per_min=sensor_drift_n_per_min, free_arms=free_arms, carry=carry,
+        inertia=inertia, dropout_rate_hz=dropout_rate_hz, dropout_max_s=dropout_max_s)
+
+
+def simulate_session(
+    rng: np.random.Generator,
+    *,
+    duration_s: float = 600.0,
+    n_interactions: int = 90,
+    tool: str = "instrumented_tongs",
+    rate_hz: float = 120.0,
+    ft_rate_hz: float = 1000.0,
+    options: SimulationOptions | None = None,
+    types: Sequence[str] = CONSTRAINT_TYPES,
+    gentle: bool = False,
+    sensor_bias_axis: tuple[float, float] | None = (0.04, 0.002),
+    sensor_drift_n_per_min: float = 0.03,
+    dropout_rate_hz: float = 0.0,
+    dropout_max_s: float = 0.03,
+) -> SimulatedDemonstration:
+    """A long recording session: ``n_interactions`` interactions, about ``duration_s`` long.
+
+    The interactions cycle through ``types`` (default: all six), each cycle in a fresh
+    random order. Tongs: lead-in idle (1-2 s), then interactions of 1.5-4 s separated by
+    releases (idle, tongs open) of 0.5-3 s, then a lead-out idle (1-2 s); free arms while
+    open, no carry (each interaction starts where the previous one left the object), the
+    object's inertia in the interaction wrench, untared per-axis sensor bias and a slow
+    drift (see :func:`simulate_demonstration` for all of these). Sabre: the same with
+    free-space transits (weight and inertia carried) in place of the releases and leads.
+
+    The random durations are fitted to sum to ``duration_s`` (each moved towards its upper
+    or lower bound by a common fraction of its room, so they stay in range when the total
+    is feasible; otherwise the bounds are scaled). Each interaction spans at least its
+    duration in stamps; the recording is ``duration_s`` long up to about one mocap period
+    per period.
+
+    Args:
+        rng: the only source of randomness.
+        duration_s: target length of the recording (s).
+        n_interactions: number of interactions (at least one).
+        tool: ``"instrumented_tongs"`` or ``"constraint_sabre"``.
+        rate_hz: mocap rate (Hz); overrides ``options.rate_hz``.
+        ft_rate_hz: F/T rate (Hz).
+        options: noise, gravity, mass range, wrench scales, start stamp (default
+            :class:`SimulationOptions`).
+        types: the constraint types cycled through.
+        gentle: small reaction forces (0.3-0.5 N) in every interaction (durations as
+            above).
+        sensor_bias_axis: per-axis bias bounds ``(N, N m)``, None for none.
+        sensor_drift_n_per_min: bias drift (N/min).
+        dropout_rate_hz, dropout_max_s: mocap dropouts (see :func:`simulate_demonstration`).
+    """
+    if tool not in TOOLS:
+        raise CoreError(f"unknown tool {tool!r}; expected one of {', '.join(TOOLS)}")
+    if n_interactions < 1:
+        raise CoreError(f"a session needs at least one interaction, got {n_interactions}")
+    if not (np.isfinite(duration_s) and duration_s > 0.0):
+        raise CoreError(f"duration_s must be positive, got {duration_s}")
+    if len(types) == 0:
+        raise CoreError("a session needs at least one constraint type")
+    for c in types:
+        if c not in CONSTRAINT_TYPES:
+            raise CoreError(f"unknown constraint type {c!r}")
+    opts = replace(_DEFAULT_OPTIONS if options is None else options, rate_hz=rate_hz)
+    if not (np.isfinite(rate_hz) and rate_hz > 0.0):
+        raise CoreError(f"rate_hz must be positive, got {rate_hz}")
+    tongs = tool == "instrumented_tongs"
+    order = _session_order(rng, list(types), n_interactions)
+    n_gaps = n_interactions - 1
+    lo = np.concatenate([[_SESSION_LEAD_S[0]], np.full(n_interactions, _SESSION_INTERACTION_S[0]),
+                         np.full(n_gaps, _SESSION_RELEASE_S[0]), [_SESSION_LEAD_S[0]]])
+    hi = np.concatenate([[_SESSION_LEAD_S[1]], np.full(n_interactions, _SESSION_INTERACTION_S[1]),
+                         np.full(n_gaps, _SESSION_RELEASE_S[1]), [_SESSION_LEAD_S[1]]])
+    dur = _fit_durations(rng.uniform(lo, hi), lo, hi, float(duration_s))
+    interaction_n = [int(np.ceil(d * rate_hz - 1e-9)) + 1 for d in dur[1: 1 + n_interactions]]
+    gaps = [dur[0], *dur[1 + n_interactions: 1 + n_interactions + n_gaps], dur[-1]]
+    gap_n = [_n_samples(float(d), rate_hz) for d in gaps]
+    queues = {"interaction": iter(interaction_n), ("idle" if tongs else "free"): iter(gap_n)}
+
+    def take(kind: str) -> int:
+        return next(queues[kind])
+
+    return _simulate(
+        order, rng, take, tool=tool, options=opts, ft_rate_hz=ft_rate_hz, gentle=gentle,
+        sensor_bias_n=0.0, sensor_bias_axis=sensor_bias_axis,
+        sensor_drift_n_per_min=sensor_drift_n_per_min, free_arms=tongs, carry=not tongs,
+        inertia=True, dropout_rate_hz=dropout_rate_hz, dropout_max_s=dropout_max_s)
+
+
+def _check_options(ft_rate_hz: float, sensor_bias_n: float,
+                   sensor_bias_axis: tuple[float, float] | None, sensor_drift_n_per_min: float,
+                   dropout_rate_hz: float, dropout_max_s: float) -> None:
     if not (np.isfinite(ft_rate_hz) and ft_rate_hz > 0.0):
         raise CoreError(f"ft_rate_hz must be positive, got {ft_rate_hz}")
+    checks: list[tuple[str, float]] = [("sensor_bias_n", sensor_bias_n),
+                                       ("sensor_drift_n_per_min", sensor_drift_n_per_min),
+                                       ("dropout_rate_hz", dropout_rate_hz)]
+    if sensor_bias_axis is not None:
+        if len(sensor_bias_axis) != 2:
+            raise CoreError("sensor_bias_axis must be (force N, torque N m)")
+        checks += [("sensor_bias_axis", float(b)) for b in sensor_bias_axis]
+    for name, value in checks:
+        if not (np.isfinite(value) and value >= 0.0):
+            raise CoreError(f"{name} must be finite and >= 0, got {value}")
+    if not (np.isfinite(dropout_max_s) and dropout_max_s > 0.0):
+        raise CoreError(f"dropout_max_s must be positive, got {dropout_max_s}")
+
+
+def _simulate(
+    interactions: Sequence[str],
+    rng: np.random.Generator,
+    n_samples: Callable[[str], int],
+    *,
+    tool: str,
+    options: SimulationOptions,
+    ft_rate_hz: float,
+    gentle: bool,
+    sensor_bias_n: float,
+    sensor_bias_axis: tuple[float, float] | None,
+    sensor_drift_n_per_min: float,
+    free_arms: bool,
+    carry: bool,
+    inertia: bool,
+    dropout_rate_hz: float,
+    dropout_max_s: float,
+) -> SimulatedDemonstration:
+    """The simulator behind :func:`simulate_demonstration` and :func:`simulate_session`.
+
+    ``n_samples(kind)`` gives the sample count of the next ``"idle"``, ``"free"`` or
+    ``"interaction"`` period, called in timeline order (it may draw from ``rng``).
+    """
+    if tool not in TOOLS:
+        raise CoreError(f"unknown tool {tool!r}; expected one of {', '.join(TOOLS)}")
+    _check_options(ft_rate_hz, sensor_bias_n, sensor_bias_axis, sensor_drift_n_per_min,
+                   dropout_rate_hz, dropout_max_s)
+    tongs = tool == "instrumented_tongs"
+    if not tongs and (free_arms or not carry):
+        raise CoreError("free_arms and carry=False need the instrumented_tongs (the sabre "
+                        "never lets go of the object)")
     rate = options.rate_hz
     gravity = (np.asarray(options.gravity_vector, dtype=np.float64) if options.gravity
                else np.zeros(3))
     mass = float(rng.uniform(*options.mass_range_kg))
     cd = rng.normal(size=3)
     com_body = _COM_OFFSET_M * rng.uniform(0.2, 1.0) * cd / np.linalg.norm(cd)
-    tongs = tool == "instrumented_tongs"
 
     r = rng.normal(size=3)
     r = rng.uniform(0.35, 0.7) * r / np.linalg.norm(r)
@@ -449,15 +831,15 @@ def simulate_demonstration(
     pieces: list[_Piece] = []
 
     def idle() -> None:
-        pieces.append(_idle(_n_samples(rng.uniform(*idle_s), rate), r, q))
+        pieces.append(_idle(n_samples("idle"), r, q))
 
     for k, constraint in enumerate(interactions):
-        if k > 0 or not tongs:
+        if not tongs or (k > 0 and carry):
             r1, q1 = _next_pose(rng, r, q)
             if tongs:
                 idle()
-            pieces.append(_free(_n_samples(rng.uniform(*free_space_s), rate), rate, r, q, r1,
-                                q1, mass, com_body, gravity))
+            pieces.append(_free(n_samples("free"), rate, r, q, r1, q1, mass, com_body,
+                                gravity))
             r, q = r1, pieces[-1].quat_xyzw[-1]
         if tongs:
             idle()
@@ -466,10 +848,9 @@ def simulate_demonstration(
                               reaction_moment_nm=0.01,
                               friction_force_n=min(options.friction_force_n, 0.1),
                               friction_moment_nm=min(options.friction_moment_nm, 0.003))
-            n_int = _n_samples(1.5, rate)
         else:
             seg_opt = options
-            n_int = _n_samples(rng.uniform(*interaction_s), rate)
+        n_int = n_samples("interaction")
         pieces.append(_interaction(constraint, n_int, rng, seg_opt, r, q, mass, com_body,
                                    gravity))
         r, q = pieces[-1].position[-1].copy(), pieces[-1].quat_xyzw[-1].copy()
@@ -477,8 +858,7 @@ def simulate_demonstration(
         idle()
     else:
         r1, q1 = _next_pose(rng, r, q)
-        pieces.append(_free(_n_samples(rng.uniform(*free_space_s), rate), rate, r, q, r1, q1,
-                            mass, com_body, gravity))
+        pieces.append(_free(n_samples("free"), rate, r, q, r1, q1, mass, com_body, gravity))
 
     sizes = np.array([p.position.shape[0] for p in pieces])
     edges = np.concatenate(([0], np.cumsum(sizes)))
@@ -492,8 +872,23 @@ def simulate_demonstration(
 
     position, quat = cat("position"), continuous_quats_xyzw(cat("quat_xyzw"))
     force, moment = cat("force"), cat("moment")
-    truth = Samples(t_ns=t_ns, position=position, quat_xyzw=quat, velocity=cat("velocity"),
-                    angular_velocity=cat("angular_velocity"), force=force, moment=moment)
+    velocity, angular_velocity = cat("velocity"), cat("angular_velocity")
+    t_s = (t_ns - t_ns[0]).astype(np.float64) * 1e-9
+    if inertia:
+        for i, p in enumerate(pieces):
+            if p.kind not in CONSTRAINT_TYPES:
+                continue
+            sl = slice(int(edges[i]), int(edges[i + 1]))
+            acc = np.gradient(velocity[sl], t_s[sl], axis=0)
+            alpha = np.gradient(angular_velocity[sl], t_s[sl], axis=0)
+            omega = angular_velocity[sl]
+            com_w = np.einsum("nij,j->ni", matrices_from_quats_xyzw(quat[sl]), com_body)
+            acc_com = acc + np.cross(alpha, com_w) + np.cross(omega, np.cross(omega, com_w))
+            f_in = mass * acc_com
+            force[sl] += f_in
+            moment[sl] += np.cross(com_w, f_in) + mass * _GYRATION_M**2 * alpha
+    truth = Samples(t_ns=t_ns, position=position, quat_xyzw=quat, velocity=velocity,
+                    angular_velocity=angular_velocity, force=force, moment=moment)
     segments = tuple(
         TruthSegment(int(t_ns[edges[i]]), int(t_ns[edges[i + 1] - 1]), p.kind, p.params,
                      int(edges[i]), int(edges[i + 1]))
@@ -505,16 +900,17 @@ def simulate_demonstration(
     t_ft = (np.int64(options.start_ns) + np.round(np.arange(n_ft) * (1e9 / ft_rate_hz))
             .astype(np.int64)).astype(np.int64)
     t_ft = t_ft[t_ft <= t_ns[-1]]
-    t_s = (t_ns - t_ns[0]).astype(np.float64) * 1e-9
     a_obj = matrices_from_quats_xyzw(quat)
+    bias = (sensor_bias_n, sensor_bias_axis, sensor_drift_n_per_min)
 
     if not tongs:
         (setup,) = SABRE_SENSORS
         sensor = _sensor_stream(setup, t_ns, position, quat, force, position, moment, t_ft,
-                                rng, noise, ft_rate_hz, sensor_bias_n)
+                                rng, noise, ft_rate_hz, *bias)
+        keep = _dropout_mask(rng, n, rate, dropout_rate_hz, dropout_max_s)
         return SimulatedDemonstration(tool, t_ns, OBJECT_POSE_TOPICS[tool], obj_pos, obj_quat,
                                       {}, (sensor,), truth, segments, mass, com_body,
-                                      np.zeros(n))
+                                      np.zeros(n), keep)
 
     # Tongs: grasped outside idle; open fraction ramps at the ends of each idle period.
     opened = np.zeros(n)
@@ -548,23 +944,41 @@ def simulate_demonstration(
     arm_force = {"left": f_left_share - pinch[:, None] * u,
                  "right": f_right_share + pinch[:, None] * u}
     arm_couple = {"left": share[:, None] * rest, "right": (1.0 - share)[:, None] * rest}
+    arm_poses: dict[str, tuple[FloatArray, FloatArray]] = {}
+    if free_arms:
+        for s in ("left", "right"):
+            arm_pos = grip_w[s].copy()
+            arm_quat = quat.copy()
+            for i, p in enumerate(pieces):
+                if p.kind != "idle":
+                    continue
+                a, b = int(edges[i]), int(edges[i + 1])
+                offset, rotvec = _arm_excursion(rng, b - a, rate, side[s] * a_obj[a][:, 1])
+                arm_pos[a:b] += offset
+                arm_quat[a:b] = multiply_quats_xyzw(quats_xyzw_from_rotvecs(rotvec),
+                                                    quat[a:b])
+            arm_poses[s] = (arm_pos, continuous_quats_xyzw(normalize_quats_xyzw(arm_quat)))
     bodies: dict[str, tuple[str, IntArray, FloatArray, FloatArray]] = {}
     sensors: list[SimulatedSensor] = []
     for setup in TONGS_SENSORS:
         s = setup.name
-        shift_body = grip_body[s] + side[s] * _OPEN_SHIFT_M * opened[:, None] * np.array(
-            [0.0, 1.0, 0.0])
-        arm_pos = position + np.einsum("nij,nj->ni", a_obj, shift_body)
-        turn = quats_xyzw_from_rotvecs(
-            side[s] * _OPEN_ANGLE_RAD * opened[:, None] * np.array([1.0, 0.0, 0.0]))
-        arm_quat = continuous_quats_xyzw(multiply_quats_xyzw(quat, turn))
+        if free_arms:
+            arm_pos, arm_quat = arm_poses[s]
+        else:
+            shift_body = grip_body[s] + side[s] * _OPEN_SHIFT_M * opened[:, None] * np.array(
+                [0.0, 1.0, 0.0])
+            arm_pos = position + np.einsum("nij,nj->ni", a_obj, shift_body)
+            turn = quats_xyzw_from_rotvecs(
+                side[s] * _OPEN_ANGLE_RAD * opened[:, None] * np.array([1.0, 0.0, 0.0]))
+            arm_quat = continuous_quats_xyzw(multiply_quats_xyzw(quat, turn))
         f_arm = np.where(grasped[:, None], arm_force[s], 0.0)
         c_arm = np.where(grasped[:, None], arm_couple[s], 0.0)
         sensors.append(_sensor_stream(setup, t_ns, arm_pos, arm_quat, f_arm, grip_w[s], c_arm,
-                                      t_ft, rng, noise, ft_rate_hz, sensor_bias_n))
+                                      t_ft, rng, noise, ft_rate_hz, *bias))
         noisy_pos, noisy_quat = _noisy_poses(rng, arm_pos, arm_quat, noise)
         assert setup.body_pose_topic is not None
         bodies[setup.body] = (setup.body_pose_topic, t_ns.copy(), noisy_pos, noisy_quat)
+    keep = _dropout_mask(rng, n, rate, dropout_rate_hz, dropout_max_s)
     return SimulatedDemonstration(tool, t_ns, OBJECT_POSE_TOPICS[tool], obj_pos, obj_quat,
                                   bodies, tuple(sensors), truth, segments, mass, com_body,
-                                  pinch)
+                                  pinch, keep)
