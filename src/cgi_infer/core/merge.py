@@ -131,8 +131,8 @@ def _try_merge(
     short = min(_duration_s(a), _duration_s(b)) <= params.merge_short_s
     if not (same or short):
         return None
-    long_seg, long_res, other_seg, other_res = (
-        (a, ra, b, rb) if _duration_s(a) >= _duration_s(b) else (b, rb, a, ra))
+    long_res, other_seg, other_res = (
+        (ra, b, rb) if _duration_s(a) >= _duration_s(b) else (rb, a, ra))
     if long_res.constraint in _UNDECIDED or long_res.winner is None:
         return None
     need = params.merge_explained_fraction

@@ -7,7 +7,7 @@ recognizer here needs no training; further recognizers register in
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -20,7 +20,7 @@ from cgi_infer.core.rotations import (
     multiply_quats_xyzw,
     rotvecs_from_quats_xyzw,
 )
-from cgi_infer.core.samples import Samples, SensorReadings
+from cgi_infer.core.samples import Samples
 from cgi_infer.core.sensor_bias import SensorBias, estimate_sensor_bias, remove_sensor_bias
 
 FloatArray = NDArray[np.float64]
@@ -622,6 +622,9 @@ def grasp_recognizer(samples: Samples, params: SegmentationParams) -> list[Segme
     the grasped, moving samples (biases removed), and a grasped stretch of at least
     ``min_duration_s`` that it explains while the object moves is cut out. Grasp runs
     shorter than ``min_duration_s`` are dropped; segments never bridge a mocap hole.
+
+    When a sensor's bias cannot be estimated (it never unloads), the object wrench
+    decides, as for a rigid tool (:func:`threshold_recognizer` without ``sensor_contact``).
     """
     n = len(samples)
     t = samples.t_ns
@@ -629,6 +632,9 @@ def grasp_recognizer(samples: Samples, params: SegmentationParams) -> list[Segme
     bias = sensor_bias(samples, params)
     assert bias is not None and samples.sensors is not None
     sep = np.flatnonzero(np.asarray(samples.sensors.separate))
+    if not all(bias.estimated[i] for i in sep):
+        # A sensor that never unloads gives no grasp evidence: the object wrench decides.
+        return threshold_recognizer(samples, replace(params, sensor_contact=False))
     loaded = bias.loaded_score[sep].min(axis=0)
     enter = float(bias.enter_threshold[sep].max())
     exit_ = float(bias.exit_threshold[sep].max())

@@ -108,22 +108,32 @@ def _white_sigma(v: FloatArray) -> float:
     return float(np.sqrt(np.mean((mad / (0.6745 * np.sqrt(2.0))) ** 2)))
 
 
+def _norm(x: FloatArray) -> FloatArray:
+    """Row norms of ``(n, c)`` ``x`` (faster than ``np.linalg.norm`` on these shapes)."""
+    out: FloatArray = np.sqrt(np.einsum("ij,ij->i", x, x))
+    return out
+
+
 def _mode_reading(v: FloatArray, tol: float, max_norm: float, min_count: int,
                   seed: int) -> FloatArray | None:
     """The small reading ``(6,)`` most samples agree on within ``tol``, or None when fewer
     than ``min_count`` (scaled to the subsample) agree."""
-    pool = np.flatnonzero(np.linalg.norm(v, axis=1) < max_norm)
+    pool = np.flatnonzero(_norm(v) < max_norm)
     if pool.shape[0] < max(1, min_count):
         return None
     rng = np.random.default_rng(seed)
-    sub = pool if pool.shape[0] <= 4000 else np.sort(rng.choice(pool, 4000, replace=False))
-    cands = sub if sub.shape[0] <= 200 else rng.choice(sub, 200, replace=False)
-    dist = np.linalg.norm(v[cands][:, None, :] - v[sub][None, :, :], axis=2)
-    votes = np.sum(dist < tol, axis=1)
+    sub = pool if pool.shape[0] <= 3000 else np.sort(rng.choice(pool, 3000, replace=False))
+    cands = sub if sub.shape[0] <= 150 else rng.choice(sub, 150, replace=False)
+    a, b = v[cands], v[sub]
+    # |a - b|^2 = |a|^2 + |b|^2 - 2 a.b, as one matrix product.
+    dist2 = (np.einsum("ij,ij->i", a, a)[:, None] + np.einsum("ij,ij->i", b, b)[None, :]
+             - 2.0 * a @ b.T)
+    close = dist2 < tol * tol
+    votes = np.sum(close, axis=1)
     best = int(np.argmax(votes))
     if votes[best] * pool.shape[0] < min_count * sub.shape[0]:
         return None
-    out: FloatArray = np.median(v[sub[dist[best] < tol]], axis=0)
+    out: FloatArray = np.median(b[close[best]], axis=0)
     return out
 
 
@@ -205,7 +215,7 @@ def estimate_sensor_bias(
         v = sensors.wrench[i] * scale
         if which is not None and not which[i]:
             estimated.append(False)
-            score[i] = np.linalg.norm(v, axis=1)
+            score[i] = _norm(v)
             continue
         sigma = _white_sigma(v) / np.sqrt(2 * half + 1)
         enter = max(enter_n, noise_factor * sigma)
@@ -218,11 +228,12 @@ def estimate_sensor_bias(
             estimated.append(False)
             warnings.append(
                 f"sensor {sensors.names[i]}: never unloaded (no idle reading to estimate its "
-                "bias from): its readings are taken as tared"
+                "bias from): its readings are taken as tared, and contact is decided from "
+                "the object wrench"
             )
-            score[i] = np.linalg.norm(vs, axis=1)
+            score[i] = _norm(vs)
             continue
-        loaded = _hysteresis(np.linalg.norm(vs - b0, axis=1), enter, exit_)
+        loaded = _hysteresis(_norm(vs - b0), enter, exit_)
         quiet = ~_dilate(loaded, 2 * half + 1)
         if np.count_nonzero(quiet) < min_count:
             warnings.append(
@@ -235,7 +246,7 @@ def estimate_sensor_bias(
             knots = np.flatnonzero(quiet)
             b = np.stack([np.interp(t_s, t_s[knots], local[knots, c]) for c in range(6)], 1)
         estimated.append(True)
-        score[i] = np.linalg.norm(vs - b, axis=1)
+        score[i] = _norm(vs - b)
         idle[i] = ~_hysteresis(score[i], enter, exit_)
         track[i] = b / scale
     return SensorBias(track, idle, score, enters, exits, tuple(estimated), tuple(warnings))

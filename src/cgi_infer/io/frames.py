@@ -100,8 +100,9 @@ def sensor_object_wrench_on_mocap(
 
     Body and object poses are interpolated to the WRENCH stamps (``body`` None: the
     sensor is on the object, whose pose is used), the readings are transformed with
-    :func:`sensor_wrench_to_object`, low-passed (together with the raw readings) at ``cutoff_hz`` (zero phase, per run of
-    usable wrench samples) and linearly resampled onto the mocap stamps. A mocap stamp
+    :func:`sensor_wrench_to_object`, low-passed (together with the raw readings) at
+    ``cutoff_hz`` (zero phase, per run of usable wrench samples) and linearly resampled
+    onto the mocap stamps. A mocap stamp
     gets no value when it is not inside a run of usable wrench samples.
     """
     max_gap = options.max_gap_ns
