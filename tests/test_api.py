@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -194,3 +195,19 @@ def test_bad_inputs_raise_cgi_errors(tmp_path: Path) -> None:
         load(bad)
     with pytest.raises(CgiError, match="no_such_tool"):
         load(PRISMATIC, tool="no_such_tool")
+
+
+def test_a_window_in_which_nothing_moves_is_static(tongs_run: InferenceRun) -> None:
+    """The lead-in (tongs open, object resting): every model would explain it; the report
+    says static instead of a fewest-DOF type, and the paper's option classifies it."""
+    run = run_inference(tongs_run.loaded, windows=[(0.05, 0.8)], relative_windows=True)
+    (seg,) = run.report.segments
+    assert seg.constraint == "static"
+    assert seg.dof is None and seg.votes == {} and seg.candidates == [] and seg.parameters == {}
+    paper = replace(tongs_run.loaded.config.inference, min_motion_m=0.0, undecided_ties=False)
+    loaded = replace(tongs_run.loaded,
+                     config=replace(tongs_run.loaded.config, inference=paper))
+    (typed,) = run_inference(loaded, windows=[(0.05, 0.8)], relative_windows=True).report.segments
+    assert typed.constraint not in ("static", "unknown")
+    top = max(typed.votes.values())
+    assert sum(v == top for v in typed.votes.values()) >= 3  # a tie-break, not evidence
