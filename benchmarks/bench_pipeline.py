@@ -5,6 +5,10 @@
   and peak memory (target < 1 GiB), with a per-stage breakdown from the library.
 * ``cgi batch`` on 2 cores against ``--jobs 1`` (target >= 1.7x), over a folder of
   eight one-minute tongs recordings.
+* Segmentation of a simulated 10-minute, 90-interaction tongs session as real ones are
+  (released tongs with free arms, untared drifting sensors; ``simulate_session``): the
+  recognizer's time (target <= 0.5 s) and interactions found / invented (target >= 98 %
+  found, none invented).
 
 Run: ``python benchmarks/bench_pipeline.py [--keep DIR]``. Prints figures and ratios;
 asserts nothing (these machines are noisy: compare the ratios of one run).
@@ -23,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from cgi_infer.core.sim import CONSTRAINT_TYPES
-from cgi_infer.core.sim.demonstration import simulate_demonstration
+from cgi_infer.core.sim.demonstration import simulate_demonstration, simulate_session
 from cgi_infer.io.demonstrations import write_demonstration
 
 
@@ -32,6 +36,36 @@ def make_long_recording(folder: Path) -> Path:
     types = [CONSTRAINT_TYPES[i % 6] for i in range(20)]
     demo = simulate_demonstration(types, rng, idle_s=(8.0, 12.0), free_space_s=(6.0, 9.0))
     return write_demonstration(demo, folder, "long_tongs", "mcap")
+
+
+def session_segmentation() -> None:
+    """Recognizer time and found/invented interactions on a 10-minute session."""
+    from cgi_infer.core.segment import segment
+    from cgi_infer.io.config import config_from_mapping
+    from cgi_infer.io.demonstrations import demonstration_streams
+    from cgi_infer.io.loading import samples_from_streams
+    from cgi_infer.io.streams import RecordingStreams
+
+    demo = simulate_session(np.random.default_rng(3))
+    poses, wrenches = demonstration_streams(demo)
+    cfg = config_from_mapping(demo.config_dict(), "session")
+    streams = RecordingStreams("session", "mcap", {}, {p.topic: p for p in poses},
+                               {w.topic: w for w in wrenches})
+    samples, _ = samples_from_streams(streams, cfg)
+    best = np.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        found = segment(samples, cfg.segmentation)
+        best = min(best, time.perf_counter() - t)
+    hits = 0
+    for tr in demo.segments:
+        ious = [(min(tr.end_ns, f.end_ns) - max(tr.start_ns, f.start_ns))
+                / (max(tr.end_ns, f.end_ns) - min(tr.start_ns, f.start_ns)) for f in found]
+        hits += int(max(ious, default=0.0) >= 0.9)
+    n = len(demo.segments)
+    print(f"segmentation, 10-minute session ({len(samples):,} samples, {n} interactions): "
+          f"{best:.3f} s (target 0.5 s, ratio {best / 0.5:.2f}); found {hits}/{n} "
+          f"({100.0 * hits / n:.1f} %, target 98 %), invented {max(len(found) - hits, 0)}")
 
 
 def run_cli(args: list[str]) -> tuple[float, float]:
@@ -89,6 +123,7 @@ def main() -> None:
         print(f"generated {path} ({path.stat().st_size / 2**20:.1f} MiB) in "
               f"{time.perf_counter() - t:.1f} s")
 
+    session_segmentation()
     print("cgi infer, 10-minute tongs recording (20 interactions):")
     wall, peak = run_cli(["infer", str(path), "--out", str(folder / "long_tongs.json"), "-q"])
     print(f"  wall {wall:.2f} s (target 5 s, ratio {wall / 5.0:.2f}); "
