@@ -115,13 +115,9 @@ SABRE_TYPES: tuple[str, ...] = ("prismatic", "axial_rotation", "concentric_cylin
 #: The inference configurations every trial is run under.
 CONFIGS: dict[str, InferenceOptions] = {
     "cgi_default": InferenceOptions(),
-    "paper": InferenceOptions(gravity=False, moment_length_m=None, kinematic_orientation=False,
-                              velocity_weight_s=1.0),
+    "paper": PAPER_OPTIONS,
     "position_votes": InferenceOptions(selection="position_votes"),
-    "paper_position_votes": InferenceOptions(
-        selection="position_votes", gravity=False, moment_length_m=None,
-        kinematic_orientation=False, velocity_weight_s=1.0,
-    ),
+    "paper_position_votes": replace(PAPER_OPTIONS, selection="position_votes"),
     "kinematics": InferenceOptions(selection="kinematics"),
     "cgi_justified": InferenceOptions(),
     "cgi_free_space": InferenceOptions(gravity_source="free_space"),

@@ -161,9 +161,10 @@ def motion_extent(samples: Samples, smoothing_s: float = 0.1) -> float:
 
     The poses are averaged over ``smoothing_s`` (a box window, which divides white noise
     by the square root of its length); then the 95th percentiles of the body origin's
-    distance from its median position and of the turn from the mean orientation (rad,
+    distance from its mean position and of the turn from the mean orientation (rad,
     times 0.1 m) are taken, and the larger is returned. An object resting within a few
     tenths of a millimetre gives about zero; a 6 degree swing about a hinge gives 5 mm.
+    The centroid and the chordal mean orientation make it independent of the world frame.
     """
     n = len(samples)
     if n < 2:
@@ -178,7 +179,7 @@ def motion_extent(samples: Samples, smoothing_s: float = 0.1) -> float:
     csum = np.concatenate((np.zeros((1, 7)), np.cumsum(cols, axis=0)))
     smooth = (csum[hi] - csum[lo]) / (hi - lo)[:, None]
     r, qs = smooth[:, :3], normalize_quats_xyzw(smooth[:, 3:])
-    trans = np.percentile(np.linalg.norm(r - np.median(r, axis=0), axis=1), 95)
+    trans = np.percentile(np.linalg.norm(r - np.mean(r, axis=0), axis=1), 95)
     q_mean = normalize_quats_xyzw(np.sum(qs, axis=0)[None])[0]
     cos_half = np.clip(np.abs(qs @ q_mean), 0.0, 1.0)
     turn = np.percentile(2.0 * np.arccos(cos_half), 95)

@@ -105,3 +105,16 @@ class InferenceOptions:
             raise ValueError(f"min_motion_m: must be zero or positive (got {self.min_motion_m})")
         if not self.rest_speed >= 0.0:
             raise ValueError(f"rest_speed: must be zero or positive (got {self.rest_speed})")
+
+
+#: The paper's method exactly: every departure off (no weight model, unweighted moments,
+#: positions only in the kinematic criterion, velocity equations at weight 1, every
+#: segment classified, the fewest-DOF tie-break).
+PAPER_OPTIONS = InferenceOptions(
+    gravity=False,
+    moment_length_m=None,
+    kinematic_orientation=False,
+    velocity_weight_s=1.0,
+    min_motion_m=0.0,
+    undecided_ties=False,
+)

@@ -7,17 +7,19 @@ and as a function of time, and removes from the readings and from the object wre
 
 Two passes, both vectorised over samples:
 
-1. a constant bias ``b0``: the small reading (``|v| < bias_max_n``, with
-   ``v = (f, tau / L)``) that most samples agree on within ``tol``; the sensor is
-   *loaded* where its smoothed reading departs from ``b0`` by more than the grasp
-   threshold (hysteresis), and *idle* elsewhere;
-2. a bias track ``b(t)``: the idle readings averaged over ``bias_smoothing_s`` and
-   interpolated linearly in time through the loaded periods (a slow drift is followed;
-   within one loaded period the bias is assumed to change linearly).
+1. a first-pass bias ``b0(t)``: in each 30 s chunk, the small reading
+   (``|v| < bias_max_n``, with ``v = (f, tau / L)``) that most of the chunk's samples
+   agree on within ``tol``, interpolated between the chunk centres (so a drift of any size
+   over the recording stays within tolerance);
+2. the sensor is *loaded* where its smoothed reading departs from the bias by more than
+   the grasp threshold (hysteresis), and *idle* elsewhere; the bias track ``b(t)`` is the
+   idle readings averaged over ``bias_smoothing_s`` and interpolated linearly in time
+   through the loaded periods (within one loaded period the bias is assumed to change
+   linearly). Step 2 is done twice, the second time against the track of the first.
 
 A sensor whose readings never settle on an idle value (it never unloads) gets no bias
 (zero, i.e. assumed tared) and a warning; so does one with too little idle time for a
-track (then ``b0`` is used throughout).
+track (then ``b0(t)`` is used).
 """
 
 from __future__ import annotations
@@ -166,6 +168,36 @@ def _dilate(mask: BoolArray, k: int) -> BoolArray:
     return out
 
 
+_CHUNK_S = 30.0  # first-pass bias: one idle mode per chunk of this length
+_TRACK_PASSES = 2  # loaded/idle split and bias track refined against each other
+
+
+def _local_modes(vs: FloatArray, t_s: FloatArray, tol: float, max_norm: float,
+                 min_count: int, seed: int) -> FloatArray | None:
+    """First-pass bias ``(n, 6)``: the idle mode of each ``_CHUNK_S`` chunk (see
+    :func:`_mode_reading`), interpolated linearly between the chunk centres, so a drift
+    of any size over the recording stays within a chunk's tolerance; None when no chunk
+    has an idle mode (the sensor never unloads)."""
+    n = vs.shape[0]
+    n_chunks = max(1, int(np.ceil((t_s[-1] - t_s[0]) / _CHUNK_S))) if n else 1
+    edges = np.searchsorted(t_s, t_s[0] + _CHUNK_S * np.arange(n_chunks + 1))
+    edges[-1] = n
+    centres, modes = [], []
+    for c in range(n_chunks):  # tens of chunks per hour; each one batched
+        lo, hi = int(edges[c]), int(edges[c + 1])
+        if hi - lo < min_count:
+            continue
+        mode = _mode_reading(vs[lo:hi], tol, max_norm, min_count, seed + c)
+        if mode is not None:
+            centres.append(0.5 * (t_s[lo] + t_s[hi - 1]))
+            modes.append(mode)
+    if not modes:
+        return None
+    knots, values = np.asarray(centres), np.asarray(modes)
+    out: FloatArray = np.stack([np.interp(t_s, knots, values[:, c]) for c in range(6)], 1)
+    return out
+
+
 def estimate_sensor_bias(
     sensors: SensorReadings,
     t_ns: IntArray,
@@ -223,8 +255,8 @@ def estimate_sensor_bias(
         enters[i], exits[i] = enter, exit_
         vs = _box_mean(v, half) if n else v
         tol = max(0.5 * exit_, 3.0 * noise_factor * sigma / np.sqrt(2 * half + 1))
-        b0 = _mode_reading(vs, tol, bias_max_n, min_count, seed + i) if n else None
-        if b0 is None:
+        b = _local_modes(vs, t_s, tol, bias_max_n, min_count, seed + i) if n else None
+        if b is None:
             estimated.append(False)
             warnings.append(
                 f"sensor {sensors.names[i]}: never unloaded (no idle reading to estimate its "
@@ -233,15 +265,15 @@ def estimate_sensor_bias(
             )
             score[i] = _norm(vs)
             continue
-        loaded = _hysteresis(_norm(vs - b0), enter, exit_)
-        quiet = ~_dilate(loaded, 2 * half + 1)
-        if np.count_nonzero(quiet) < min_count:
-            warnings.append(
-                f"sensor {sensors.names[i]}: only {np.count_nonzero(quiet) * period:.2f} s "
-                "unloaded: a constant bias is used"
-            )
-            b = np.broadcast_to(b0, (n, 6)).copy()
-        else:
+        for _ in range(_TRACK_PASSES):
+            loaded = _hysteresis(_norm(vs - b), enter, exit_)
+            quiet = ~_dilate(loaded, 2 * half + 1)
+            if np.count_nonzero(quiet) < min_count:
+                warnings.append(
+                    f"sensor {sensors.names[i]}: only {np.count_nonzero(quiet) * period:.2f} s "
+                    "unloaded: its bias is not tracked in time"
+                )
+                break
             local = _box_mean(vs, half_bias, quiet.astype(np.float64))
             knots = np.flatnonzero(quiet)
             b = np.stack([np.interp(t_s, t_s[knots], local[knots, c]) for c in range(6)], 1)
