@@ -87,7 +87,7 @@ from cgi_infer.core.evaluate import (
 from cgi_infer.core.fit import batch_from_samples, fit_model
 from cgi_infer.core.infer import infer_segment
 from cgi_infer.core.models import MODELS
-from cgi_infer.core.options import InferenceOptions
+from cgi_infer.core.options import PAPER_OPTIONS, InferenceOptions
 from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment
 from cgi_infer.core.sim.demonstration import simulate_demonstration
 from cgi_infer.core.thresholds import (
