@@ -178,3 +178,28 @@ def test_an_object_that_never_moves_gets_no_type() -> None:
     dropped = [w for w in run.report.warnings if "too little to classify" in w]
     assert len(dropped) == len(demo.segments)
 
+
+
+def test_a_written_session_through_the_cli(tmp_path, capsys) -> None:
+    """Real parts: a 45 s session at 240 Hz with dropouts written as MCAP by the simulator's
+    writer, read back and segmented by ``cgi infer``, scored by ``cgi eval``."""
+    import json
+
+    from cgi_infer.cli.main import main
+    from cgi_infer.io.demonstrations import write_demonstration
+
+    demo = simulate_session(np.random.default_rng(8), duration_s=45.0, n_interactions=7,
+                            rate_hz=240.0, dropout_rate_hz=1.0)
+    path = write_demonstration(demo, tmp_path, "session", "mcap")
+    (tmp_path / "truth.json").write_text(
+        json.dumps([demo.truth_entry(path.name, "session.yaml")]), encoding="utf-8")
+    out = tmp_path / "reports"
+    out.mkdir()
+    assert main(["infer", str(path), "--out", str(out / "session.json"), "-q"]) == 0
+    assert main(["eval", str(tmp_path / "truth.json"), str(out),
+                 "--out", str(tmp_path / "scores.json")]) == 0
+    capsys.readouterr()
+    scores = json.loads((tmp_path / "scores.json").read_text(encoding="utf-8"))
+    seg = scores["segmentation"]
+    assert (seg["found"], seg["missed"], seg["invented"]) == (7, 0, 0)
+    assert seg["iou"]["min"] >= 0.9
