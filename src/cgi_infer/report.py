@@ -30,6 +30,10 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+_SEGMENT_KEYS = frozenset({"start", "end", "n_samples", "constraint", "dof", "parameters",
+                           "fit_error", "votes", "selection", "candidates"})
+
+
 @dataclass(frozen=True)
 class SegmentReport:
     """One constrained segment: its times (float s on the recording's clock), the
@@ -45,10 +49,13 @@ class SegmentReport:
     votes: dict[str, int]
     selection: str
     candidates: list[dict[str, Any]]
+    #: Further per-segment entries (e.g. ``kinematic_selection``, ``motion_extent_m``).
+    details: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return _document(
             {
+                **self.details,
                 "start": self.start,
                 "end": self.end,
                 "n_samples": self.n_samples,
@@ -75,6 +82,7 @@ class SegmentReport:
             votes=dict(data.get("votes") or {}),
             selection=str(data.get("selection", "")),
             candidates=list(data.get("candidates") or []),
+            details={k: v for k, v in data.items() if k not in _SEGMENT_KEYS},
         )
 
 

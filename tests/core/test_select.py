@@ -154,7 +154,8 @@ def test_vote_counts_follow_the_mode() -> None:
 
 
 def test_unknown_mode_is_rejected() -> None:
-    assert set(SELECTION_MODES) == {"auto", "force", "kinematics", "position_votes"}
+    assert set(SELECTION_MODES) == {"auto", "force", "kinematics", "kinematics_threshold",
+                                    "position_votes"}
     with pytest.raises(ValueError, match="selection mode"):
         select([votes("planar", 1)], N, "majority", min_fraction=0.0, kinematic_fraction=0.9)
 

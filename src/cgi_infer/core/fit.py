@@ -14,11 +14,26 @@ Default here: that objective as a stacked residual vector
 (``scipy.optimize.least_squares(method="lm")``) with the analytic Jacobian, from
 data-driven initial guesses plus random restarts. ``optimizer="bfgs"`` minimises the
 scalar objective with BFGS as the paper did, with its exact gradient ``2 J^T res``.
+
+Robust fit (departure, ``loss="cauchy"``, the default): real tracks carry gross outliers
+(single-frame pose jumps, orientation flips), which a least-squares fit follows. Each
+sample's residual norm ``rho_i = |(Phi_i, tau dPhi_i)|`` gets a Cauchy weight
+``w_i = 1 / (1 + (rho_i / c)^2)`` with ``c = 10 x`` the robust scale of the residual
+norms (1.4826 x their median, the noise level of the data itself), and the weighted
+problem is solved by LM, re-weighted until the weights settle (iteratively reweighted
+least squares: every round is the same analytic-Jacobian LM). The starts are ranked by
+the median residual (least median of squares) and include the data-driven guesses on
+small random subsets of the samples (a RANSAC-style draw: a subset free of outliers gives
+a clean start). ``loss="linear"`` is the plain least-squares objective (the paper's).
+
+Convergence: the final LM run continues in rounds up to ``max_nfev`` evaluations; a fit
+that still has not converged is redone from the next best start, and is reported with
+``success=False`` when that fails too (such a fit cannot win the selection).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +47,21 @@ from cgi_infer.core.samples import Samples
 FloatArray = NDArray[np.float64]
 
 OPTIMIZERS = ("least_squares", "bfgs")
+LOSSES = ("cauchy", "linear")
+#: Cauchy constant (times the robust scale of the residual norms). Far larger than the
+#: 2.385 of 95 % Gaussian efficiency: samples within several noise levels keep nearly full
+#: weight, so a wrong model cannot make itself fit by discounting the part of a segment
+#: it does not explain (at 2.385 and 5 a hinge fitted to a collar or a ball joint gained
+#: votes that way in the seeded classification matrix), while gross outliers (pose jumps
+#: of tens to hundreds of noise levels) get almost none.
+CAUCHY_C = 10.0
+#: A sample whose residual norm exceeds this many robust scales is an outlier (weight < 0.1).
+OUTLIER_SCALES = 3.0 * CAUCHY_C
+#: Default evaluation budget of the final run of :func:`fit_model` (all rounds); a fit
+#: that matters for the selection and has not converged gets :data:`REFINE_NFEV` more
+#: (:func:`refine_fit`).
+MAX_NFEV = 40
+REFINE_NFEV = 300
 
 
 @dataclass(frozen=True)
@@ -40,7 +70,9 @@ class FitResult:
 
     ``cost`` is the paper's objective at ``alpha`` on the fit samples (sum of squares,
     parameter equations weighted by n); ``nfev`` counts residual evaluations over all
-    starts; ``starts`` is the number of starting points tried.
+    starts; ``starts`` is the number of starting points tried. ``scale`` is the robust
+    scale (m) of the per-sample residual norms at ``alpha`` (1.4826 x their median);
+    ``n_outliers`` the fit samples beyond ``OUTLIER_SCALES`` of it (0 for ``linear``).
     """
 
     model: str
@@ -51,6 +83,9 @@ class FitResult:
     nfev: int
     n_fit_samples: int
     starts: int
+    scale: float = 0.0
+    n_outliers: int = 0
+    loss: str = "linear"
 
 
 def batch_from_samples(samples: Samples) -> PoseBatch:
@@ -126,11 +161,28 @@ class _Cache:
         self.res = np.zeros(0)
         self.jac = np.zeros((0, 0))
         self.nfev = 0
+        self.row_weights: FloatArray | None = None
+        self.version = 0
+
+    def set_sample_weights(self, sqrt_w: FloatArray | None) -> None:
+        """Weight every row of sample i by ``sqrt_w[i]`` (None: unweighted)."""
+        if sqrt_w is None:
+            self.row_weights = None
+        else:
+            k = self.model.n_rows
+            m = self.model.parameter_equations(np.zeros(self.model.n_params))[0].shape[0]
+            rows = np.repeat(sqrt_w, k)
+            self.row_weights = np.concatenate([rows, rows, np.ones(m)])
+        self.version += 1
+        self.key = None
 
     def _update(self, alpha: FloatArray) -> None:
-        key = alpha.tobytes()
+        key = alpha.tobytes() + self.version.to_bytes(8, "little")
         if key != self.key:
             self.res, self.jac = _residuals_and_jacobian(self.model, self.batch, alpha, self.tau)
+            if self.row_weights is not None:
+                self.res = self.res * self.row_weights
+                self.jac = self.jac * self.row_weights[:, None]
             self.key = key
             self.nfev += 1
 
@@ -173,16 +225,88 @@ def _solve(
 
 
 _SCREEN_NFEV = 6
-_FINAL_NFEV = 40
+_ROUND_NFEV = 40  # evaluations per run before the convergence is looked at
+_SUBSETS = 4  # random subsets whose data-driven guesses join the starts (robust fit)
+_SCREENED = 2  # starts (ranked by median residual) that get the short screening run
+_IRLS_ROUNDS = 4
+_WEIGHT_TOL = 0.02  # reweighting stops when no weight moves more than this
+
+
+def sample_residual_norms(
+    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray,
+    velocity_weight_s: float = VELOCITY_WEIGHT_S,
+) -> FloatArray:
+    """``(n,)`` per-sample residual norms ``|(Phi_i, tau dPhi_i)|`` (m) of the fit objective."""
+    ev = model.evaluate(batch, alpha)
+    out: FloatArray = np.sqrt(
+        np.einsum("nk,nk->n", ev.phi, ev.phi)
+        + velocity_weight_s**2 * np.einsum("nk,nk->n", ev.delta_phi, ev.delta_phi)
+    )
+    return out
+
+
+def robust_scale(rho: FloatArray) -> float:
+    """Robust scale of residual norms: 1.4826 x their median (floored at 1e-12)."""
+    return max(1.4826 * float(np.median(rho)), 1e-12) if rho.size else 1e-12
+
+
+def _cauchy_sqrt_weights(rho: FloatArray) -> FloatArray:
+    c = CAUCHY_C * robust_scale(rho)
+    out: FloatArray = 1.0 / np.sqrt(1.0 + np.square(rho / c))
+    return out
 
 
 def _screen(
-    cache: _Cache, model: ConstraintModel, batch: PoseBatch, alpha0: FloatArray, optimizer: str
+    cache: _Cache, model: ConstraintModel, batch: PoseBatch, alpha0: FloatArray,
+    optimizer: str, robust: bool,
 ) -> tuple[FloatArray, float]:
-    """A few iterations from ``alpha0``: the point reached and its objective."""
+    """A few iterations from ``alpha0``: the point reached and its score (the objective,
+    or for a robust fit the median residual norm)."""
+    if robust:
+        cache.set_sample_weights(
+            _cauchy_sqrt_weights(sample_residual_norms(model, batch, alpha0, cache.tau)))
     alpha, _, _ = _solve(cache, alpha0, optimizer, max_nfev=_SCREEN_NFEV)
     alpha = model.normalize(alpha, batch)
+    if robust:
+        cache.set_sample_weights(None)
+        return alpha, float(np.median(sample_residual_norms(model, batch, alpha, cache.tau)))
     return alpha, objective(model, batch, alpha, cache.tau)
+
+
+def _converge(
+    cache: _Cache, model: ConstraintModel, batch: PoseBatch, alpha0: FloatArray,
+    optimizer: str, robust: bool, max_nfev: int,
+) -> tuple[FloatArray, bool, str]:
+    """Run from ``alpha0`` to convergence: LM in rounds of ``_ROUND_NFEV`` evaluations
+    until it converges or ``max_nfev`` is spent; a robust fit reweights between rounds
+    (until the weights settle) and converges once the weights and LM both have."""
+    alpha = alpha0
+    spent = 0
+    ok, msg = False, "no iteration"
+    weights = None
+    rounds = 0
+    while spent < max_nfev:
+        if robust:
+            new = _cauchy_sqrt_weights(sample_residual_norms(model, batch, alpha, cache.tau))
+            settled = weights is not None and float(np.max(np.abs(new - weights))) < _WEIGHT_TOL
+            if settled and ok:
+                break
+            if rounds >= _IRLS_ROUNDS and ok:
+                break  # weights still moving a little after the last round: accept
+            weights = new
+            cache.set_sample_weights(weights)
+        before = cache.nfev
+        alpha, ok, msg = _solve(cache, alpha, optimizer,
+                                max_nfev=min(_ROUND_NFEV, max_nfev - spent))
+        alpha = model.normalize(alpha, batch)
+        spent += max(cache.nfev - before, 1)
+        rounds += 1
+        if not robust and ok:
+            break
+    cache.set_sample_weights(None)
+    if not ok:
+        msg = f"not converged in {spent} evaluations: {msg}"
+    return alpha, ok, msg
 
 
 def fit_model(
@@ -193,37 +317,71 @@ def fit_model(
     optimizer: str = "least_squares",
     rng: np.random.Generator | None = None,
     velocity_weight_s: float = VELOCITY_WEIGHT_S,
+    loss: str = "cauchy",
+    max_nfev: int = MAX_NFEV,
+    refit: bool = False,
 ) -> FitResult:
     """Fit ``model`` to the poses and velocities of ``batch``.
 
-    Every start — the model's data-driven initial guesses, then ``restarts`` random
-    restarts around the best of them — gets a few iterations; the start with the
-    lowest objective is then iterated to convergence.
+    Every start — the model's data-driven initial guesses (for a robust ``loss`` also
+    those of ``_SUBSETS`` small random subsets, the starts ranked by their median
+    residual), then ``restarts`` random restarts around the best of them — gets a few
+    iterations; the best start is then run to convergence within ``max_nfev`` (see the
+    module docstring) and, with ``refit``, the next best start when it does not converge.
+    A wrong model often crawls along a valley without converging: it is reported with
+    ``success=False``; :func:`refine_fit` gives the fits that matter more budget.
     """
     if optimizer not in OPTIMIZERS:
         raise CoreError(f"unknown optimizer {optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
+    if loss not in LOSSES:
+        raise CoreError(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
     if len(batch) < 2:
         raise CoreError(f"cannot fit {model.name} to {len(batch)} sample(s)")
     for name in ("r", "A", "v", "omega"):
         check_finite(name, getattr(batch, name))
     rng = np.random.default_rng(0) if rng is None else rng
+    robust = loss == "cauchy"
     cache = _Cache(model, batch, velocity_weight_s)
+    n = len(batch)
 
-    # Every start gets a short run; the best is then run to convergence.
-    guesses = model.initial_guesses(batch)
+    guesses = list(model.initial_guesses(batch))
+    if robust:
+        size = min(n, max(12, 2 * model.n_params))
+        if size < n:
+            for _ in range(_SUBSETS):
+                sub = batch.take(np.sort(rng.choice(n, size=size, replace=False)))
+                guesses.extend(model.initial_guesses(sub)[:1])
+        ranked = sorted(
+            guesses,
+            key=lambda g: float(np.median(sample_residual_norms(model, batch, g,
+                                                                velocity_weight_s))),
+        )
+        guesses = ranked[:_SCREENED]
     starts = list(guesses)
-    screened = [_screen(cache, model, batch, g, optimizer) for g in guesses]
+    screened = [_screen(cache, model, batch, g, optimizer, robust) for g in guesses]
     best = min(screened, key=lambda item: item[1])
     starts += model.restart_guesses(batch, best[0], rng, restarts)
-    screened += [_screen(cache, model, batch, g, optimizer) for g in starts[len(guesses) :]]
-    best = min(screened, key=lambda item: item[1])
-    alpha, ok, msg = _solve(cache, best[0], optimizer, max_nfev=_FINAL_NFEV)
-    alpha = model.normalize(alpha, batch)
+    screened += [_screen(cache, model, batch, g, optimizer, robust)
+                 for g in starts[len(guesses):]]
+    order = sorted(range(len(screened)), key=lambda i: screened[i][1])
+    alpha, ok, msg = _converge(cache, model, batch, screened[order[0]][0], optimizer, robust,
+                               max_nfev)
+    if refit and not ok and len(order) > 1:  # refit from the next best start
+        alpha2, ok2, msg2 = _converge(cache, model, batch, screened[order[1]][0], optimizer,
+                                      robust, max_nfev)
+        if ok2:
+            alpha, ok, msg = alpha2, ok2, "refitted from the next best start: " + msg2
     cost = objective(model, batch, alpha, velocity_weight_s)
-    if cost > best[1] * (1.0 + 1e-9) + 1e-20:  # the final run never makes things worse
-        alpha, cost, ok, msg = best[0], best[1], False, "final run did not improve: " + msg
-    elif cost > best[1]:  # equal up to rounding: keep the screened point, and its verdict
-        alpha, cost = best[0], best[1]
+    best_alpha, best_score = screened[order[0]]
+    if not robust:
+        if cost > best_score * (1.0 + 1e-9) + 1e-20:  # the final run never makes it worse
+            alpha, cost, ok = best_alpha, best_score, False
+            msg = "final run did not improve: " + msg
+        elif cost > best_score:  # equal up to rounding: keep the screened point
+            alpha, cost = best_alpha, best_score
+    rho = sample_residual_norms(model, batch, alpha, velocity_weight_s)
+    scale = robust_scale(rho)
+    n_out = int(np.count_nonzero(rho > OUTLIER_SCALES * scale)) if robust else 0
     return FitResult(
         model=model.name,
         alpha=alpha,
@@ -231,6 +389,92 @@ def fit_model(
         message=msg,
         cost=cost,
         nfev=cache.nfev,
-        n_fit_samples=len(batch),
+        n_fit_samples=n,
         starts=len(starts),
+        scale=scale,
+        n_outliers=n_out,
+        loss=loss,
     )
+
+
+def refine_fit(
+    model: ConstraintModel,
+    batch: PoseBatch,
+    fit: FitResult,
+    *,
+    optimizer: str = "least_squares",
+    rng: np.random.Generator | None = None,
+    velocity_weight_s: float = VELOCITY_WEIGHT_S,
+    max_nfev: int = REFINE_NFEV,
+) -> FitResult:
+    """A fit that has not converged, continued: from where it stopped with ``max_nfev``
+    more evaluations, then, if it still has not converged, afresh from every start with
+    the next best start as fallback (:func:`fit_model` with ``refit``). The converged
+    result with the lower objective is returned (the input when nothing converged, its
+    message saying so)."""
+    if fit.success:
+        return fit
+    robust = fit.loss == "cauchy"
+    cache = _Cache(model, batch, velocity_weight_s)
+    alpha, ok, msg = _converge(cache, model, batch, fit.alpha, optimizer, robust, max_nfev)
+    if not ok:
+        again = fit_model(model, batch, restarts=2, optimizer=optimizer,
+                          rng=np.random.default_rng(1) if rng is None else rng,
+                          velocity_weight_s=velocity_weight_s, loss=fit.loss,
+                          max_nfev=max_nfev, refit=True)
+        if again.success:
+            return replace(again, nfev=again.nfev + cache.nfev + fit.nfev,
+                           message="refitted from other starts: " + again.message)
+        return replace(fit, nfev=fit.nfev + cache.nfev + again.nfev,
+                       message=f"not converged after {fit.nfev + cache.nfev + again.nfev} "
+                       f"evaluations (continued, then refitted from other starts): {msg}")
+    cost = objective(model, batch, alpha, velocity_weight_s)
+    rho = sample_residual_norms(model, batch, alpha, velocity_weight_s)
+    scale = robust_scale(rho)
+    return replace(
+        fit, alpha=alpha, success=bool(np.isfinite(cost)), cost=cost,
+        message="continued: " + msg, nfev=fit.nfev + cache.nfev, scale=scale,
+        n_outliers=int(np.count_nonzero(rho > OUTLIER_SCALES * scale)) if robust else 0,
+    )
+
+
+_POLISH_NFEV = 30  # evaluations of the (finite-difference) polish
+
+
+def polish_on_criterion(
+    model: ConstraintModel, batch: PoseBatch, fit: FitResult, length: float
+) -> FitResult:
+    """``fit`` refined on the model's own criterion rows (``model.criterion_residuals``),
+    for the models whose criterion is not their pose equations (the hinge: the body
+    origin's circle and the tilts, which do not carry orientation noise times a lever
+    arm as ``r + A s_bar`` does). A small problem (a few parameters, 4 rows a sample):
+    trust-region least squares with a finite-difference Jacobian, the Cauchy loss of
+    the fit (scale from the rows' own median) for a robust fit, the parameter equations
+    as rows. Returns ``fit`` unchanged when the model has no such rows or the polish
+    does not lower the criterion."""
+    first = model.criterion_residuals(batch, fit.alpha, length)
+    if first is None:
+        return fit
+    root_n = np.sqrt(len(batch))
+
+    def rows(alpha: FloatArray) -> FloatArray:
+        crit = model.criterion_residuals(batch, alpha, length)
+        assert crit is not None
+        pres, _ = model.parameter_equations(alpha)
+        return np.concatenate([crit.ravel(), root_n * pres])
+
+    norms = np.linalg.norm(first, axis=1)
+    scale = max(1.4826 * float(np.median(norms)), 1e-9)
+    robust = fit.loss == "cauchy"
+    sol = least_squares(rows, fit.alpha, method="trf", jac="2-point",
+                        loss="cauchy" if robust else "linear", f_scale=CAUCHY_C * scale,
+                        max_nfev=_POLISH_NFEV, xtol=1e-10, ftol=1e-10, gtol=1e-10)
+    alpha = model.normalize(np.asarray(sol.x, dtype=np.float64), batch)
+    after = model.criterion_residuals(batch, alpha, length)
+    assert after is not None
+    new_norms = np.linalg.norm(after, axis=1)
+    if float(np.median(new_norms)) >= float(np.median(norms)):
+        return fit
+    cost = objective(model, batch, alpha)
+    return replace(fit, alpha=alpha, cost=cost, nfev=fit.nfev + int(sol.nfev),
+                   message=fit.message + "; polished on its criterion")

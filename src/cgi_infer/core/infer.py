@@ -2,21 +2,30 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cgi_infer.core.errors import CoreError
-from cgi_infer.core.fit import FitResult, batch_from_samples, fit_model, fit_sample_indices
+from cgi_infer.core.fit import (
+    OUTLIER_SCALES,
+    FitResult,
+    batch_from_samples,
+    fit_model,
+    fit_sample_indices,
+    polish_on_criterion,
+    refine_fit,
+    sample_residual_norms,
+)
 from cgi_infer.core.forces import GravityEstimate, WrenchCriteria, wrench_criteria
 from cgi_infer.core.models import MODELS, ConstraintModel, ReportParameters
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.rotations import continuous_quats_xyzw, normalize_quats_xyzw
 from cgi_infer.core.samples import Samples
-from cgi_infer.core.select import SELECTION_MODES, Votes, select, vote_counts
+from cgi_infer.core.select import SELECTION_MODES, Votes, all_tied, select, vote_counts
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
 
 FloatArray = NDArray[np.float64]
@@ -39,6 +48,10 @@ class CandidateResult:
     position_ok: BoolArray
     force_ok: BoolArray | None
     moment_ok: BoolArray | None
+    outliers: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    t_ns: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    description_length: float | None = None
+    not_determined: str | None = None
 
     @property
     def constraint(self) -> str:
@@ -72,6 +85,7 @@ class CandidateResult:
             moment_ok=None if self.moment_ok is None else int(self.moment_ok.sum()),
             eligible=int(self.eligible.sum()),
             fit_error_mean=self.fit_error["mean"],
+            converged=self.fit.success,
         )
 
     def to_report(self) -> dict[str, Any]:
@@ -92,8 +106,21 @@ class CandidateResult:
                 "cost": self.fit.cost,
                 "nfev": self.fit.nfev,
                 "n_fit_samples": self.fit.n_fit_samples,
+                "loss": self.fit.loss,
+                "scale": self.fit.scale,
+            },
+            "outliers": {
+                "count": int(self.outliers.size),
+                "times": [float(t) * 1e-9 for t in self.t_ns[self.outliers[:_LISTED]]],
             },
         }
+        if not self.fit.success:
+            out["excluded"] = "fit did not converge: it cannot win"
+        elif self.not_determined is not None:
+            out["excluded"] = f"geometry not determined: {self.not_determined}"
+        if self.description_length is not None:  # nats; None: cannot win
+            dl = self.description_length
+            out["description_length"] = dl if np.isfinite(dl) else None
         if self.criteria is not None:
             out["force_error"] = _stats(self.criteria.f_error)
             out["moment_error"] = _stats(self.criteria.n_error)
@@ -103,6 +130,13 @@ class CandidateResult:
                     "com_body": self.criteria.gravity.com_body.tolist(),
                 }
         return out
+
+
+def _criterion_length(options: InferenceOptions) -> float:
+    return 0.1 if options.moment_length_m is None else options.moment_length_m
+
+
+_LISTED = 50  # outlier times listed per candidate (the count is always complete)
 
 
 def _stats(x: FloatArray) -> dict[str, float]:
@@ -186,6 +220,100 @@ def motion_extent(samples: Samples, smoothing_s: float = 0.1) -> float:
     return float(max(trans, turn * _MOTION_LENGTH_M))
 
 
+#: Per-dimension cap (in noise variances) of a sample's cost in the description length:
+#: an outlier costs a bounded amount.
+_MDL_CAP = 9.0
+_NOISE_FLOOR_M = 1e-5
+_TRIM = 0.9  # noise levels from the smallest 90 % of the squared errors
+
+
+def _trimmed_mean(x: FloatArray) -> float:
+    if x.size == 0:
+        return 0.0
+    k = max(1, int(np.ceil(_TRIM * x.size)))
+    return float(np.mean(np.partition(x, k - 1)[:k]))
+
+
+@dataclass(frozen=True)
+class KinematicSelection:
+    """The kinematics-only selection by description length (see
+    :func:`kinematic_description_lengths`): the winner, every model's length (nats; inf
+    for one that cannot win), the noise levels it used and the threshold rule's answer."""
+
+    winner: str
+    description_length: dict[str, float]
+    noise_position_m: float
+    noise_orientation_m: float
+    threshold_rule: str
+
+    def to_report(self) -> dict[str, Any]:
+        return {
+            "method": "description_length",
+            "winner": self.winner,
+            "description_length": {
+                k: (v if np.isfinite(v) else None) for k, v in self.description_length.items()
+            },
+            "noise": {"position_m": self.noise_position_m,
+                      "orientation_m": self.noise_orientation_m},
+            "threshold_rule": self.threshold_rule,
+        }
+
+
+def kinematic_description_lengths(
+    candidates: Sequence[CandidateResult], samples: Samples, options: InferenceOptions
+) -> tuple[dict[str, float], float, float]:
+    """Each model's description length (nats) of the segment's poses, and the noise.
+
+    Departure (the paper has no kinematics-only selection; cgi's threshold rule, "the
+    fewest-DOF model passing 90 % of the samples at the config's position threshold",
+    is kept as ``selection: kinematics_threshold``). For model m with kinematic errors
+    p_i (position, ``k_p`` dimensions) and o_i (orientation times L, ``k_o``):
+
+        DL_m = sum_i 1/2 min(p_i^2 / s_p^2 + o_i^2 / s_o^2, 9 (k_p + k_o))
+               + n dof_m log(E / (s_p sqrt(2 pi e))) + 1/2 P_m log n
+
+    The first term codes the constrained dimensions at the noise level (an outlier
+    costs at most 4.5 nats a dimension); the second codes each free degree of freedom
+    of every sample over the motion's extent E (:func:`motion_extent`): a model that
+    constrains more of the motion saves it, when its errors stay at the noise; the third
+    codes the P free geometric parameters. The noise levels s_p, s_o are the data's own:
+    the smallest per-dimension trimmed mean square error over the models (the most
+    flexible model's errors are the noise floor of the recording, tracker drifts
+    included), floored at 10 um. A fit that did not converge, or whose geometry the
+    motion does not determine (``model.identifiable``), gets inf.
+    """
+    batch = batch_from_samples(samples)
+    n = len(samples)
+    length = _criterion_length(options)
+    errors = []
+    for c in candidates:
+        p = (c.model.paper_kinematic_error(batch, c.fit.alpha)
+             if options.kinematic_criteria == "paper"
+             else c.model.kinematic_error(batch, c.fit.alpha))
+        kp, ko = c.model.criterion_dimensions()
+        if options.kinematic_orientation and ko > 0:
+            o = c.model.orientation_error(batch, c.fit.alpha, length)
+        else:
+            o, ko = np.zeros(n), 0
+        errors.append((c, np.square(p), np.square(o), kp, ko))
+    sp2 = [_trimmed_mean(p2) / kp for _, p2, _, kp, _ in errors if kp > 0]
+    so2 = [_trimmed_mean(o2) / ko for _, _, o2, _, ko in errors if ko > 0]
+    var_p = max(min(sp2, default=0.0), _NOISE_FLOOR_M**2)
+    var_o = max(min(so2, default=0.0), _NOISE_FLOOR_M**2)
+    extent = max(motion_extent(samples), np.sqrt(var_p))
+    per_dof = max(float(np.log(extent / np.sqrt(var_p * 2.0 * np.pi * np.e))), 1.0)
+    out: dict[str, float] = {}
+    for c, p2, o2, kp, ko in errors:
+        if not c.fit.success or c.not_determined is not None:
+            out[c.constraint] = float("inf")
+            continue
+        z2 = p2 / var_p + (o2 / var_o if ko > 0 else 0.0)
+        cost = 0.5 * float(np.sum(np.minimum(z2, _MDL_CAP * (kp + ko))))
+        n_free = c.model.n_params - c.model.parameter_equations(c.fit.alpha)[0].shape[0]
+        out[c.constraint] = cost + n * c.model.dof * per_dof + 0.5 * n_free * np.log(n)
+    return out, float(np.sqrt(var_p)), float(np.sqrt(var_o))
+
+
 def resolve_mode(samples: Samples, options: InferenceOptions) -> str:
     """The selection mode for ``samples`` (see ``InferenceOptions.selection``)."""
     mode = options.selection
@@ -213,10 +341,10 @@ def score_candidate(
     """Evaluate the kinematic, force and moment criteria of a fitted model on all samples."""
     batch = batch_from_samples(samples)
     alpha = fit.alpha
-    kin = model.kinematic_error(batch, alpha)
+    kin = (model.paper_kinematic_error(batch, alpha) if options.kinematic_criteria == "paper"
+           else model.kinematic_error(batch, alpha))
     if options.kinematic_orientation:
-        length = 0.1 if options.moment_length_m is None else options.moment_length_m
-        kin = np.hypot(kin, model.orientation_error(batch, alpha, length))
+        kin = np.hypot(kin, model.orientation_error(batch, alpha, _criterion_length(options)))
     criteria = None
     force_ok = moment_ok = None
     if use_wrench and samples.force is not None and samples.moment is not None:
@@ -235,6 +363,10 @@ def score_candidate(
         )
         force_ok = criteria.f_error <= thresholds.force
         moment_ok = criteria.n_error <= thresholds.moment
+    outliers = np.zeros(0, dtype=np.intp)
+    if fit.loss == "cauchy" and fit.scale > 0.0:
+        rho = sample_residual_norms(model, batch, alpha, options.velocity_weight_s)
+        outliers = np.flatnonzero(rho > OUTLIER_SCALES * fit.scale).astype(np.intp)
     return CandidateResult(
         model=model,
         fit=fit,
@@ -244,6 +376,8 @@ def score_candidate(
         position_ok=kin <= thresholds.position,
         force_ok=force_ok,
         moment_ok=moment_ok,
+        outliers=outliers,
+        t_ns=samples.t_ns,
     )
 
 
@@ -276,6 +410,12 @@ def infer_segment(
     use_wrench = mode == "force"
     rng = np.random.default_rng(options.seed)
     fit_batch = batch_from_samples(samples.select(fit_sample_indices(n, options.fit_samples, rng)))
+    # Kinematics only, the criterion is all the evidence there is: a model whose criterion
+    # is not its pose equations (the hinge) is fitted on it. With forces the reaction
+    # criteria decide, and the paper's fit of all pose equations is kept (polishing the
+    # hinge there gains it votes on ball joints).
+    polish = (mode == "kinematics" and options.kinematic_criteria == "cgi"
+              and options.kinematic_orientation)
     candidates = []
     for name, model in models.items():
         if name not in thresholds:
@@ -287,7 +427,11 @@ def infer_segment(
             optimizer=options.optimizer,
             rng=rng,
             velocity_weight_s=options.velocity_weight_s,
+            loss=options.loss,
+            max_nfev=options.fit_max_nfev,
         )
+        if polish:
+            fit = polish_on_criterion(model, fit_batch, fit, _criterion_length(options))
         candidates.append(
             score_candidate(
                 model,
@@ -299,6 +443,32 @@ def infer_segment(
                 gravity_prior=gravity_prior,
             )
         )
+
+    # The fits that decide the selection (the two with most votes, the second when it has
+    # at least half the votes of the first) must have converged: those that have not get
+    # more budget and other starts, and are scored again.
+    refined: set[str] = set()
+    for _ in range(len(candidates)):
+        counts = vote_counts([c.votes() for c in candidates], mode)
+        ranked = sorted(
+            (c for c in candidates if c.fit.success or c.constraint not in refined),
+            key=lambda c: (-counts[c.constraint], c.model.dof),
+        )
+        lead = counts[ranked[0].constraint] if ranked else 0
+        todo = [c for c in ranked[:2] if not c.fit.success and c.constraint not in refined
+                and counts[c.constraint] > 0 and counts[c.constraint] >= 0.5 * lead]
+        if not todo:
+            break
+        for c in todo:
+            refined.add(c.constraint)
+            fit = refine_fit(c.model, fit_batch, c.fit, optimizer=options.optimizer,
+                             velocity_weight_s=options.velocity_weight_s)
+            if polish:
+                fit = polish_on_criterion(c.model, fit_batch, fit, _criterion_length(options))
+            i = next(j for j, x in enumerate(candidates) if x.constraint == c.constraint)
+            candidates[i] = score_candidate(c.model, samples, fit, thresholds[c.constraint],
+                                            options, use_wrench=use_wrench,
+                                            gravity_prior=gravity_prior)
     winner = select(
         [c.votes() for c in candidates],
         n,
@@ -307,6 +477,21 @@ def infer_segment(
         kinematic_fraction=options.kinematic_fraction,
         undecided_ties=options.undecided_ties,
     )
+    extra: dict[str, Any] = {}
+    if mode == "kinematics":
+        fit_samples = batch_from_samples(samples)
+        candidates = [
+            replace(c, not_determined=c.model.identifiable(fit_samples, c.fit.alpha))
+            for c in candidates
+        ]
+        lengths, noise_p, noise_o = kinematic_description_lengths(candidates, samples, options)
+        candidates = [replace(c, description_length=lengths[c.constraint]) for c in candidates]
+        finite = {k: v for k, v in lengths.items() if np.isfinite(v)}
+        tied = options.undecided_ties and all_tied([c.votes() for c in candidates], mode)
+        chosen = min(finite, key=lambda k: finite[k]) if finite and not tied else "unknown"
+        extra["kinematic_selection"] = KinematicSelection(
+            chosen, lengths, noise_p, noise_o, winner).to_report()
+        winner = chosen
     return SegmentResult(
         start_ns=int(samples.t_ns[0]),
         end_ns=int(samples.t_ns[-1]),
@@ -314,4 +499,5 @@ def infer_segment(
         constraint=winner,
         mode=mode,
         candidates=tuple(candidates),
+        extra=extra,
     )

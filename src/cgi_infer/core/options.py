@@ -6,11 +6,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cgi_infer.core.fit import OPTIMIZERS
+from cgi_infer.core.fit import LOSSES, OPTIMIZERS
 from cgi_infer.core.forces import FRICTION_MODES
 from cgi_infer.core.select import SELECTION_MODES
 
 GRAVITY_SOURCES = ("segment", "free_space")
+KINEMATIC_CRITERIA = ("cgi", "paper")
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,17 @@ class InferenceOptions:
         undecided_ties: when every model gets the same votes the data cannot tell the
             models apart: report ``unknown`` instead of the fewest-DOF model (False = the
             paper's tie-break). A departure from the paper.
+        kinematic_criteria: "cgi" (the hinge's position criterion is the body origin's
+            distance from its circle, and its orientation criterion the two tilt angles,
+            free of the lever arm, see ``AxialRotation.kinematic_error``; a departure) or
+            "paper" (Table 2 to the letter: the distance of s* from the axis line).
+        loss: "cauchy" (robust fit: per-sample Cauchy weights from the data's own
+            residual scale, see :mod:`cgi_infer.core.fit`; a departure) or "linear"
+            (plain least squares, the paper).
+        fit_max_nfev: evaluation budget of each model's final fit run; the fits that
+            decide the selection and have not converged get
+            :data:`~cgi_infer.core.fit.REFINE_NFEV` more, and a fit that still has not
+            converged cannot win.
     """
 
     gravity: bool = True
@@ -77,6 +89,9 @@ class InferenceOptions:
     rest_speed: float = 1e-3
     min_motion_m: float = 0.005
     undecided_ties: bool = True
+    kinematic_criteria: str = "cgi"
+    loss: str = "cauchy"
+    fit_max_nfev: int = 40
 
     def __post_init__(self) -> None:
         choices = {
@@ -84,6 +99,8 @@ class InferenceOptions:
             "selection": (self.selection, SELECTION_MODES),
             "friction": (self.friction, FRICTION_MODES),
             "gravity_source": (self.gravity_source, GRAVITY_SOURCES),
+            "loss": (self.loss, LOSSES),
+            "kinematic_criteria": (self.kinematic_criteria, KINEMATIC_CRITERIA),
         }
         for name, (value, allowed) in choices.items():
             if value not in allowed:
@@ -94,6 +111,8 @@ class InferenceOptions:
         for name, number in positive.items():
             if not number > 0:
                 raise ValueError(f"{name}: must be positive (got {number})")
+        if self.fit_max_nfev < 1:
+            raise ValueError(f"fit_max_nfev: must be at least 1 (got {self.fit_max_nfev})")
         for name, count in (("fit_samples", self.fit_samples), ("restarts", self.restarts)):
             if count < 0:
                 raise ValueError(f"{name}: must be zero or positive (got {count})")
@@ -109,7 +128,7 @@ class InferenceOptions:
 
 #: The paper's method exactly: every departure off (no weight model, unweighted moments,
 #: positions only in the kinematic criterion, velocity equations at weight 1, every
-#: segment classified, the fewest-DOF tie-break).
+#: segment classified, the fewest-DOF tie-break, plain least squares).
 PAPER_OPTIONS = InferenceOptions(
     gravity=False,
     moment_length_m=None,
@@ -117,4 +136,6 @@ PAPER_OPTIONS = InferenceOptions(
     velocity_weight_s=1.0,
     min_motion_m=0.0,
     undecided_ties=False,
+    loss="linear",
+    kinematic_criteria="paper",
 )

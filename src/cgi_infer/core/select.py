@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-SELECTION_MODES = ("auto", "force", "kinematics", "position_votes")
+SELECTION_MODES = ("auto", "force", "kinematics", "kinematics_threshold", "position_votes")
 
 
 @dataclass(frozen=True)
@@ -24,6 +24,7 @@ class Votes:
     moment_ok: int | None
     eligible: int
     fit_error_mean: float
+    converged: bool = True
 
 
 def _tie_key(v: Votes) -> tuple[int, float]:
@@ -32,7 +33,11 @@ def _tie_key(v: Votes) -> tuple[int, float]:
 
 def select_by_votes(votes: Sequence[Votes], n_samples: int, min_fraction: float) -> str:
     """The model with most eligible samples (ties: fewer DOF, then lower fit error),
-    or "unknown" when it has none or fewer than ``min_fraction`` of the samples."""
+    or "unknown" when it has none or fewer than ``min_fraction`` of the samples. A
+    model whose fit did not converge cannot win."""
+    votes = [v for v in votes if v.converged]
+    if not votes:
+        return "unknown"
     best = max(votes, key=lambda v: (v.eligible, -v.dof, -v.fit_error_mean))
     if best.eligible == 0 or best.eligible < min_fraction * n_samples:
         return "unknown"
@@ -42,7 +47,8 @@ def select_by_votes(votes: Sequence[Votes], n_samples: int, min_fraction: float)
 def select_kinematic(votes: Sequence[Votes], n_samples: int, fraction: float) -> str:
     """Kinematics only: the least-DOF model whose position criterion passes at least
     ``fraction`` of the samples (ties: more such samples), else "unknown"."""
-    explaining = [v for v in votes if v.position_ok >= fraction * n_samples and v.position_ok > 0]
+    explaining = [v for v in votes if v.converged and v.position_ok >= fraction * n_samples
+                  and v.position_ok > 0]
     if not explaining:
         return "unknown"
     return min(explaining, key=lambda v: (v.dof, -v.position_ok, v.fit_error_mean)).constraint
@@ -50,7 +56,7 @@ def select_kinematic(votes: Sequence[Votes], n_samples: int, fraction: float) ->
 
 def vote_counts(votes: Sequence[Votes], mode: str) -> Mapping[str, int]:
     """The report's ``votes``: eligible counts, or position counts without wrenches."""
-    if mode in ("kinematics", "position_votes"):
+    if mode in ("kinematics", "kinematics_threshold", "position_votes"):
         return {v.constraint: v.position_ok for v in votes}
     return {v.constraint: v.eligible for v in votes}
 
@@ -80,11 +86,12 @@ def select(
         return "unknown"
     if mode == "force":
         return select_by_votes(votes, n_samples, min_fraction)
-    if mode == "kinematics":
+    if mode in ("kinematics", "kinematics_threshold"):
         return select_kinematic(votes, n_samples, kinematic_fraction)
     if mode == "position_votes":
         as_eligible = [
-            Votes(v.constraint, v.dof, v.position_ok, None, None, v.position_ok, v.fit_error_mean)
+            Votes(v.constraint, v.dof, v.position_ok, None, None, v.position_ok,
+                  v.fit_error_mean, v.converged)
             for v in votes
         ]
         return select_by_votes(as_eligible, n_samples, min_fraction)

@@ -74,6 +74,25 @@ class AxialRotation(DirectionalModel):
     parameters_type: ClassVar[type[ReportParameters]] = AxialRotationParameters
     w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((3, True), (4, False))
+    criterion_dims: ClassVar[tuple[int, int] | None] = (2, 2)
+    #: Below this swing (rad) of the body origin about the axis the arc is a line to the
+    #: data: the axis (its radius) is not determined.
+    min_swing_rad: ClassVar[float] = np.deg2rad(10.0)
+
+    def swing(self, batch: PoseBatch, alpha: FloatArray) -> float:
+        """The angle (rad) the body origin sweeps about the axis (5th to 95th percentile)."""
+        rot = Frame.from_w(alpha[W]).R
+        rel = batch.r - rot @ alpha[DP]
+        phi = np.unwrap(np.arctan2(rel @ rot[:, 1], rel @ rot[:, 0]))
+        lo, hi = np.percentile(phi, [5.0, 95.0])
+        return float(hi - lo)
+
+    def identifiable(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
+        swing = self.swing(batch, alpha)
+        if swing < self.min_swing_rad:
+            return (f"swing {np.degrees(swing):.1f} deg < {np.degrees(self.min_swing_rad):.0f} "
+                    "deg: the arc is a line to the data")
+        return None
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])
@@ -89,9 +108,58 @@ class AxialRotation(DirectionalModel):
         return np.array([r1, r2]), np.stack([g1, g2])
 
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
-        # Distance between the rotation point on the body, s*, and its point on the axis.
-        point = Frame.from_w(alpha[W]).R @ alpha[DP]
-        out: FloatArray = np.linalg.norm(batch.r + batch.A @ alpha[S] - point, axis=1)
+        """Distance (m) of the body origin from its circle about the axis.
+
+        Departure from Table 2, which measures the body point s* = r + A s_bar against
+        the axis: s* carries the orientation noise times |s_bar|, and for a door |s_bar|
+        is the door's width (1 degree of tracking noise at 0.5 m is 9 mm), while the
+        body origin moves on a circle of radius |s_bar| about the axis, in the plane
+        through the axis point s* sits at, whatever the orientation noise. Sliding
+        along the axis (a collar) leaves that plane: the criterion rejects it, as the
+        hinge forbids it. The orientation is checked by :meth:`orientation_error`.
+        """
+        rot = Frame.from_w(alpha[W]).R
+        a = rot[:, 2]
+        rel = batch.r - rot @ alpha[DP]
+        axial = rel @ a
+        radial = np.linalg.norm(rel - axial[:, None] * a, axis=1) - np.linalg.norm(alpha[S])
+        out: FloatArray = np.hypot(axial, radial)
+        return out
+
+    def criterion_residuals(
+        self, batch: PoseBatch, alpha: FloatArray, length: float
+    ) -> FloatArray | None:
+        """Per sample: the body origin's axial and radial offsets from its circle (m) and
+        the two tilts times ``length`` (see :meth:`orientation_error`)."""
+        rot = Frame.from_w(alpha[W]).R
+        a = rot[:, 2]
+        rel = batch.r - rot @ alpha[DP]
+        axial = rel @ a
+        radial = np.linalg.norm(rel - axial[:, None] * a, axis=1) - np.linalg.norm(alpha[S])
+        lever = max(float(np.linalg.norm(alpha[S])), length)
+        tilt_r = np.einsum("nij,j->ni", batch.A, alpha[T]) @ a
+        tilt_t = (np.einsum("nij,j->ni", batch.A, alpha[S]) @ a) / lever
+        out: FloatArray = np.stack([axial, radial, length * tilt_r, length * tilt_t], axis=1)
+        return out
+
+    def paper_kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
+        """Table 2: distance (m) between the rotation point on the body, s*, and the axis."""
+        rot = Frame.from_w(alpha[W]).R
+        a = rot[:, 2]
+        rel = batch.r + batch.A @ alpha[S] - rot @ alpha[DP]
+        out: FloatArray = np.linalg.norm(rel - (rel @ a)[:, None] * a, axis=1)
+        return out
+
+    def orientation_error(
+        self, batch: PoseBatch, alpha: FloatArray, length: float, phi: FloatArray | None = None
+    ) -> FloatArray:
+        """The body's two tilts off the axis as a distance (m), each angle times ``length``:
+        ``(A t_bar) . a`` (about the radial direction) and ``(A s_bar) . a / |s_bar|``
+        (about the tangent; ``|s_bar|`` floored at ``length``), so a long lever arm
+        does not turn tracking noise into a large error."""
+        values = self.phi(batch, alpha) if phi is None else phi
+        lever = max(float(np.linalg.norm(alpha[S])), length)
+        out: FloatArray = length * np.hypot(values[:, 3], values[:, 4] / lever)
         return out
 
     def guess_for_direction(self, batch: PoseBatch, direction: FloatArray) -> FloatArray:

@@ -74,6 +74,21 @@ class ConstraintModel(ABC):
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ()
     #: The frozen record of this model's report parameters.
     parameters_type: ClassVar[type[ReportParameters]]
+    #: Dimensions the kinematic criterion measures: (position, orientation); None =
+    #: the pose equations' (rows outside / inside ``orientation_rows``).
+    criterion_dims: ClassVar[tuple[int, int] | None] = None
+
+    def criterion_dimensions(self) -> tuple[int, int]:
+        """(position, orientation) dimensions of the kinematic criterion of a sample."""
+        if self.criterion_dims is not None:
+            return self.criterion_dims
+        k_ori = len(self.orientation_rows)
+        return self.n_rows - k_ori, k_ori
+
+    def identifiable(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
+        """Why the fitted geometry is not determined by this motion (e.g. a hinge that
+        barely turns is a line), or None when it is."""
+        return None
 
     @abstractmethod
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
@@ -86,6 +101,20 @@ class ConstraintModel(ABC):
     @abstractmethod
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         """The paper's kinematic error criterion (Table 2) per sample, metres ``(n,)``."""
+
+    def criterion_residuals(
+        self, batch: PoseBatch, alpha: FloatArray, length: float
+    ) -> FloatArray | None:
+        """``(n, r)`` rows whose norm is ``hypot(kinematic_error, orientation_error)``,
+        for a model whose criterion is not its pose equations (then its geometry is
+        polished on them, see :func:`cgi_infer.core.fit.polish_on_criterion`); None
+        when the criterion is the pose equations themselves."""
+        return None
+
+    def paper_kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
+        """The paper's Table 2 criterion to the letter, metres ``(n,)``; the same as
+        :meth:`kinematic_error` except where a model departs from it (and says why)."""
+        return self.kinematic_error(batch, alpha)
 
     @abstractmethod
     def initial_guesses(self, batch: PoseBatch) -> list[FloatArray]:
