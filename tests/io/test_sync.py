@@ -130,32 +130,44 @@ def test_clean_pose_stream_sorts_all_columns_together() -> None:
     np.testing.assert_allclose(cleaned.position, ref.position, atol=0)
 
 
-def test_zero_and_non_finite_quaternions_are_rejected_with_index_and_time() -> None:
+def test_zero_and_non_finite_poses_are_dropped_with_count_index_and_time() -> None:
     t = uniform_stamps(100, 0.2)
     ref = pose_stream(t)
     quat = ref.quat_xyzw.copy()
-    quat[5] = 0.0
-    expected = (r"rec\.bag: /mocap/object/pose: zero-length quaternion at message 5 "
-                r"\(t = 1700000000\.050000000 s\)")
-    with pytest.raises(RecordingError, match=expected):
-        clean_pose_stream(PoseStream(ref.topic, t, ref.position, quat), "repair", "rec.bag")
     pos = ref.position.copy()
+    quat[5] = 0.0
     pos[7, 1] = np.nan
-    with pytest.raises(RecordingError, match="non-finite position at message 7"):
-        clean_pose_stream(PoseStream(ref.topic, t, pos, ref.quat_xyzw), "repair", "rec.bag")
-    quat = ref.quat_xyzw.copy()
     quat[3, 3] = np.inf
-    with pytest.raises(RecordingError, match="non-finite orientation at message 3"):
-        clean_pose_stream(PoseStream(ref.topic, t, ref.position, quat), "repair", "rec.bag")
+    cleaned, info = clean_pose_stream(PoseStream(ref.topic, t, pos, quat), "repair", "rec.bag")
+    np.testing.assert_array_equal(cleaned.t_ns, np.delete(t, [3, 5, 7]))
+    np.testing.assert_array_equal(info.kept, np.delete(np.arange(t.size), [3, 5, 7]))
+    assert info.invalid == 3 and (info.first_invalid, info.first_invalid_ns) == (3, int(t[3]))
+    assert info.invalid_kinds == {"non-finite position": 1, "non-finite orientation": 1,
+                                  "zero-length quaternion": 1}
+    (warning,) = info.warnings(ref.topic)
+    assert warning.startswith("/mocap/object/pose: 3 invalid messages dropped (")
+    assert "the first is message 3 (t = 1700000000.030000000 s)" in warning
+    # Nothing valid left: one line naming the file and topic.
+    with pytest.raises(RecordingError) as err:
+        clean_pose_stream(PoseStream(ref.topic, t, ref.position, np.zeros_like(quat)), "repair",
+                          "rec.bag")
+    msg = str(err.value)
+    assert msg.startswith("rec.bag: /mocap/object/pose: no valid pose message: all 21 ")
+    assert "zero-length quaternion" in msg and "\n" not in msg
 
 
-def test_non_finite_wrench_is_rejected() -> None:
+def test_non_finite_wrenches_are_dropped_and_an_all_bad_stream_is_an_error() -> None:
     t = uniform_stamps(1000, 0.1)
     force = np.zeros((t.size, 3))
     torque = np.zeros((t.size, 3))
     torque[42, 2] = np.nan
-    with pytest.raises(RecordingError, match=r"r\.mcap: /ft/x: non-finite torque at message 42"):
-        clean_wrench_stream(WrenchStream("/ft/x", t, force, torque), "repair", "r.mcap")
+    cleaned, info = clean_wrench_stream(WrenchStream("/ft/x", t, force, torque), "repair",
+                                        "r.mcap")
+    assert len(cleaned) == t.size - 1 and int(t[42]) not in set(cleaned.t_ns.tolist())
+    assert info.invalid == 1 and info.invalid_kinds == {"non-finite torque": 1}
+    assert "message 42" in info.warnings("/ft/x")[0]
+    with pytest.raises(RecordingError, match=r"r\.mcap: /ft/x: no valid wrench message"):
+        clean_wrench_stream(WrenchStream("/ft/x", t, force + np.inf, torque), "repair", "r.mcap")
 
 
 # -------------------------------------------------------------- gaps and interpolation

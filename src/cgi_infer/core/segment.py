@@ -64,8 +64,9 @@ class SegmentationParams:
             ``moment_length_m`` also below it, the object is at rest.
         min_duration_s: contact runs shorter than this (s) are dropped.
         merge_gap_s: contact runs separated by less than this (s) are merged.
-        max_gap_s: a hole in the mocap time stamps longer than this (s) always splits
-            a segment; segments never bridge it.
+        max_gap_s: a hole in the mocap time stamps longer than this (s) and than 4 x the
+            median step (the loader's rate-relative gap rule) always splits a segment;
+            segments never bridge it.
         trim_to_motion: trim each segment to its first and last moving sample.
         motion_smoothing_s: window (s) of the speed smoothing used by the motion rule
             (kinematics-only recordings) and by ``trim_to_motion``.
@@ -211,10 +212,17 @@ class ContactScore:
 
 
 def _blocks(t_ns: IntArray, max_gap_s: float) -> tuple[IntArray, IntArray]:
-    """Per-sample first index and one-past-last index of its gap-free block."""
+    """Per-sample first index and one-past-last index of its gap-free block.
+
+    A hole is a step longer than ``max(max_gap_s, 4 x the median step)``: relative to the
+    stream's rate, like the loader's gaps (``cgi_infer.io.sync.GAP_FACTOR`` = 4), so a slow
+    stream (a 2 Hz tracker) still has blocks.
+    """
+    gap_factor = 4.0  # = cgi_infer.io.sync.GAP_FACTOR (core does not import io)
     n = t_ns.shape[0]
     dt = np.diff(t_ns).astype(np.float64) * 1e-9
-    breaks = np.flatnonzero(dt > max_gap_s) + 1
+    limit = max(max_gap_s, gap_factor * float(np.median(dt))) if dt.size else max_gap_s
+    breaks = np.flatnonzero(dt > limit) + 1
     edges = np.concatenate(([0], breaks, [n])).astype(np.int64)
     block = np.repeat(np.arange(edges.shape[0] - 1), np.diff(edges))
     return edges[block], edges[block + 1]

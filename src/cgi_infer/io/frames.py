@@ -25,6 +25,7 @@ from cgi_infer.io.streams import PoseStream, WrenchStream
 from cgi_infer.io.sync import (
     SyncOptions,
     bracket,
+    gap_ns,
     interpolate_poses,
     lowpass_runs,
     steps_within,
@@ -103,17 +104,19 @@ def sensor_object_wrench_on_mocap(
     :func:`sensor_wrench_to_object`, low-passed (together with the raw readings) at
     ``cutoff_hz`` (zero phase, per run of usable wrench samples) and linearly resampled
     onto the mocap stamps. A mocap stamp
-    gets no value when it is not inside a run of usable wrench samples.
+    gets no value when it is not inside a run of usable wrench samples. Each stream's
+    gaps are its own (:func:`~cgi_infer.io.sync.gap_ns`).
     """
-    max_gap = options.max_gap_ns
+    obj_gap = gap_ns(obj.t_ns, options)
     if body is None:
-        obj_pos, obj_quat, ok_obj = interpolate_poses(obj, wrench.t_ns, max_gap)
+        obj_pos, obj_quat, ok_obj = interpolate_poses(obj, wrench.t_ns, obj_gap)
         body_pos, body_quat, ok_body = obj_pos, obj_quat, ok_obj
     else:
         # The moment transfer needs only the object's position at the wrench stamps.
-        br_obj = bracket(obj.t_ns, wrench.t_ns, steps_within(obj.t_ns, max_gap))
+        br_obj = bracket(obj.t_ns, wrench.t_ns, steps_within(obj.t_ns, obj_gap))
         obj_pos, ok_obj = br_obj.linear(obj.position), br_obj.valid
-        body_pos, body_quat, ok_body = interpolate_poses(body, wrench.t_ns, max_gap)
+        body_pos, body_quat, ok_body = interpolate_poses(body, wrench.t_ns,
+                                                         gap_ns(body.t_ns, options))
     usable = ok_obj & ok_body
     force, moment = sensor_wrench_to_object(
         wrench.force, wrench.torque, body_pos, body_quat,
@@ -121,7 +124,7 @@ def sensor_object_wrench_on_mocap(
     )
     values = np.concatenate([force, moment, wrench.force, wrench.torque], axis=1)
     values[~usable] = 0.0
-    step_ok = steps_within(wrench.t_ns, max_gap) & usable[:-1] & usable[1:]
+    step_ok = steps_within(wrench.t_ns, gap_ns(wrench.t_ns, options)) & usable[:-1] & usable[1:]
     values, filtered = lowpass_runs(wrench.t_ns, values, step_ok, cutoff_hz)
     br = bracket(wrench.t_ns, t_mocap, step_ok, usable)
     resampled = br.linear(values)

@@ -6,15 +6,22 @@ loops run over contiguous *runs* (a handful per recording), never over samples.
 Conventions: stamps are int64 nanoseconds; quaternions are stored x, y, z, w; a
 "step" is the interval between two consecutive stamps of a stream, and a *run* is a
 maximal sequence of samples joined by acceptable steps (``step_ok``). Values are never
-interpolated across a step that is not acceptable (a mocap gap longer than
-``SyncOptions.max_gap_s``, or a sample that has no value).
+interpolated across a step that is not acceptable (a gap: a step longer than
+:func:`gap_ns` of its stream, or a sample that has no value).
+
+Gaps are relative to each stream's own rate: by default a step is a gap when it is longer
+than ``max(MIN_GAP_S, GAP_FACTOR x the stream's median step)`` (``SyncOptions.max_gap_s``
+overrides this with one absolute threshold for every stream).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 from scipy import signal
 
@@ -35,6 +42,23 @@ STAMP_MODES = ("repair", "reject")
 _NS = 1e-9  # seconds per nanosecond
 _LOWPASS_ORDER = 4  # Butterworth order (applied forwards and backwards: zero phase)
 
+# Gaps (SyncOptions.max_gap_s = None): a step longer than max(MIN_GAP_S, GAP_FACTOR x the
+# stream's median step) is a gap. 4 steps: a 27 Hz stream's occasional 90 ms step (2.4
+# periods) or a dropped frame or two are not gaps; a 2 Hz stream's 0.5 s steps are not.
+GAP_FACTOR = 4.0
+MIN_GAP_S = 0.05
+
+# Pose outliers (see pose_outliers).
+OUTLIER_WINDOW = 5  # samples of the centred running median
+OUTLIER_K = 8.0  # departure threshold in robust noise standard deviations ...
+OUTLIER_MIN_POSITION_M = 0.005  # ... but at least 5 mm ...
+OUTLIER_MIN_ANGLE_RAD = float(np.deg2rad(3.0))  # ... and 3 degrees
+OUTLIER_MOTION_FACTOR = 1.0  # x how far the running median moves within the window
+OUTLIER_CURVATURE_FACTOR = 4.0  # x the local curvature term |x''| h^2 of the clean samples
+OUTLIER_CURVATURE_SPAN = 9  # clean samples whose median curvature is the local one
+_MAD_TO_SD = 1.4826  # standard deviation / median absolute deviation of a normal
+_CHUNK = 1 << 16  # samples per block of the running medians (bounded temporaries)
+
 
 @dataclass(frozen=True)
 class SyncOptions:
@@ -43,6 +67,9 @@ class SyncOptions:
     Attributes:
         max_gap_s: a mocap (or wrench) step longer than this (s) is a gap; nothing is
             interpolated across it and the samples on either side belong to different runs.
+            None (the default): relative to each stream's own rate, a step longer than
+            ``max(MIN_GAP_S, GAP_FACTOR x the stream's median step)`` (0.05 s, 4 steps) is
+            a gap (see :func:`gap_ns`).
         wrench_lowpass_hz: cutoff (Hz) of the zero-phase Butterworth anti-aliasing filter
             applied to the wrench streams before they are resampled onto the mocap stamps;
             None = 0.4 x the mocap rate. Not applied when it is at or above 0.45 x the
@@ -55,20 +82,24 @@ class SyncOptions:
         tare_s: subtract each sensor's mean reading over the first ``tare_s`` seconds of
             its stream (in the sensor frame) — for recordings that start unloaded, e.g.
             tongs open, and sensors that were not tared before recording. 0 = off.
+        pose_outliers: detect single- and double-frame pose outliers (position jumps,
+            orientation flips) and drop them like dropouts (see :func:`pose_outliers`).
     """
 
-    max_gap_s: float = 0.05
+    max_gap_s: float | None = None
     wrench_lowpass_hz: float | None = None
     velocity_window_s: float = 0.1
     velocity_polyorder: int = 2
     stamps: str = "repair"
     tare_s: float = 0.0
+    pose_outliers: bool = True
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.tare_s) and self.tare_s >= 0):
             raise ValueError(f"tare_s: must be zero or a positive number (got {self.tare_s})")
-        if not (np.isfinite(self.max_gap_s) and self.max_gap_s > 0):
-            raise ValueError(f"max_gap_s: must be a positive number (got {self.max_gap_s})")
+        gap = self.max_gap_s
+        if gap is not None and not (np.isfinite(gap) and gap > 0):
+            raise ValueError(f"max_gap_s: must be a positive number or null (got {gap})")
         cutoff = self.wrench_lowpass_hz
         if cutoff is not None and not (np.isfinite(cutoff) and cutoff > 0):
             raise ValueError(f"wrench_lowpass_hz: must be positive or null (got {cutoff})")
@@ -81,10 +112,21 @@ class SyncOptions:
         if self.stamps not in STAMP_MODES:
             raise ValueError(f"stamps: must be 'repair' or 'reject' (got {self.stamps!r})")
 
-    @property
-    def max_gap_ns(self) -> int:
-        """``max_gap_s`` in integer nanoseconds."""
-        return round(self.max_gap_s * 1e9)
+
+def gap_ns(t_ns: IntArray, options: SyncOptions) -> int:
+    """The gap threshold (ns) of the stream with stamps ``t_ns``: longer steps are gaps.
+
+    ``options.max_gap_s`` when set; otherwise ``max(MIN_GAP_S, GAP_FACTOR x the median
+    step)`` of the stream's positive steps (``MIN_GAP_S`` with fewer than two stamps).
+    """
+    if options.max_gap_s is not None:
+        return round(options.max_gap_s * 1e9)
+    steps = np.diff(np.asarray(t_ns, dtype=np.int64))
+    steps = steps[steps > 0]
+    floor = round(MIN_GAP_S * 1e9)
+    if steps.size == 0:
+        return floor
+    return max(floor, round(GAP_FACTOR * float(np.median(steps))))
 
 
 @dataclass(frozen=True)
@@ -113,12 +155,16 @@ def stamp_text(t_ns: int) -> str:
     return f"{sign}{sec}.{frac:09d} s"
 
 
-def repair_stamps(t_ns: IntArray, mode: str, file: str, topic: str) -> StampRepair:
+def repair_stamps(
+    t_ns: IntArray, mode: str, file: str, topic: str, message_index: IndexArray | None = None
+) -> StampRepair:
     """Check that ``t_ns`` (n,) is strictly increasing; repair or reject it.
 
     ``mode`` "repair": stable sort, then keep the first sample of each repeated stamp.
     ``mode`` "reject": raise :class:`RecordingError` (naming ``file`` and ``topic``, the
     first offending index and its time) on any backwards or repeated stamp.
+    ``message_index`` (n,): the message number of each stamp, for that error (default:
+    the position in ``t_ns``).
     """
     t = np.asarray(t_ns, dtype=np.int64)
     steps = np.diff(t)
@@ -128,8 +174,9 @@ def repair_stamps(t_ns: IntArray, mode: str, file: str, topic: str) -> StampRepa
         bad = int(min(backwards[0] if backwards.size else t.size,
                       repeated[0] if repeated.size else t.size)) + 1
         kind = "non-monotonic" if backwards.size and backwards[0] + 1 == bad else "duplicate"
+        index = bad if message_index is None else int(message_index[bad])
         raise RecordingError(
-            f"{_where(file, topic)}: {kind} stamp at index {bad} (t = {stamp_text(t[bad])}); "
+            f"{_where(file, topic)}: {kind} stamp at index {index} (t = {stamp_text(t[bad])}); "
             f"{backwards.size} backwards and {repeated.size} repeated steps "
             "(set sync.stamps: repair to sort them)"
         )
@@ -141,72 +188,360 @@ def repair_stamps(t_ns: IntArray, mode: str, file: str, topic: str) -> StampRepa
     )
 
 
-def check_finite_rows(
-    t_ns: IntArray, fields: dict[str, FloatArray], file: str, topic: str
-) -> None:
-    """Raise :class:`RecordingError` at the first sample where any field is NaN or inf.
+@dataclass(frozen=True, eq=False)
+class Cleaning:
+    """What :func:`clean_pose_stream` or :func:`clean_wrench_stream` did to one stream.
 
-    ``fields``: name -> ``(n, k)`` arrays in message order. The message names the file,
-    topic, field, the message index and its stamp.
+    ``kept`` (m,): the message index (position in the stream as decoded) of each cleaned
+    sample, in time order. ``reordered`` and ``duplicates``: as in :class:`StampRepair`
+    (among the valid messages). ``invalid``: messages dropped for a non-finite value or a
+    zero-length quaternion; ``invalid_kinds`` counts them per kind (a message may have
+    several); ``first_invalid`` / ``first_invalid_ns``: message index and stamp of the
+    first. ``outlier_ns``: stamps of the samples dropped as pose outliers. ``gap_ns``: the
+    gap threshold (:func:`gap_ns`) of the cleaned stream.
     """
-    for name, values in fields.items():
-        bad = ~np.all(np.isfinite(values), axis=1)
-        if np.any(bad):
-            i = int(np.argmax(bad))
+
+    kept: IndexArray
+    reordered: int
+    duplicates: int
+    gap_ns: int
+    invalid: int = 0
+    invalid_kinds: dict[str, int] = field(default_factory=dict)
+    first_invalid: int | None = None
+    first_invalid_ns: int | None = None
+    outlier_ns: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    @property
+    def outliers(self) -> int:
+        """How many samples were dropped as pose outliers."""
+        return int(self.outlier_ns.size)
+
+    def warnings(self, name: str) -> list[str]:
+        """One-line warnings (stamps repaired, invalid messages, outliers) about ``name``."""
+        out = []
+        if self.reordered or self.duplicates:
+            out.append(f"{name}: {self.reordered} backwards stamps sorted, "
+                       f"{self.duplicates} duplicate stamps dropped")
+        if self.invalid:
+            assert self.first_invalid is not None and self.first_invalid_ns is not None
+            out.append(f"{name}: {self.invalid} invalid messages dropped "
+                       f"({_kinds_text(self.invalid_kinds)}); the first is message "
+                       f"{self.first_invalid} (t = {stamp_text(self.first_invalid_ns)})")
+        if self.outliers:
+            out.append(f"{name}: {self.outliers} pose outliers dropped (single- or "
+                       "double-frame jumps of position or orientation; the first at "
+                       f"t = {stamp_text(int(self.outlier_ns[0]))}; set "
+                       "sync.pose_outliers: false to keep them)")
+        return out
+
+
+def _kinds_text(kinds: dict[str, int]) -> str:
+    return ", ".join(f"{count} {kind}" for kind, count in kinds.items() if count)
+
+
+def _drop_invalid(
+    t_ns: IntArray, valid: BoolArray, kinds: dict[str, int], file: str, topic: str, what: str
+) -> tuple[IndexArray, dict[str, Any]]:
+    """Message indices of the valid messages and the :class:`Cleaning` fields about the rest.
+
+    Raises :class:`RecordingError` (one line naming ``file`` and ``topic``) when a
+    non-empty stream has no valid message.
+    """
+    n = valid.size
+    bad = np.flatnonzero(~valid)
+    info: dict[str, Any] = {"invalid": int(bad.size),
+                            "invalid_kinds": {k: c for k, c in kinds.items() if c}}
+    if bad.size:
+        first = int(bad[0])
+        info["first_invalid"] = first
+        info["first_invalid_ns"] = int(t_ns[first])
+        if bad.size == n:
             raise RecordingError(
-                f"{_where(file, topic)}: non-finite {name} at message {i} "
-                f"(t = {stamp_text(t_ns[i])})"
+                f"{_where(file, topic)}: no valid {what} message: all {n} are invalid "
+                f"({_kinds_text(kinds)}; the first is message {first}, "
+                f"t = {stamp_text(int(t_ns[first]))})"
             )
+    return np.flatnonzero(valid), info
 
 
-def clean_pose_stream(stream: PoseStream, mode: str, file: str) -> tuple[PoseStream, StampRepair]:
+def _finite_rows(values: FloatArray) -> BoolArray:
+    finite: BoolArray = np.all(np.isfinite(values), axis=1)
+    return finite
+
+
+def clean_pose_stream(
+    stream: PoseStream, mode: str, file: str, options: SyncOptions | None = None
+) -> tuple[PoseStream, Cleaning]:
     """Validate and tidy a pose stream.
 
-    Rejects non-finite fields and all-zero quaternions (:class:`RecordingError` naming
-    the topic and the first bad message), repairs or rejects the stamps, normalises the
-    quaternions and makes their signs continuous (neighbours have a positive dot).
+    In this order: messages with a non-finite position or orientation or an all-zero
+    quaternion are dropped (counted in :class:`Cleaning`; :class:`RecordingError` naming
+    the file and topic when no valid message is left); the stamps are repaired or
+    rejected (``mode``, see :func:`repair_stamps`); the quaternions are normalised and
+    their signs made continuous (neighbours have a positive dot); with
+    ``options.pose_outliers`` (``options`` default: :class:`SyncOptions`) the samples
+    :func:`pose_outliers` finds are dropped, like dropouts.
     """
-    check_finite_rows(
-        stream.t_ns, {"position": stream.position, "orientation": stream.quat_xyzw},
-        file, stream.topic,
-    )
-    norm = np.linalg.norm(stream.quat_xyzw, axis=1)
-    zero = norm < 1e-12
-    if np.any(zero):
-        i = int(np.argmax(zero))
-        raise RecordingError(
-            f"{_where(file, stream.topic)}: zero-length quaternion at message {i} "
-            f"(t = {stamp_text(stream.t_ns[i])})"
-        )
-    rep = repair_stamps(stream.t_ns, mode, file, stream.topic)
-    quat = stream.quat_xyzw[rep.order] / norm[rep.order, None]
+    opts = SyncOptions(stamps=mode) if options is None else options
+    t = np.asarray(stream.t_ns, dtype=np.int64)
+    position = np.asarray(stream.position, dtype=np.float64)
+    quat = np.asarray(stream.quat_xyzw, dtype=np.float64)
+    finite_p, finite_q = _finite_rows(position), _finite_rows(quat)
+    # |q| = m |q / m| with m the largest |component|: no overflow for huge finite values.
+    finite = np.where(finite_q[:, None], quat, 0.0)
+    big = np.max(np.abs(finite), axis=1, initial=0.0)
+    unit = finite / np.where(big > 0.0, big, 1.0)[:, None]
+    norm = big * np.linalg.norm(unit, axis=1)
+    zero = finite_q & (norm < 1e-12)
+    kinds = {"non-finite position": int(np.count_nonzero(~finite_p)),
+             "non-finite orientation": int(np.count_nonzero(~finite_q)),
+             "zero-length quaternion": int(np.count_nonzero(zero))}
+    good, info = _drop_invalid(t, finite_p & finite_q & ~zero, kinds, file, stream.topic,
+                               "pose")
+    rep = repair_stamps(t[good], mode, file, stream.topic, message_index=good)
+    kept = good[rep.order]
+    t_kept = t[kept]
+    position = position[kept]
+    quat = continuous_quats_xyzw(unit[kept] / np.linalg.norm(unit[kept], axis=1)[:, None])
+    outlier_ns = np.zeros(0, dtype=np.int64)
+    if opts.pose_outliers and kept.size >= OUTLIER_WINDOW:
+        step_ok = steps_within(t_kept, gap_ns(t_kept, opts))
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd values: inf departures
+            bad = pose_outliers(t_kept, position, quat, step_ok)
+        if np.any(bad):
+            outlier_ns = t_kept[bad]
+            kept, t_kept, position = kept[~bad], t_kept[~bad], position[~bad]
+            quat = continuous_quats_xyzw(quat[~bad])
     cleaned = PoseStream(
         topic=stream.topic,
-        t_ns=np.asarray(stream.t_ns, dtype=np.int64)[rep.order],
-        position=np.asarray(stream.position, dtype=np.float64)[rep.order],
-        quat_xyzw=continuous_quats_xyzw(quat),
+        t_ns=t_kept,
+        position=position,
+        quat_xyzw=quat,
         frame_id=stream.frame_id,
         child_frame_id=stream.child_frame_id,
     )
-    return cleaned, rep
+    cleaning = Cleaning(kept=kept, reordered=rep.reordered, duplicates=rep.duplicates,
+                        gap_ns=gap_ns(t_kept, opts), outlier_ns=outlier_ns, **info)
+    return cleaned, cleaning
 
 
 def clean_wrench_stream(
-    stream: WrenchStream, mode: str, file: str
-) -> tuple[WrenchStream, StampRepair]:
-    """Reject non-finite wrenches, repair or reject the stamps (see :func:`repair_stamps`)."""
-    check_finite_rows(
-        stream.t_ns, {"force": stream.force, "torque": stream.torque}, file, stream.topic
-    )
-    rep = repair_stamps(stream.t_ns, mode, file, stream.topic)
+    stream: WrenchStream, mode: str, file: str, options: SyncOptions | None = None
+) -> tuple[WrenchStream, Cleaning]:
+    """Drop non-finite wrenches, repair or reject the stamps (see :func:`repair_stamps`).
+
+    Like :func:`clean_pose_stream`: the dropped messages are counted in the
+    :class:`Cleaning`; a non-empty stream with no finite message is a
+    :class:`RecordingError` naming the file and topic.
+    """
+    opts = SyncOptions(stamps=mode) if options is None else options
+    t = np.asarray(stream.t_ns, dtype=np.int64)
+    force = np.asarray(stream.force, dtype=np.float64)
+    torque = np.asarray(stream.torque, dtype=np.float64)
+    finite_f, finite_t = _finite_rows(force), _finite_rows(torque)
+    kinds = {"non-finite force": int(np.count_nonzero(~finite_f)),
+             "non-finite torque": int(np.count_nonzero(~finite_t))}
+    good, info = _drop_invalid(t, finite_f & finite_t, kinds, file, stream.topic, "wrench")
+    rep = repair_stamps(t[good], mode, file, stream.topic, message_index=good)
+    kept = good[rep.order]
     cleaned = WrenchStream(
         topic=stream.topic,
-        t_ns=np.asarray(stream.t_ns, dtype=np.int64)[rep.order],
-        force=np.asarray(stream.force, dtype=np.float64)[rep.order],
-        torque=np.asarray(stream.torque, dtype=np.float64)[rep.order],
+        t_ns=t[kept],
+        force=force[kept],
+        torque=torque[kept],
         frame_id=stream.frame_id,
     )
-    return cleaned, rep
+    return cleaned, Cleaning(kept=kept, reordered=rep.reordered, duplicates=rep.duplicates,
+                             gap_ns=gap_ns(t[kept], opts), **info)
+
+
+# ------------------------------------------------------------------------ pose outliers
+
+def _window_medians(values: FloatArray, window: int) -> FloatArray:
+    """``(n - window + 1, k)`` per-column medians of the ``window``-sample sliding windows."""
+    views = sliding_window_view(values, window, axis=0)  # (n - w + 1, k, w), no copy
+    out = np.empty(views.shape[:2])
+    for c0 in range(0, views.shape[0], _CHUNK):  # blocks bound the median's temporaries
+        out[c0:c0 + _CHUNK] = np.median(views[c0:c0 + _CHUNK], axis=-1)
+    return out
+
+
+def quat_angles(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Rotation angles (rad) between unit quaternions ``(..., 4)`` of either sign.
+
+    ``4 asin(|a - s b| / 2)`` with ``s`` the sign of ``a . b``: accurate at small angles.
+    """
+    sign = np.where(np.sum(a * b, axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
+    chord = np.linalg.norm(a - sign * b, axis=-1)
+    out: FloatArray = 4.0 * np.arcsin(np.minimum(0.5 * chord, 1.0))
+    return out
+
+
+def _reach(
+    values: FloatArray, valid: BoolArray, at: IndexArray, half: int,
+    distance: Callable[..., FloatArray],
+) -> FloatArray:
+    """``(m,)``: at each index ``at``, the largest ``distance(values[j], values[at])`` over
+    the valid ``j`` within ``half`` of it."""
+    n = values.shape[0]
+    out = np.zeros(at.size)
+    for offset in range(-half, half + 1):  # a handful of offsets, vectorised over samples
+        if offset == 0:
+            continue
+        j = np.clip(at + offset, 0, n - 1)
+        ok = valid[j] & (at + offset >= 0) & (at + offset < n)
+        out = np.where(ok, np.maximum(out, distance(values[j], values[at])), out)
+    return out
+
+
+def _curvature(t_s: FloatArray, values: FloatArray, run: IndexArray, lag: int = 2) -> FloatArray:
+    """``(n,)``: ``|x''|`` (per s^2), second divided differences over ``j - lag, j, j + lag``.
+
+    NaN where those are not in one run. A lag of two samples divides the noise's share of
+    the estimate by four against a lag of one and keeps ~90 % of a reversal's peak
+    curvature down to ten samples per period.
+    """
+    n = t_s.size
+    out = np.full(n, np.nan)
+    if n < 2 * lag + 1:
+        return out
+    a, b, c = slice(0, n - 2 * lag), slice(lag, n - lag), slice(2 * lag, n)
+    slope_left = (values[b] - values[a]) / (t_s[b] - t_s[a])[:, None]
+    slope_right = (values[c] - values[b]) / (t_s[c] - t_s[b])[:, None]
+    second = (slope_right - slope_left) / (0.5 * (t_s[c] - t_s[a]))[:, None]
+    out[b] = np.where(run[a] == run[c], np.linalg.norm(second, axis=1), np.nan)
+    return out
+
+
+def _noise_sd(t_s: FloatArray, values: FloatArray, run: IndexArray) -> float:
+    """The largest per-column robust noise standard deviation of ``(n, k)`` values.
+
+    From the second differences on the true stamps, ``(slope_right - slope_left) x (t[i+1]
+    - t[i-1]) / 2`` (``x[i+1] - 2 x[i] + x[i-1]`` for uniform stamps, zero for any linear
+    motion, however jittered the stamps): their median absolute deviation x 1.4826 / sqrt(6)
+    per column (white noise of s.d. sigma gives second differences of s.d. sqrt(6) sigma).
+    """
+    if t_s.size < 3:
+        return 0.0
+    dt = np.diff(t_s)
+    slope = np.diff(values, axis=0) / dt[:, None]
+    second = (slope[1:] - slope[:-1]) * (0.5 * (t_s[2:] - t_s[:-2]))[:, None]
+    second = second[run[:-2] == run[2:]]
+    if second.shape[0] == 0:
+        return 0.0
+    mad = np.median(np.abs(second - np.median(second, axis=0)), axis=0)
+    return float(np.max(mad) * _MAD_TO_SD / np.sqrt(6.0))
+
+
+def _local_median(values: FloatArray, at: IndexArray, run: IndexArray, run_at: IndexArray,
+                  span: int) -> FloatArray:
+    """Median of the finite ``values`` at positions ``at - span // 2 ... at + span // 2``
+    with ``run`` equal to ``run_at``; inf where there is none."""
+    if values.size == 0:
+        return np.full(at.size, np.inf)
+    pos = at[:, None] + (np.arange(span) - span // 2)
+    ok = (pos >= 0) & (pos < values.size)
+    pos = np.clip(pos, 0, values.size - 1)
+    v = values[pos]
+    ok &= np.isfinite(v) & (run[pos] == run_at[:, None])
+    v = np.where(ok, v, np.nan)
+    out = np.full(at.size, np.inf)
+    some = ok.any(axis=1)
+    out[some] = np.nanmedian(v[some], axis=1)
+    return out
+
+
+def pose_outliers(
+    t_ns: IntArray, position: FloatArray, quat_xyzw: FloatArray, step_ok: BoolArray
+) -> BoolArray:
+    """``(n,)`` True at the single- or double-frame outliers of a cleaned pose stream.
+
+    ``quat_xyzw`` unit and sign-continuous; ``step_ok`` (n-1,) splits the stream into runs.
+    Vectorised over samples; applied to the position and to the orientation separately (a
+    sample is an outlier when either says so):
+
+    1. *Departure* ``d_i``: the distance (m; for the orientation the rotation angle) of
+       sample ``i`` from the centred running median of ``OUTLIER_WINDOW`` = 5 samples of
+       its run (per coordinate; per quaternion component, renormalised). A median of five
+       ignores one or two bad frames among them. The first and last two samples of a run,
+       and runs shorter than five samples, are not tested.
+    2. *Suspect* when ``d_i > max(OUTLIER_K x sigma, floor, OUTLIER_MOTION_FACTOR x r_i)``:
+       ``OUTLIER_K`` = 8 robust noise standard deviations (``sigma``: the largest per
+       coordinate, or per quaternion component x 2, from the median absolute deviation of
+       the stamp-aware second differences, see :func:`_noise_sd`; the departures' own MAD
+       would not do: on a moving track the median of five monotonic samples is the middle
+       one exactly, so most departures are zero whatever the noise); the floor
+       5 mm (``OUTLIER_MIN_POSITION_M``) or 3 degrees (``OUTLIER_MIN_ANGLE_RAD``); ``r_i``
+       the farthest the running median gets from its value at ``i`` within the window.
+       A real motion moves the running median at the neighbours alike, a jump does not:
+       ``r_i`` (how far the robust trajectory moves in +-2 frames) bounds the departure a
+       motion can cause by shifting the median by a frame or two.
+    3. *Outlier* when a suspect's ``d_i`` also exceeds ``OUTLIER_CURVATURE_FACTOR`` (4) x
+       the local curvature term ``|x''| h^2`` (``h`` the mean step across the window of
+       ``i``; ``|x''|`` from second divided differences on the true stamps, over two
+       samples either side, of the samples that are not suspects, the median over the
+       ``OUTLIER_CURVATURE_SPAN`` = 9 nearest of them in the run). At a reversal
+       or a tight turn the running median departs from the curve by up to about
+       ``|x''| h^2``, shared by the neighbours; a jump is not part of the curve its clean
+       neighbours trace, so it is not explained.
+
+    So a one- or two-frame jump is caught when it is larger than the floors, than 8 noise
+    s.d., than the distance the object moves in about two frames and than 4x the
+    curvature term; a smooth motion of 2 m/s and 10 rad/s sampled at 30 Hz gives none.
+    """
+    t = np.asarray(t_ns, dtype=np.int64)
+    n = t.size
+    w = OUTLIER_WINDOW
+    half = w // 2
+    out = np.zeros(n, dtype=bool)
+    if n < w:
+        return out
+    run = run_ids(step_ok)
+    centred = np.zeros(n, dtype=bool)
+    centred[half:n - half] = run[: n - 2 * half] == run[2 * half:]
+    if not np.any(centred):
+        return out
+    med_p = np.zeros((n, 3))
+    med_q = np.zeros((n, 4))
+    med_q[:, 3] = 1.0
+    med_p[half:n - half] = _window_medians(position, w)
+    mq = _window_medians(quat_xyzw, w)
+    norm = np.linalg.norm(mq, axis=1)
+    centred[half:n - half] &= norm > 1e-6
+    med_q[half:n - half] = mq / np.maximum(norm, 1e-6)[:, None]
+    med_p[~centred] = 0.0
+
+    def euclid(a: FloatArray, b: FloatArray) -> FloatArray:
+        d: FloatArray = np.linalg.norm(a - b, axis=-1)
+        return d
+
+    t_s = (t - t[0]).astype(np.float64) * _NS
+    checks = (
+        (position, med_p, euclid, OUTLIER_MIN_POSITION_M, 1.0),
+        (quat_xyzw, med_q, quat_angles, OUTLIER_MIN_ANGLE_RAD, 2.0),  # angle ~ 2 |dq|
+    )
+    candidates = []
+    for values, med, distance, floor, scale in checks:
+        dep = np.where(centred, distance(values, med), 0.0)
+        sigma = scale * _noise_sd(t_s, values, run)
+        flagged = centred & (dep > max(OUTLIER_K * sigma, floor))
+        above = np.flatnonzero(flagged)  # usually few: the motion test only where needed
+        moved = _reach(med, centred, above, half, distance)
+        flagged[above] = dep[above] > OUTLIER_MOTION_FACTOR * moved
+        candidates.append((values, dep, flagged, scale))
+    suspect = candidates[0][2] | candidates[1][2]
+    at = np.flatnonzero(suspect)
+    if at.size == 0:
+        return out
+    clean = np.flatnonzero(~suspect)
+    pos = np.searchsorted(clean, at)  # the first clean sample after each suspect
+    # h: the mean step across each suspect's window (dropped frames widen it).
+    step2 = ((t_s[at + half] - t_s[at - half]) / (2 * half)) ** 2
+    for values, dep, flagged, scale in candidates:
+        curv = scale * _curvature(t_s[clean], values[clean], run[clean])
+        local = _local_median(curv, pos, run[clean], run[at], OUTLIER_CURVATURE_SPAN)
+        out[at] |= flagged[at] & (dep[at] > OUTLIER_CURVATURE_FACTOR * local * step2)
+    return out
 
 
 def steps_within(t_ns: IntArray, max_gap_ns: int) -> BoolArray:
@@ -338,12 +673,20 @@ def lowpass_runs(
 
 
 def savgol_window(t_ns: IntArray, window_s: float, polyorder: int) -> int:
-    """The odd Savitzky-Golay window length (samples) spanning ``window_s`` at the median rate."""
+    """The odd Savitzky-Golay window length (samples) spanning ``window_s`` at the median rate.
+
+    At least :func:`min_savgol_window` samples, so the fit is over-determined (it smooths)
+    even for a slow stream: a 2 Hz stream with the default 0.1 s gets a 5-sample (2 s) window.
+    """
     rate = median_rate_hz(t_ns) or 1.0
     half = max(round(0.5 * window_s * rate), 1)
-    length = 2 * half + 1
-    minimum = polyorder + 1 + polyorder % 2  # odd and longer than the polynomial order
-    return max(length, minimum)
+    return max(2 * half + 1, min_savgol_window(polyorder))
+
+
+def min_savgol_window(polyorder: int) -> int:
+    """The shortest window: odd and at least ``polyorder + 2`` samples."""
+    shortest = polyorder + 2
+    return shortest + 1 - shortest % 2
 
 
 def savgol_derivatives(
@@ -360,8 +703,8 @@ def savgol_derivatives(
     polynomial of degree ``polyorder`` is fitted by least squares to the ``window``
     samples of its run centred on it (shifted inwards at the run ends, like
     ``scipy.signal.savgol_filter(mode="interp")``), and its slope at the sample's own
-    stamp is returned. With uniform stamps this is exactly Savitzky-Golay; frames dropped
-    inside a run (a step under ``max_gap_s``) are handled correctly.
+    stamp is returned. With uniform stamps this is exactly Savitzky-Golay; jittered stamps
+    and frames dropped inside a run (a step that is not a gap) are handled correctly.
 
     Returns ``derivative`` (n, k) and ``valid`` (n,): False for samples in runs shorter
     than ``window`` (their derivative is zero).
@@ -399,10 +742,10 @@ def pose_velocities(
     """Linear and world angular velocities of a cleaned (sign-continuous) pose stream.
 
     ``v = dr/dt`` and ``omega = 2 E(q) qdot`` with both derivatives from
-    :func:`savgol_derivatives` over the runs split at gaps longer than ``max_gap_s``.
+    :func:`savgol_derivatives` over the runs split at the stream's gaps (:func:`gap_ns`).
     Returns ``velocity`` (n, 3), ``angular_velocity`` (n, 3) and ``valid`` (n,).
     """
-    step_ok = steps_within(stream.t_ns, options.max_gap_ns)
+    step_ok = steps_within(stream.t_ns, gap_ns(stream.t_ns, options))
     window = savgol_window(stream.t_ns, options.velocity_window_s, options.velocity_polyorder)
     columns = np.concatenate([stream.position, stream.quat_xyzw], axis=1)
     deriv, valid = savgol_derivatives(
