@@ -208,7 +208,10 @@ def run_inference(
     config = loaded.config
     name = recording_name if recording_name is not None else str(loaded.path)
     if len(loaded.samples) < MIN_SEGMENT_SAMPLES:
-        raise PipelineError(f"{name}: only {len(loaded.samples)} valid samples")
+        raise PipelineError(
+            f"{name}: only {len(loaded.samples)} valid samples (at least "
+            f"{MIN_SEGMENT_SAMPLES} needed): {loaded.summary.why_few()}"
+        )
     warnings = list(loaded.summary.warnings)
     streams: dict[str, Any] = {"format": loaded.format, **loaded.summary.to_dict()}
     loaded, bias_warnings, bias_summary = _without_sensor_bias(loaded)

@@ -390,15 +390,33 @@ def _unknown_key(d: Path) -> Path:
     return rec
 
 
-def _nan_csv(d: Path) -> Path:
+def _nan_rows(d: Path, rows: slice) -> Path:
     rec = copy_sample("eraser_wide.csv", d, "nan_eraser")
     lines = rec.read_text("utf-8").splitlines(keepends=True)
     header = lines[0].strip().split(",")
-    fields = lines[50].split(",")
-    fields[header.index("px")] = "nan"
-    lines[50] = ",".join(fields)
+    for i in range(len(lines))[rows]:
+        fields = lines[i].split(",")
+        fields[header.index("px")] = "nan"
+        lines[i] = ",".join(fields)
     rec.write_text("".join(lines), "utf-8")
     return rec
+
+
+def _nan_csv(d: Path) -> Path:
+    """Every row's position is NaN: nothing valid is left."""
+    return _nan_rows(d, slice(1, None))
+
+
+def test_a_nan_row_is_dropped_with_a_warning(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Real files carry the odd invalid message: it is dropped, counted and warned about."""
+    rec = _nan_rows(tmp_path, slice(50, 51))
+    out = tmp_path / "report.json"
+    code, _stdout, err = run(["infer", str(rec), "-q", "--out", str(out)], capsys)
+    assert code == 0, err
+    report = json.loads(out.read_text("utf-8"))
+    assert any("1" in w and "invalid" in w for w in report["warnings"]), report["warnings"]
 
 
 BAD_INPUTS = {

@@ -27,7 +27,7 @@ thresholds:          # per constraint type: position (m), force (N), moment (N m
   axial_rotation:      {position: 0.01,   force: 0.02, moment: 0.2}
 
 sync:                      # stream cleaning and synchronisation (all optional)
-  max_gap_s: 0.05          # a mocap/wrench step longer than this (s) is a gap: never interpolated
+  max_gap_s: null          # gap: a step longer than max(0.05 s, 4 x the stream's median step); a number = absolute (s)
   wrench_lowpass_hz: null  # anti-alias cutoff (Hz) before resampling F/T; null = 0.4 x mocap rate
   velocity_window_s: 0.1   # Savitzky-Golay window (s) for linear and angular velocity
   velocity_polyorder: 2    # Savitzky-Golay polynomial order

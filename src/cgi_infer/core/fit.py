@@ -15,11 +15,12 @@ Default here: that objective as a stacked residual vector
 data-driven initial guesses plus random restarts. ``optimizer="bfgs"`` minimises the
 scalar objective with BFGS as the paper did, with its exact gradient ``2 J^T res``.
 
-Robust fit (departure, ``loss="cauchy"``, the default): real tracks carry gross outliers
+Robust fit (departure, ``loss="tukey"``, the default): real tracks carry gross outliers
 (single-frame pose jumps, orientation flips), which a least-squares fit follows. Each
-sample's residual norm ``rho_i = |(Phi_i, tau dPhi_i)|`` gets a Cauchy weight
-``w_i = 1 / (1 + (rho_i / c)^2)`` with ``c = 10 x`` the robust scale of the residual
-norms (1.4826 x their median, the noise level of the data itself), and the weighted
+sample's residual norm ``rho_i = |(Phi_i, tau dPhi_i)|`` gets Tukey's biweight
+``w_i = (1 - (rho_i / c)^2)^2`` (0 beyond c) with ``c = 10 x`` the robust scale of the
+residual norms (1.4826 x their median, the noise level of the data itself): samples
+within a few noise levels keep nearly full weight, gross outliers none. The weighted
 problem is solved by LM, re-weighted until the weights settle (iteratively reweighted
 least squares: every round is the same analytic-Jacobian LM). The starts are ranked by
 the median residual (least median of squares) and include the data-driven guesses on
@@ -47,21 +48,21 @@ from cgi_infer.core.samples import Samples
 FloatArray = NDArray[np.float64]
 
 OPTIMIZERS = ("least_squares", "bfgs")
-LOSSES = ("cauchy", "linear")
-#: Cauchy constant (times the robust scale of the residual norms). Far larger than the
-#: 2.385 of 95 % Gaussian efficiency: samples within several noise levels keep nearly full
+LOSSES = ("tukey", "linear")
+#: Tukey constant (times the robust scale of the residual norms). Far larger than the
+#: 4.685 of 95 % Gaussian efficiency: samples within several noise levels keep nearly full
 #: weight, so a wrong model cannot make itself fit by discounting the part of a segment
-#: it does not explain (at 2.385 and 5 a hinge fitted to a collar or a ball joint gained
-#: votes that way in the seeded classification matrix), while gross outliers (pose jumps
-#: of tens to hundreds of noise levels) get almost none.
-CAUCHY_C = 10.0
-#: A sample whose residual norm exceeds this many robust scales is an outlier (weight < 0.1).
-OUTLIER_SCALES = 3.0 * CAUCHY_C
+#: it does not explain (with Cauchy weights at 2.4 and 5 scales a hinge fitted to a collar
+#: or a ball joint gained votes that way in the seeded classification matrix), while gross
+#: outliers (pose jumps of tens to hundreds of noise levels) get none.
+TUKEY_C = 10.0
+#: A sample whose residual norm exceeds this many robust scales is an outlier (weight 0).
+OUTLIER_SCALES = TUKEY_C
 #: Default evaluation budget of the final run of :func:`fit_model` (all rounds); a fit
 #: that matters for the selection and has not converged gets :data:`REFINE_NFEV` more
 #: (:func:`refine_fit`).
 MAX_NFEV = 40
-REFINE_NFEV = 300
+REFINE_NFEV = 150
 
 
 @dataclass(frozen=True)
@@ -111,29 +112,50 @@ def fit_sample_indices(n: int, fit_samples: int, rng: np.random.Generator) -> ND
 #: Default weight (s) of the velocity equations: about the ratio of mocap position
 #: noise to differentiated-velocity noise (0.1 mm vs 1 mm/s); 1.0 is the paper.
 VELOCITY_WEIGHT_S = 0.1
+#: Default weight (m) of the angle equations (``(A t) . g``, a sine) in the objective:
+#: 1.0 is the paper (a radian weighs as much as a metre, so a degree of tracking noise
+#: outweighs 17 mm of position error); kinematics-only inference uses the criterion's
+#: L = 0.1 m (``InferenceOptions.angle_weight_m``).
+ANGLE_WEIGHT_M = 1.0
+
+
+def _row_scale(model: ConstraintModel, angle_weight_m: float) -> FloatArray:
+    """``(k,)`` weights of the pose equations: ``angle_weight_m`` for the angle rows."""
+    scale = np.ones(model.n_rows)
+    for row, is_angle in model.orientation_rows:
+        if is_angle:
+            scale[row] = angle_weight_m
+    return scale
 
 
 def _residuals(
-    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, velocity_weight_s: float
+    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, velocity_weight_s: float,
+    angle_weight_m: float = 1.0,
 ) -> FloatArray:
     ev = model.evaluate(batch, alpha)
     pres, _ = model.parameter_equations(alpha)
+    w = _row_scale(model, angle_weight_m)
     return np.concatenate(
-        [ev.phi.ravel(), velocity_weight_s * ev.delta_phi.ravel(), np.sqrt(len(batch)) * pres]
+        [(ev.phi * w).ravel(), velocity_weight_s * (ev.delta_phi * w).ravel(),
+         np.sqrt(len(batch)) * pres]
     )
 
 
 def _residuals_and_jacobian(
-    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, velocity_weight_s: float
+    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, velocity_weight_s: float,
+    angle_weight_m: float = 1.0,
 ) -> tuple[FloatArray, FloatArray]:
     ev = model.evaluate(batch, alpha)
     pres, pjac = model.parameter_equations(alpha)
     root_n = np.sqrt(len(batch))
     tau = velocity_weight_s
-    res = np.concatenate([ev.phi.ravel(), tau * ev.delta_phi.ravel(), root_n * pres])
+    w = _row_scale(model, angle_weight_m)
+    res = np.concatenate([(ev.phi * w).ravel(), tau * (ev.delta_phi * w).ravel(), root_n * pres])
     p = model.n_params
+    wj = w[None, :, None]
     jac = np.concatenate(
-        [ev.jac_phi.reshape(-1, p), tau * ev.jac_delta_phi.reshape(-1, p), root_n * pjac]
+        [(ev.jac_phi * wj).reshape(-1, p), tau * (ev.jac_delta_phi * wj).reshape(-1, p),
+         root_n * pjac]
     )
     return res, jac
 
@@ -143,20 +165,23 @@ def objective(
     batch: PoseBatch,
     alpha: FloatArray,
     velocity_weight_s: float = VELOCITY_WEIGHT_S,
+    angle_weight_m: float = 1.0,
 ) -> float:
-    """The fit objective at ``alpha`` (see module docstring); ``velocity_weight_s=1``
-    is the paper's."""
-    res = _residuals(model, batch, alpha, velocity_weight_s)
+    """The fit objective at ``alpha`` (see module docstring); ``velocity_weight_s=1`` and
+    ``angle_weight_m=1`` are the paper's."""
+    res = _residuals(model, batch, alpha, velocity_weight_s, angle_weight_m)
     return float(res @ res)
 
 
 class _Cache:
     """Residuals and Jacobian evaluated once per alpha (LM asks for both separately)."""
 
-    def __init__(self, model: ConstraintModel, batch: PoseBatch, velocity_weight_s: float) -> None:
+    def __init__(self, model: ConstraintModel, batch: PoseBatch, velocity_weight_s: float,
+                 angle_weight_m: float = 1.0) -> None:
         self.model = model
         self.batch = batch
         self.tau = velocity_weight_s
+        self.angle = angle_weight_m
         self.key: bytes | None = None
         self.res = np.zeros(0)
         self.jac = np.zeros((0, 0))
@@ -179,7 +204,8 @@ class _Cache:
     def _update(self, alpha: FloatArray) -> None:
         key = alpha.tobytes() + self.version.to_bytes(8, "little")
         if key != self.key:
-            self.res, self.jac = _residuals_and_jacobian(self.model, self.batch, alpha, self.tau)
+            self.res, self.jac = _residuals_and_jacobian(self.model, self.batch, alpha, self.tau,
+                                                         self.angle)
             if self.row_weights is not None:
                 self.res = self.res * self.row_weights
                 self.jac = self.jac * self.row_weights[:, None]
@@ -226,7 +252,7 @@ def _solve(
 
 _SCREEN_NFEV = 6
 _ROUND_NFEV = 40  # evaluations per run before the convergence is looked at
-_SUBSETS = 4  # random subsets whose data-driven guesses join the starts (robust fit)
+_SUBSETS = 8  # random subsets whose data-driven guesses join the starts (robust fit)
 _SCREENED = 2  # starts (ranked by median residual) that get the short screening run
 _IRLS_ROUNDS = 4
 _WEIGHT_TOL = 0.02  # reweighting stops when no weight moves more than this
@@ -234,13 +260,16 @@ _WEIGHT_TOL = 0.02  # reweighting stops when no weight moves more than this
 
 def sample_residual_norms(
     model: ConstraintModel, batch: PoseBatch, alpha: FloatArray,
-    velocity_weight_s: float = VELOCITY_WEIGHT_S,
+    velocity_weight_s: float = VELOCITY_WEIGHT_S, angle_weight_m: float = ANGLE_WEIGHT_M,
 ) -> FloatArray:
-    """``(n,)`` per-sample residual norms ``|(Phi_i, tau dPhi_i)|`` (m) of the fit objective."""
+    """``(n,)`` per-sample residual norms ``|(Phi_i, tau dPhi_i)|`` (m) of the fit
+    objective (angle rows times ``angle_weight_m``)."""
     ev = model.evaluate(batch, alpha)
+    w = _row_scale(model, angle_weight_m)
+    phi, dphi = ev.phi * w, ev.delta_phi * w
     out: FloatArray = np.sqrt(
-        np.einsum("nk,nk->n", ev.phi, ev.phi)
-        + velocity_weight_s**2 * np.einsum("nk,nk->n", ev.delta_phi, ev.delta_phi)
+        np.einsum("nk,nk->n", phi, phi)
+        + velocity_weight_s**2 * np.einsum("nk,nk->n", dphi, dphi)
     )
     return out
 
@@ -250,9 +279,10 @@ def robust_scale(rho: FloatArray) -> float:
     return max(1.4826 * float(np.median(rho)), 1e-12) if rho.size else 1e-12
 
 
-def _cauchy_sqrt_weights(rho: FloatArray) -> FloatArray:
-    c = CAUCHY_C * robust_scale(rho)
-    out: FloatArray = 1.0 / np.sqrt(1.0 + np.square(rho / c))
+def _robust_sqrt_weights(rho: FloatArray) -> FloatArray:
+    """Square roots of Tukey's biweights of residual norms ``rho``: ``1 - (rho / c)^2``."""
+    c = TUKEY_C * robust_scale(rho)
+    out: FloatArray = np.clip(1.0 - np.square(rho / c), 0.0, 1.0)
     return out
 
 
@@ -264,13 +294,15 @@ def _screen(
     or for a robust fit the median residual norm)."""
     if robust:
         cache.set_sample_weights(
-            _cauchy_sqrt_weights(sample_residual_norms(model, batch, alpha0, cache.tau)))
+            _robust_sqrt_weights(sample_residual_norms(model, batch, alpha0, cache.tau,
+                                                       cache.angle)))
     alpha, _, _ = _solve(cache, alpha0, optimizer, max_nfev=_SCREEN_NFEV)
     alpha = model.normalize(alpha, batch)
     if robust:
         cache.set_sample_weights(None)
-        return alpha, float(np.median(sample_residual_norms(model, batch, alpha, cache.tau)))
-    return alpha, objective(model, batch, alpha, cache.tau)
+        return alpha, float(np.median(sample_residual_norms(model, batch, alpha, cache.tau,
+                                                            cache.angle)))
+    return alpha, objective(model, batch, alpha, cache.tau, cache.angle)
 
 
 def _converge(
@@ -287,7 +319,8 @@ def _converge(
     rounds = 0
     while spent < max_nfev:
         if robust:
-            new = _cauchy_sqrt_weights(sample_residual_norms(model, batch, alpha, cache.tau))
+            new = _robust_sqrt_weights(sample_residual_norms(model, batch, alpha, cache.tau,
+                                                             cache.angle))
             settled = weights is not None and float(np.max(np.abs(new - weights))) < _WEIGHT_TOL
             if settled and ok:
                 break
@@ -317,9 +350,10 @@ def fit_model(
     optimizer: str = "least_squares",
     rng: np.random.Generator | None = None,
     velocity_weight_s: float = VELOCITY_WEIGHT_S,
-    loss: str = "cauchy",
+    loss: str = "tukey",
     max_nfev: int = MAX_NFEV,
     refit: bool = False,
+    angle_weight_m: float = ANGLE_WEIGHT_M,
 ) -> FitResult:
     """Fit ``model`` to the poses and velocities of ``batch``.
 
@@ -340,13 +374,13 @@ def fit_model(
     for name in ("r", "A", "v", "omega"):
         check_finite(name, getattr(batch, name))
     rng = np.random.default_rng(0) if rng is None else rng
-    robust = loss == "cauchy"
-    cache = _Cache(model, batch, velocity_weight_s)
+    robust = loss == "tukey"
+    cache = _Cache(model, batch, velocity_weight_s, angle_weight_m)
     n = len(batch)
 
     guesses = list(model.initial_guesses(batch))
     if robust:
-        size = min(n, max(12, 2 * model.n_params))
+        size = min(n, max(10, model.n_params + 2))
         if size < n:
             for _ in range(_SUBSETS):
                 sub = batch.take(np.sort(rng.choice(n, size=size, replace=False)))
@@ -354,7 +388,8 @@ def fit_model(
         ranked = sorted(
             guesses,
             key=lambda g: float(np.median(sample_residual_norms(model, batch, g,
-                                                                velocity_weight_s))),
+                                                                velocity_weight_s,
+                                                                angle_weight_m))),
         )
         guesses = ranked[:_SCREENED]
     starts = list(guesses)
@@ -371,7 +406,7 @@ def fit_model(
                                       robust, max_nfev)
         if ok2:
             alpha, ok, msg = alpha2, ok2, "refitted from the next best start: " + msg2
-    cost = objective(model, batch, alpha, velocity_weight_s)
+    cost = objective(model, batch, alpha, velocity_weight_s, angle_weight_m)
     best_alpha, best_score = screened[order[0]]
     if not robust:
         if cost > best_score * (1.0 + 1e-9) + 1e-20:  # the final run never makes it worse
@@ -379,7 +414,7 @@ def fit_model(
             msg = "final run did not improve: " + msg
         elif cost > best_score:  # equal up to rounding: keep the screened point
             alpha, cost = best_alpha, best_score
-    rho = sample_residual_norms(model, batch, alpha, velocity_weight_s)
+    rho = sample_residual_norms(model, batch, alpha, velocity_weight_s, angle_weight_m)
     scale = robust_scale(rho)
     n_out = int(np.count_nonzero(rho > OUTLIER_SCALES * scale)) if robust else 0
     return FitResult(
@@ -406,6 +441,7 @@ def refine_fit(
     rng: np.random.Generator | None = None,
     velocity_weight_s: float = VELOCITY_WEIGHT_S,
     max_nfev: int = REFINE_NFEV,
+    angle_weight_m: float = ANGLE_WEIGHT_M,
 ) -> FitResult:
     """A fit that has not converged, continued: from where it stopped with ``max_nfev``
     more evaluations, then, if it still has not converged, afresh from every start with
@@ -414,22 +450,22 @@ def refine_fit(
     message saying so)."""
     if fit.success:
         return fit
-    robust = fit.loss == "cauchy"
-    cache = _Cache(model, batch, velocity_weight_s)
+    robust = fit.loss == "tukey"
+    cache = _Cache(model, batch, velocity_weight_s, angle_weight_m)
     alpha, ok, msg = _converge(cache, model, batch, fit.alpha, optimizer, robust, max_nfev)
     if not ok:
         again = fit_model(model, batch, restarts=2, optimizer=optimizer,
                           rng=np.random.default_rng(1) if rng is None else rng,
                           velocity_weight_s=velocity_weight_s, loss=fit.loss,
-                          max_nfev=max_nfev, refit=True)
+                          max_nfev=max_nfev, refit=True, angle_weight_m=angle_weight_m)
         if again.success:
             return replace(again, nfev=again.nfev + cache.nfev + fit.nfev,
                            message="refitted from other starts: " + again.message)
         return replace(fit, nfev=fit.nfev + cache.nfev + again.nfev,
                        message=f"not converged after {fit.nfev + cache.nfev + again.nfev} "
                        f"evaluations (continued, then refitted from other starts): {msg}")
-    cost = objective(model, batch, alpha, velocity_weight_s)
-    rho = sample_residual_norms(model, batch, alpha, velocity_weight_s)
+    cost = objective(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    rho = sample_residual_norms(model, batch, alpha, velocity_weight_s, angle_weight_m)
     scale = robust_scale(rho)
     return replace(
         fit, alpha=alpha, success=bool(np.isfinite(cost)), cost=cost,
@@ -448,10 +484,10 @@ def polish_on_criterion(
     for the models whose criterion is not their pose equations (the hinge: the body
     origin's circle and the tilts, which do not carry orientation noise times a lever
     arm as ``r + A s_bar`` does). A small problem (a few parameters, 4 rows a sample):
-    trust-region least squares with a finite-difference Jacobian, the Cauchy loss of
-    the fit (scale from the rows' own median) for a robust fit, the parameter equations
-    as rows. Returns ``fit`` unchanged when the model has no such rows or the polish
-    does not lower the criterion."""
+    trust-region least squares with a finite-difference Jacobian, for a robust fit a
+    Cauchy loss at 10 times the rows' own robust scale, the parameter equations as rows.
+    Returns ``fit`` unchanged when the model has no such rows or the polish does not
+    lower the criterion."""
     first = model.criterion_residuals(batch, fit.alpha, length)
     if first is None:
         return fit
@@ -465,9 +501,9 @@ def polish_on_criterion(
 
     norms = np.linalg.norm(first, axis=1)
     scale = max(1.4826 * float(np.median(norms)), 1e-9)
-    robust = fit.loss == "cauchy"
+    robust = fit.loss == "tukey"
     sol = least_squares(rows, fit.alpha, method="trf", jac="2-point",
-                        loss="cauchy" if robust else "linear", f_scale=CAUCHY_C * scale,
+                        loss="cauchy" if robust else "linear", f_scale=TUKEY_C * scale,
                         max_nfev=_POLISH_NFEV, xtol=1e-10, ftol=1e-10, gtol=1e-10)
     alpha = model.normalize(np.asarray(sol.x, dtype=np.float64), batch)
     after = model.criterion_residuals(batch, alpha, length)

@@ -23,7 +23,11 @@ from cgi_infer.core.fit import (
 from cgi_infer.core.forces import GravityEstimate, WrenchCriteria, wrench_criteria
 from cgi_infer.core.models import MODELS, ConstraintModel, ReportParameters
 from cgi_infer.core.options import InferenceOptions
-from cgi_infer.core.rotations import continuous_quats_xyzw, normalize_quats_xyzw
+from cgi_infer.core.rotations import (
+    continuous_quats_xyzw,
+    normalize_quats_xyzw,
+    rotvecs_from_matrices,
+)
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.select import SELECTION_MODES, Votes, all_tied, select, vote_counts
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
@@ -134,6 +138,13 @@ class CandidateResult:
 
 def _criterion_length(options: InferenceOptions) -> float:
     return 0.1 if options.moment_length_m is None else options.moment_length_m
+
+
+def _angle_weight(options: InferenceOptions, mode: str) -> float:
+    """The fit's angle-row weight (see ``InferenceOptions.angle_weight_m``)."""
+    if options.angle_weight_m is not None:
+        return options.angle_weight_m
+    return _criterion_length(options) if mode in ("kinematics", "kinematics_threshold") else 1.0
 
 
 _LISTED = 50  # outlier times listed per candidate (the count is always complete)
@@ -259,10 +270,32 @@ class KinematicSelection:
         }
 
 
+def rotation_noise_rad(samples: Samples) -> float:
+    """White orientation noise (rad per axis): the robust s.d. (MAD) of the third
+    differences of the rotation vectors relative to the mean orientation, over sqrt(20)
+    (the third difference of white noise has 20 times its variance)."""
+    if len(samples) < 8:
+        return 0.0
+    mats = samples.rotation
+    u, _, vt = np.linalg.svd(mats.mean(axis=0))
+    ref = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    rv = rotvecs_from_matrices(mats @ ref.T)
+    d3 = np.diff(rv, 3, axis=0)
+    mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
+    return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
+
+
 def kinematic_description_lengths(
     candidates: Sequence[CandidateResult], samples: Samples, options: InferenceOptions
 ) -> tuple[dict[str, float], float, float]:
     """Each model's description length (nats) of the segment's poses, and the noise.
+
+    The position errors p are the models' kinematic criteria; the orientation errors o
+    the part of each sample's turn (relative to the mean orientation) the model forbids
+    (``model.rotation_residual``: all of it for a drawer, the part off the axis for a
+    hinge, a collar or a plane, nothing for a ball joint or a pen tip), times L, so the
+    models' orientation dimensions are comparable (no lever arms, no degenerate body
+    vectors).
 
     Departure (the paper has no kinematics-only selection; cgi's threshold rule, "the
     fewest-DOF model passing 90 % of the samples at the config's position threshold",
@@ -276,10 +309,11 @@ def kinematic_description_lengths(
     costs at most 4.5 nats a dimension); the second codes each free degree of freedom
     of every sample over the motion's extent E (:func:`motion_extent`): a model that
     constrains more of the motion saves it, when its errors stay at the noise; the third
-    codes the P free geometric parameters. The noise levels s_p, s_o are the data's own:
-    the smallest per-dimension trimmed mean square error over the models (the most
-    flexible model's errors are the noise floor of the recording, tracker drifts
-    included), floored at 10 um. A fit that did not converge, or whose geometry the
+    codes the P free geometric parameters. The noise levels are the data's own: s_p the
+    smallest per-dimension trimmed mean square position error (smallest 90 %) over the
+    models (the most flexible model's errors, tracker drifts included), floored at
+    10 um; s_o the white orientation noise times L (:func:`rotation_noise_rad`), and at
+    least s_p. A fit that did not converge, or whose geometry the
     motion does not determine (``model.identifiable``), gets inf.
     """
     batch = batch_from_samples(samples)
@@ -290,27 +324,39 @@ def kinematic_description_lengths(
         p = (c.model.paper_kinematic_error(batch, c.fit.alpha)
              if options.kinematic_criteria == "paper"
              else c.model.kinematic_error(batch, c.fit.alpha))
-        kp, ko = c.model.criterion_dimensions()
-        if options.kinematic_orientation and ko > 0:
-            o = c.model.orientation_error(batch, c.fit.alpha, length)
+        kp, _ = c.model.criterion_dimensions()
+        turn = c.model.rotation_residual(batch, c.fit.alpha) if options.kinematic_orientation \
+            else None
+        if turn is None:
+            o2, ko = np.zeros(n), 0
         else:
-            o, ko = np.zeros(n), 0
-        errors.append((c, np.square(p), np.square(o), kp, ko))
+            o2, ko = length**2 * np.einsum("nd,nd->n", turn, turn), turn.shape[1]
+        errors.append((c, np.square(p), o2, kp, ko))
     sp2 = [_trimmed_mean(p2) / kp for _, p2, _, kp, _ in errors if kp > 0]
-    so2 = [_trimmed_mean(o2) / ko for _, _, o2, _, ko in errors if ko > 0]
     var_p = max(min(sp2, default=0.0), _NOISE_FLOOR_M**2)
-    var_o = max(min(so2, default=0.0), _NOISE_FLOOR_M**2)
-    extent = max(motion_extent(samples), np.sqrt(var_p))
-    per_dof = max(float(np.log(extent / np.sqrt(var_p * 2.0 * np.pi * np.e))), 1.0)
-    out: dict[str, float] = {}
-    for c, p2, o2, kp, ko in errors:
-        if not c.fit.success or c.not_determined is not None:
-            out[c.constraint] = float("inf")
-            continue
-        z2 = p2 / var_p + (o2 / var_o if ko > 0 else 0.0)
-        cost = 0.5 * float(np.sum(np.minimum(z2, _MDL_CAP * (kp + ko))))
-        n_free = c.model.n_params - c.model.parameter_equations(c.fit.alpha)[0].shape[0]
-        out[c.constraint] = cost + n * c.model.dof * per_dof + 0.5 * n_free * np.log(n)
+    # Orientation: no model's turn residual can set it (when the object tilts, every model
+    # that forbids tilting misfits), so it is the white noise of the orientations
+    # (third differences) times L, and at least the position noise (L is the length at
+    # which a radian and a metre count alike).
+    var_o = max(var_p, (length * rotation_noise_rad(samples)) ** 2)
+    extent = motion_extent(samples)
+    log_n = float(np.log(n))
+
+    def lengths(var_p: float, var_o: float) -> dict[str, float]:
+        per_dof = max(float(np.log(max(extent, np.sqrt(var_p))
+                                    / np.sqrt(var_p * 2.0 * np.pi * np.e))), 1.0)
+        out: dict[str, float] = {}
+        for c, p2, o2, kp, ko in errors:
+            if not c.fit.success or c.not_determined is not None:
+                out[c.constraint] = float("inf")
+                continue
+            z2 = p2 / var_p + (o2 / var_o if ko > 0 else 0.0)
+            cost = 0.5 * float(np.sum(np.minimum(z2, _MDL_CAP * (kp + ko))))
+            n_free = c.model.n_params - c.model.parameter_equations(c.fit.alpha)[0].shape[0]
+            out[c.constraint] = cost + n * c.model.dof * per_dof + 0.5 * n_free * log_n
+        return out
+
+    out = lengths(var_p, var_o)
     return out, float(np.sqrt(var_p)), float(np.sqrt(var_o))
 
 
@@ -364,8 +410,10 @@ def score_candidate(
         force_ok = criteria.f_error <= thresholds.force
         moment_ok = criteria.n_error <= thresholds.moment
     outliers = np.zeros(0, dtype=np.intp)
-    if fit.loss == "cauchy" and fit.scale > 0.0:
-        rho = sample_residual_norms(model, batch, alpha, options.velocity_weight_s)
+    if fit.loss == "tukey" and fit.scale > 0.0:
+        rho = sample_residual_norms(model, batch, alpha, options.velocity_weight_s,
+                                    _angle_weight(options, "force" if use_wrench
+                                                  else "kinematics"))
         outliers = np.flatnonzero(rho > OUTLIER_SCALES * fit.scale).astype(np.intp)
     return CandidateResult(
         model=model,
@@ -416,6 +464,7 @@ def infer_segment(
     # hinge there gains it votes on ball joints).
     polish = (mode == "kinematics" and options.kinematic_criteria == "cgi"
               and options.kinematic_orientation)
+    angle_weight = _angle_weight(options, mode)
     candidates = []
     for name, model in models.items():
         if name not in thresholds:
@@ -429,6 +478,7 @@ def infer_segment(
             velocity_weight_s=options.velocity_weight_s,
             loss=options.loss,
             max_nfev=options.fit_max_nfev,
+            angle_weight_m=angle_weight,
         )
         if polish:
             fit = polish_on_criterion(model, fit_batch, fit, _criterion_length(options))
@@ -444,8 +494,8 @@ def infer_segment(
             )
         )
 
-    # The fits that decide the selection (the two with most votes, the second when it has
-    # at least half the votes of the first) must have converged: those that have not get
+    # The fits that decide the selection (the winner and the runner-up by votes, when they
+    # have any; kinematics only, all of them) must have converged: those that have not get
     # more budget and other starts, and are scored again.
     refined: set[str] = set()
     for _ in range(len(candidates)):
@@ -454,15 +504,18 @@ def infer_segment(
             (c for c in candidates if c.fit.success or c.constraint not in refined),
             key=lambda c: (-counts[c.constraint], c.model.dof),
         )
-        lead = counts[ranked[0].constraint] if ranked else 0
-        todo = [c for c in ranked[:2] if not c.fit.success and c.constraint not in refined
-                and counts[c.constraint] > 0 and counts[c.constraint] >= 0.5 * lead]
+        if mode == "kinematics":  # every model's description length counts
+            todo = [c for c in candidates if not c.fit.success and c.constraint not in refined]
+        else:
+            todo = [c for c in ranked[:2] if not c.fit.success and c.constraint not in refined
+                    and counts[c.constraint] > 0]
         if not todo:
             break
         for c in todo:
             refined.add(c.constraint)
             fit = refine_fit(c.model, fit_batch, c.fit, optimizer=options.optimizer,
-                             velocity_weight_s=options.velocity_weight_s)
+                             velocity_weight_s=options.velocity_weight_s,
+                             angle_weight_m=angle_weight)
             if polish:
                 fit = polish_on_criterion(c.model, fit_batch, fit, _criterion_length(options))
             i = next(j for j, x in enumerate(candidates) if x.constraint == c.constraint)

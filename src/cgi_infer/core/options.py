@@ -33,6 +33,12 @@ class InferenceOptions:
             which in the paper measures positions only (departure (c); False = paper).
         velocity_weight_s: weight (a time, s) of the velocity equations delta Phi in the
             fit objective, so they add lengths to lengths (departure (d)); 1.0 is the paper.
+        angle_weight_m: weight (a length, m) of the angle equations (a sine) in the fit
+            objective; None = the criterion's L (``moment_length_m``, 0.1 m) for
+            kinematics-only segments, so the fit adds lengths to lengths as the criterion
+            it must pass does (a departure: with a degree of tracking noise the paper's
+            weight lets the angles outweigh 17 mm of position), and 1.0 (the paper) when
+            the forces decide.
         fit_samples: fit on this many random samples of the segment (the paper's random
             sampling); 0 = all samples.
         restarts: random restarts of the kinematic fit besides the data-driven guesses.
@@ -63,7 +69,7 @@ class InferenceOptions:
             distance from its circle, and its orientation criterion the two tilt angles,
             free of the lever arm, see ``AxialRotation.kinematic_error``; a departure) or
             "paper" (Table 2 to the letter: the distance of s* from the axis line).
-        loss: "cauchy" (robust fit: per-sample Cauchy weights from the data's own
+        loss: "tukey" (robust fit: per-sample Tukey biweights from the data's own
             residual scale, see :mod:`cgi_infer.core.fit`; a departure) or "linear"
             (plain least squares, the paper).
         fit_max_nfev: evaluation budget of each model's final fit run; the fits that
@@ -78,6 +84,7 @@ class InferenceOptions:
     moment_length_m: float | None = 0.1
     kinematic_orientation: bool = True
     velocity_weight_s: float = 0.1
+    angle_weight_m: float | None = None
     fit_samples: int = 200
     restarts: int = 1
     optimizer: str = "least_squares"
@@ -90,7 +97,7 @@ class InferenceOptions:
     min_motion_m: float = 0.005
     undecided_ties: bool = True
     kinematic_criteria: str = "cgi"
-    loss: str = "cauchy"
+    loss: str = "tukey"
     fit_max_nfev: int = 40
 
     def __post_init__(self) -> None:
@@ -106,6 +113,8 @@ class InferenceOptions:
             if value not in allowed:
                 raise ValueError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
         positive = {"velocity_weight_s": self.velocity_weight_s}
+        if self.angle_weight_m is not None:
+            positive["angle_weight_m"] = self.angle_weight_m
         if self.moment_length_m is not None:
             positive["moment_length_m"] = self.moment_length_m
         for name, number in positive.items():
@@ -134,6 +143,7 @@ PAPER_OPTIONS = InferenceOptions(
     moment_length_m=None,
     kinematic_orientation=False,
     velocity_weight_s=1.0,
+    angle_weight_m=1.0,
     min_motion_m=0.0,
     undecided_ties=False,
     loss="linear",

@@ -74,6 +74,7 @@ class AxialRotation(DirectionalModel):
     parameters_type: ClassVar[type[ReportParameters]] = AxialRotationParameters
     w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((3, True), (4, False))
+    rotation_freedom: ClassVar[str] = "axis"
     criterion_dims: ClassVar[tuple[int, int] | None] = (2, 2)
     #: Below this swing (rad) of the body origin about the axis the arc is a line to the
     #: data: the axis (its radius) is not determined.

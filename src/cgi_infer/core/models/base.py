@@ -74,6 +74,9 @@ class ConstraintModel(ABC):
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ()
     #: The frozen record of this model's report parameters.
     parameters_type: ClassVar[type[ReportParameters]]
+    #: How the constraint lets the body turn: "free" (any rotation), "axis" (only about
+    #: the model's world direction: hinge, collar, planar) or "none" (prismatic).
+    rotation_freedom: ClassVar[str] = "free"
     #: Dimensions the kinematic criterion measures: (position, orientation); None =
     #: the pose equations' (rows outside / inside ``orientation_rows``).
     criterion_dims: ClassVar[tuple[int, int] | None] = None
@@ -84,6 +87,25 @@ class ConstraintModel(ABC):
             return self.criterion_dims
         k_ori = len(self.orientation_rows)
         return self.n_rows - k_ori, k_ori
+
+    def rotation_residual(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray | None:
+        """``(n, d)`` the part of each sample's turn the constraint forbids (rad): the
+        rotation vector of ``A_i`` relative to the mean orientation, whole for "none",
+        its component off the model's direction for "axis"; None for "free". Free of
+        any lever arm and of degenerate body vectors, so comparable across models."""
+        if self.rotation_freedom == "free":
+            return None
+        ref = _mean_rotation(batch.A)
+        rv = rotvecs_from_matrices(batch.A @ ref.T)
+        if self.rotation_freedom == "none":
+            return rv
+        if not isinstance(self, DirectionalModel):
+            raise TypeError(f"{self.name}: rotation about an axis needs a direction")
+        a = self.direction(alpha)
+        e1 = unit(np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
+        e2 = np.cross(a, e1)
+        out: FloatArray = np.stack([rv @ e1, rv @ e2], axis=1)
+        return out
 
     def identifiable(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
         """Why the fitted geometry is not determined by this motion (e.g. a hinge that
@@ -216,6 +238,14 @@ class DirectionalModel(ConstraintModel):
             self.guess_for_direction(batch, random_rotation_near(base, rng, 0.5))
             for _ in range(count)
         ]
+
+
+def _mean_rotation(mats: FloatArray) -> FloatArray:
+    """The rotation nearest (Frobenius) to the mean of ``(n, 3, 3)`` rotations."""
+    u, _, vt = np.linalg.svd(mats.mean(axis=0))
+    d = np.sign(np.linalg.det(u @ vt))
+    out: FloatArray = u @ np.diag([1.0, 1.0, d]) @ vt
+    return out
 
 
 def upper(direction: FloatArray) -> FloatArray:

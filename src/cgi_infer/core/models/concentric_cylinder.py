@@ -92,6 +92,7 @@ class ConcentricCylinder(DirectionalModel):
     parameters_type: ClassVar[type[ReportParameters]] = ConcentricCylinderParameters
     w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, False))
+    rotation_freedom: ClassVar[str] = "axis"
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])

@@ -55,6 +55,7 @@ class Planar(DirectionalModel):
     parameters_type: ClassVar[type[ReportParameters]] = PlanarParameters
     w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((1, True), (2, True))
+    rotation_freedom: ClassVar[str] = "axis"
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])

@@ -73,6 +73,7 @@ class Prismatic(DirectionalModel):
     parameters_type: ClassVar[type[ReportParameters]] = PrismaticParameters
     w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, True), (4, True))
+    rotation_freedom: ClassVar[str] = "none"
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])
