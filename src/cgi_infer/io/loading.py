@@ -380,6 +380,9 @@ def samples_from_streams(
                     raise RecordingError(f"{file}: wrench topic {topic} was not read")
                 raw_w = streams.wrenches[topic]
                 cleaned_w, cleaning_w = clean_wrench_stream(raw_w, opts.stamps, file, opts)
+                if len(cleaned_w) == 0:
+                    raise RecordingError(f"{file}: wrench topic {topic} (sensor {sensor.name}) "
+                                         "has no messages")
                 info = streams.topics.get(topic)
                 topics[topic] = {"role": "wrench", "type": info.msgtype if info else "",
                                  **_stream_stats(cleaned_w.t_ns, len(raw_w), cleaning_w)}
