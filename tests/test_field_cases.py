@@ -2,7 +2,7 @@
 an independent simulator's recordings (``shared/field_cases``: every truth interaction
 found with IoU >= 0.9, none invented, no static period typed) and real camera-tracked
 kitchen tracks (``shared/real_data/articulation_kitchen``: one segment each, or pieces of
-one type covering >= 90 % of the motion, never a piece of another type).
+one type covering >= 90 % of the motion, never a piece of another type; the right type).
 
 Found at ``../shared`` beside the repository, or where ``CGI_SHARED`` says.
 """
@@ -71,10 +71,13 @@ def _path_length(samples, mask: np.ndarray) -> float:
 @pytest.mark.skipif(not KITCHEN.is_dir(), reason=f"no kitchen tracks at {KITCHEN}")
 @pytest.mark.parametrize("name", sorted(p.name for p in KITCHEN.glob("*.csv"))
                          if KITCHEN.is_dir() else [])
-def test_kitchen_track_is_one_constraint(name: str) -> None:
+def test_kitchen_track_is_one_constraint_of_the_right_type(name: str) -> None:
+    """Real camera tracks (1-2 mm, orientation drifts of degrees, outlier frames): the
+    doors are hinges and the drawers prismatic (the description-length selection)."""
     run = run_inference(load(KITCHEN / name))
     types = {s.constraint for s in run.report.segments}
-    assert len(types) == 1, [(s.start, s.end, s.constraint) for s in run.report.segments]
+    (truth,) = {t["type"] for t in _truth(KITCHEN, name)}
+    assert types == {truth}, [(s.start, s.end, s.constraint) for s in run.report.segments]
     samples = run.loaded.samples
     t_s = samples.t_ns * 1e-9
     inside = np.zeros(len(samples), dtype=bool)
