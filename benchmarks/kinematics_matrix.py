@@ -5,8 +5,8 @@ Every constraint type, ``--trials`` seeded trials per type and rate, 2 mm positi
 (position jumps of 0.05-0.5 m or orientation flips of 10-45 degrees), velocities
 differentiated from the corrupted poses (Savitzky-Golay on the stamps, so an outlier's
 neighbours are corrupted too, as on a real stream), no wrench: the selection by
-description length. Prints the accuracy and the worst axis error of the right answers
-per type and rate (target: the true type >= 95 %, axes within 2 degrees).
+description length. Prints the accuracy and the median and worst axis error of the right
+answers per type and rate (target: the true type >= 95 %, axes within 2 degrees).
 
     python benchmarks/kinematics_matrix.py [--trials 20] [--rates 10,30,120] [--outliers 0.03]
 
@@ -70,7 +70,8 @@ def main() -> None:
     options = InferenceOptions()
     print(f"{args.trials} trials per type and rate, {100 * args.outliers:g} % gross outliers,"
           " 2 mm / 0.005 rad noise, kinematics only")
-    print(f"{'rate':>6}  {'type':20s} {'right':>7}  {'axis max (deg)':>14}  wrong answers")
+    print(f"{'rate':>6}  {'type':20s} {'right':>7}  {'axis median / max (deg)':>23}  "
+          "wrong answers")
     total = right_all = 0
     start = time.perf_counter()
     for rate in [float(r) for r in args.rates.split(",")]:
@@ -92,8 +93,8 @@ def main() -> None:
                     errors.append(float(np.degrees(np.arccos(min(1.0, cos)))))
             total += args.trials
             right_all += right
-            axis = f"{max(errors):.2f}" if errors else "-"
-            print(f"{rate:6.0f}  {constraint:20s} {right:3d}/{args.trials:<3d}  {axis:>14}  "
+            axis = f"{np.median(errors):.2f} / {max(errors):.2f}" if errors else "-"
+            print(f"{rate:6.0f}  {constraint:20s} {right:3d}/{args.trials:<3d}  {axis:>23}  "
                   f"{', '.join(sorted(set(wrong))) or '-'}", flush=True)
     print(f"overall {right_all}/{total} ({100.0 * right_all / total:.1f} %) in "
           f"{time.perf_counter() - start:.0f} s")
