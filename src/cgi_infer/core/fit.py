@@ -17,9 +17,11 @@ scalar objective with BFGS as the paper did, with its exact gradient ``2 J^T res
 
 Robust fit (departure, ``loss="tukey"``, the default): real tracks carry gross outliers
 (single-frame pose jumps, orientation flips), which a least-squares fit follows. Each
-sample's residual norm ``rho_i = |(Phi_i, tau dPhi_i)|`` gets Tukey's biweight
-``w_i = (1 - (rho_i / c)^2)^2`` (0 beyond c) with ``c = 10 x`` the robust scale of the
-residual norms (1.4826 x their median, the noise level of the data itself): samples
+sample's pose rows (norm ``|Phi_i|``) and velocity rows (``|tau dPhi_i|``) get Tukey's
+biweight ``w = (1 - (rho / c)^2)^2`` (0 beyond c), with ``c = 10 x`` the robust scale of
+that group's norms (1.4826 x their median, the noise level of the data itself; a pose
+outlier corrupts the velocities of a whole differentiation window, so the groups keep
+their own scales): samples
 within a few noise levels keep nearly full weight, gross outliers none. The weighted
 problem is solved by LM, re-weighted until the weights settle (iteratively reweighted
 least squares: every round is the same analytic-Jacobian LM). The starts are ranked by
@@ -72,8 +74,9 @@ class FitResult:
     ``cost`` is the paper's objective at ``alpha`` on the fit samples (sum of squares,
     parameter equations weighted by n); ``nfev`` counts residual evaluations over all
     starts; ``starts`` is the number of starting points tried. ``scale`` is the robust
-    scale (m) of the per-sample residual norms at ``alpha`` (1.4826 x their median);
-    ``n_outliers`` the fit samples beyond ``OUTLIER_SCALES`` of it (0 for ``linear``).
+    scale (m) of the per-sample pose-row residual norms at ``alpha`` (1.4826 x their
+    median); ``n_outliers`` the fit samples beyond ``OUTLIER_SCALES`` of it (0 for
+    ``linear``).
     """
 
     model: str
@@ -190,14 +193,15 @@ class _Cache:
         self.version = 0
 
     def set_sample_weights(self, sqrt_w: FloatArray | None) -> None:
-        """Weight every row of sample i by ``sqrt_w[i]`` (None: unweighted)."""
+        """Weight sample i's pose rows by ``sqrt_w[i, 0]`` and its velocity rows by
+        ``sqrt_w[i, 1]`` (``(n, 2)``; None: unweighted)."""
         if sqrt_w is None:
             self.row_weights = None
         else:
             k = self.model.n_rows
             m = self.model.parameter_equations(np.zeros(self.model.n_params))[0].shape[0]
-            rows = np.repeat(sqrt_w, k)
-            self.row_weights = np.concatenate([rows, rows, np.ones(m)])
+            self.row_weights = np.concatenate(
+                [np.repeat(sqrt_w[:, 0], k), np.repeat(sqrt_w[:, 1], k), np.ones(m)])
         self.version += 1
         self.key = None
 
@@ -274,15 +278,49 @@ def sample_residual_norms(
     return out
 
 
+def sample_residual_parts(
+    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray,
+    velocity_weight_s: float = VELOCITY_WEIGHT_S, angle_weight_m: float = ANGLE_WEIGHT_M,
+) -> tuple[FloatArray, FloatArray]:
+    """``(n,)`` norms of each sample's pose rows ``|Phi_i|`` and velocity rows
+    ``|tau dPhi_i|`` (m; angle rows times ``angle_weight_m``)."""
+    ev = model.evaluate(batch, alpha)
+    w = _row_scale(model, angle_weight_m)
+    phi, dphi = ev.phi * w, ev.delta_phi * w
+    pose: FloatArray = np.sqrt(np.einsum("nk,nk->n", phi, phi))
+    vel: FloatArray = velocity_weight_s * np.sqrt(np.einsum("nk,nk->n", dphi, dphi))
+    return pose, vel
+
+
 def robust_scale(rho: FloatArray) -> float:
     """Robust scale of residual norms: 1.4826 x their median (floored at 1e-12)."""
     return max(1.4826 * float(np.median(rho)), 1e-12) if rho.size else 1e-12
 
 
-def _robust_sqrt_weights(rho: FloatArray) -> FloatArray:
+def _tukey_sqrt_weights(rho: FloatArray) -> FloatArray:
     """Square roots of Tukey's biweights of residual norms ``rho``: ``1 - (rho / c)^2``."""
     c = TUKEY_C * robust_scale(rho)
     out: FloatArray = np.clip(1.0 - np.square(rho / c), 0.0, 1.0)
+    return out
+
+
+#: The velocity rows' robust scale comes from the lower quartile of their norms (times
+#: 1 / 0.3186, the half-normal's 62.5 % point, so it is the s.d. for Gaussian rows): a
+#: few per cent of pose outliers corrupt the differentiated velocities of most samples
+#: (every outlier spoils a whole Savitzky-Golay window), beyond a median's breakdown.
+_VELOCITY_QUANTILE = 0.25
+_VELOCITY_QUANTILE_SCALE = 1.0 / 0.3186
+
+
+def _robust_sqrt_weights(cache: _Cache, alpha: FloatArray) -> FloatArray:
+    """``(n, 2)`` square-root weights of each sample's pose rows and velocity rows, each
+    group with its own robust scale: a pose outlier corrupts the differentiated velocities
+    of a whole window of neighbours, and one scale for both would let those inflate it."""
+    pose, vel = sample_residual_parts(cache.model, cache.batch, alpha, cache.tau, cache.angle)
+    c_vel = TUKEY_C * max(_VELOCITY_QUANTILE_SCALE * float(np.quantile(vel, _VELOCITY_QUANTILE)),
+                          1e-12) if vel.size else 1.0
+    w_vel = np.clip(1.0 - np.square(vel / c_vel), 0.0, 1.0)
+    out: FloatArray = np.stack([_tukey_sqrt_weights(pose), w_vel], axis=1)
     return out
 
 
@@ -293,9 +331,7 @@ def _screen(
     """A few iterations from ``alpha0``: the point reached and its score (the objective,
     or for a robust fit the median residual norm)."""
     if robust:
-        cache.set_sample_weights(
-            _robust_sqrt_weights(sample_residual_norms(model, batch, alpha0, cache.tau,
-                                                       cache.angle)))
+        cache.set_sample_weights(_robust_sqrt_weights(cache, alpha0))
     alpha, _, _ = _solve(cache, alpha0, optimizer, max_nfev=_SCREEN_NFEV)
     alpha = model.normalize(alpha, batch)
     if robust:
@@ -319,8 +355,7 @@ def _converge(
     rounds = 0
     while spent < max_nfev:
         if robust:
-            new = _robust_sqrt_weights(sample_residual_norms(model, batch, alpha, cache.tau,
-                                                             cache.angle))
+            new = _robust_sqrt_weights(cache, alpha)
             settled = weights is not None and float(np.max(np.abs(new - weights))) < _WEIGHT_TOL
             if settled and ok:
                 break
@@ -414,7 +449,7 @@ def fit_model(
             msg = "final run did not improve: " + msg
         elif cost > best_score:  # equal up to rounding: keep the screened point
             alpha, cost = best_alpha, best_score
-    rho = sample_residual_norms(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    rho, _ = sample_residual_parts(model, batch, alpha, velocity_weight_s, angle_weight_m)
     scale = robust_scale(rho)
     n_out = int(np.count_nonzero(rho > OUTLIER_SCALES * scale)) if robust else 0
     return FitResult(
@@ -465,7 +500,7 @@ def refine_fit(
                        message=f"not converged after {fit.nfev + cache.nfev + again.nfev} "
                        f"evaluations (continued, then refitted from other starts): {msg}")
     cost = objective(model, batch, alpha, velocity_weight_s, angle_weight_m)
-    rho = sample_residual_norms(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    rho, _ = sample_residual_parts(model, batch, alpha, velocity_weight_s, angle_weight_m)
     scale = robust_scale(rho)
     return replace(
         fit, alpha=alpha, success=bool(np.isfinite(cost)), cost=cost,

@@ -18,7 +18,7 @@ from cgi_infer.core.fit import (
     fit_sample_indices,
     polish_on_criterion,
     refine_fit,
-    sample_residual_norms,
+    sample_residual_parts,
 )
 from cgi_infer.core.forces import GravityEstimate, WrenchCriteria, wrench_criteria
 from cgi_infer.core.models import MODELS, ConstraintModel, ReportParameters
@@ -411,9 +411,9 @@ def score_candidate(
         moment_ok = criteria.n_error <= thresholds.moment
     outliers = np.zeros(0, dtype=np.intp)
     if fit.loss == "tukey" and fit.scale > 0.0:
-        rho = sample_residual_norms(model, batch, alpha, options.velocity_weight_s,
-                                    _angle_weight(options, "force" if use_wrench
-                                                  else "kinematics"))
+        rho, _ = sample_residual_parts(model, batch, alpha, options.velocity_weight_s,
+                                       _angle_weight(options, "force" if use_wrench
+                                                     else "kinematics"))
         outliers = np.flatnonzero(rho > OUTLIER_SCALES * fit.scale).astype(np.intp)
     return CandidateResult(
         model=model,
