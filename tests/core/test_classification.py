@@ -189,11 +189,14 @@ def test_full_criteria_beat_position_votes_on_ambiguous_cases() -> None:
     position-only voting picks point_on_plane, the force criteria the ball joint."""
     seeds = [7701, 7702, 7703, 7704]
     full = votes_only = 0
+    # The paper's least-squares fits (with cgi's robust fits the position votes already
+    # find the ball joint in three of these four).
+    plain = InferenceOptions(loss="linear")
     for seed in seeds:
         sim = simulate_segment("fixed_point", np.random.default_rng(seed), SIM)
-        full += infer_segment(sim.samples).constraint == "fixed_point"
+        full += infer_segment(sim.samples, options=plain).constraint == "fixed_point"
         votes_only += infer_segment(
-            sim.samples, options=InferenceOptions(selection="position_votes")
+            sim.samples, options=InferenceOptions(selection="position_votes", loss="linear")
         ).constraint == "fixed_point"
     assert full >= len(seeds) - 1
     assert full > votes_only
