@@ -147,6 +147,7 @@ def _angle_weight(options: InferenceOptions, mode: str) -> float:
     return _criterion_length(options) if mode in ("kinematics", "kinematics_threshold") else 1.0
 
 
+_CONTENDER = 0.5  # a runner-up with this share of the winner's votes is refined too
 _LISTED = 50  # outlier times listed per candidate (the count is always complete)
 
 
@@ -494,9 +495,9 @@ def infer_segment(
             )
         )
 
-    # The fits that decide the selection (the winner and the runner-up by votes, when they
-    # have any; kinematics only, all of them) must have converged: those that have not get
-    # more budget and other starts, and are scored again.
+    # The fits that decide the selection (the winner, and the runner-up when it has at
+    # least half the winner's votes; kinematics only, all of them) must have converged:
+    # those that have not get more budget and other starts, and are scored again.
     refined: set[str] = set()
     for _ in range(len(candidates)):
         counts = vote_counts([c.votes() for c in candidates], mode)
@@ -507,8 +508,9 @@ def infer_segment(
         if mode == "kinematics":  # every model's description length counts
             todo = [c for c in candidates if not c.fit.success and c.constraint not in refined]
         else:
+            lead = counts[ranked[0].constraint] if ranked else 0
             todo = [c for c in ranked[:2] if not c.fit.success and c.constraint not in refined
-                    and counts[c.constraint] > 0]
+                    and counts[c.constraint] > 0 and counts[c.constraint] >= _CONTENDER * lead]
         if not todo:
             break
         for c in todo:
