@@ -499,21 +499,13 @@ def test_matrix_axes_are_right(matrix: list[dict[str, Any]]) -> None:
     assert not bad, bad
 
 
-PEN_TIP_DL = (
-    "known limitation (kinematic_description_lengths): an outlier costs at most 4.5 nats a "
-    "constrained dimension (the cap of 9 noise variances), less than a free degree of "
-    "freedom, log(E / (s_p sqrt(2 pi e))) = 5.4 nats at 0.1 mm noise and 7 cm of motion: "
-    "a hinge whose every sample is capped codes a pen tip shorter than point_on_plane. A "
-    "larger cap (free-DOF cost + log 20) fixes this but takes the real kitchen doors, whose "
-    "tracker drifts are many white-noise levels, for pens; a per-model noise level lets "
-    "wrong models claim large noise cheaply (pens taken for hinges at 2 mm noise)")
-
-
-@pytest.mark.xfail(strict=True, reason=PEN_TIP_DL)
 @pytest.mark.parametrize("seed", [0, 3])
 def test_pen_tip_at_default_noise_wins_kinematics_only(seed: int) -> None:
     """At 0.1 mm noise a wrong model's errors are ~100 noise levels: every sample is an
-    outlier to it (see PEN_TIP_DL)."""
+    outlier to it. An outlier must cost at least what coding its dimension freely costs
+    (plus the bits that say it is one), else the model that constrains more dimensions
+    wins with every sample an outlier (it did, with a cap of 4.5 nats a dimension, below
+    the 5.4 of a free degree of freedom here)."""
     sim = simulate("point_on_plane", seed, SimulationOptions())
     samples = kinematics_only(sim.samples)
     result = infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions())
@@ -560,14 +552,16 @@ def description_lengths(result: SegmentResult, samples: Samples
                         ) -> tuple[dict[str, float], float, float, float, dict[str, int]]:
     """The docstring's formula of ``kinematic_description_lengths``, re-evaluated:
 
-        DL_m = sum_i 1/2 min(p_i^2 / s_p^2 + o_i^2 / s_o^2, 9 (k_p + k_o))
-               + n dof_m log(E / (s_p sqrt(2 pi e))) + 1/2 P_m log n
+        DL_m = sum_i 1/2 min(p_i^2 / s_p^2 + o_i^2 / s_o^2, c (k_p + k_o))
+               + n dof_m l + 1/2 P_m log n,   l = log(E / (s_p sqrt(2 pi e))),
+        c = max(9, 2 (l + log 20))
 
     p the cgi kinematic error (k_p = the criterion's position dimensions), o the
     rotation residual times L (k_o its width), E the motion extent, P the free geometric
-    parameters (alpha less its parameter equations); s_p the smallest per-dimension
-    trimmed (smallest 90 %) mean square position error over the models, floored at
-    10 um; s_o the white orientation noise times L and at least s_p.
+    parameters (alpha less its parameter equations); s_p the second smallest (the
+    smallest with one model) per-dimension trimmed (smallest 90 %) mean square position
+    error over the models that can win, floored at 10 um; s_o the white orientation
+    noise times L and at least s_p.
     Returns (lengths, s_p, s_o, the per-DOF cost, the samples at the cap)."""
     batch = batch_from_samples(samples)
     n = len(samples)
@@ -580,14 +574,15 @@ def description_lengths(result: SegmentResult, samples: Samples
         ko = 0 if turn is None else turn.shape[1]
         errors[c.constraint] = (c, p2, o2, kp, ko)
     keep = int(np.ceil(0.9 * n))
-    per_dim = [np.mean(np.sort(p2)[:keep]) / kp for _, p2, _, kp, _ in errors.values() if kp]
-    s_p = max(float(np.sqrt(min(per_dim))), 1e-5)
+    per_dim = sorted(np.mean(np.sort(p2)[:keep]) / kp for c, p2, _, kp, _ in errors.values()
+                     if kp and c.fit.success and c.not_determined is None)
+    s_p = max(float(np.sqrt(per_dim[1] if len(per_dim) > 1 else per_dim[0])), 1e-5)
     s_o = max(s_p, L * rotation_noise_rad(samples))
     per_dof = float(np.log(motion_extent(samples) / (s_p * np.sqrt(2 * np.pi * np.e))))
     lengths, capped = {}, {}
     for name, (c, p2, o2, kp, ko) in errors.items():
         z2 = p2 / s_p**2 + o2 / s_o**2
-        cap = 9.0 * (kp + ko)
+        cap = max(9.0, 2.0 * (max(per_dof, 1.0) + np.log(20.0))) * (kp + ko)
         capped[name] = int(np.count_nonzero(z2 > cap))
         free = c.model.n_params - len(c.model.parameter_equations(c.fit.alpha)[0])
         lengths[name] = (0.5 * float(np.sum(np.minimum(z2, cap)))

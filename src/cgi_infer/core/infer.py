@@ -235,6 +235,7 @@ def motion_extent(samples: Samples, smoothing_s: float = 0.1) -> float:
 #: Per-dimension cap (in noise variances) of a sample's cost in the description length:
 #: an outlier costs a bounded amount.
 _MDL_CAP = 9.0
+_OUTLIER_NATS = float(np.log(20.0))
 _NOISE_FLOOR_M = 1e-5
 _TRIM = 0.9  # noise levels from the smallest 90 % of the squared errors
 
@@ -303,19 +304,23 @@ def kinematic_description_lengths(
     is kept as ``selection: kinematics_threshold``). For model m with kinematic errors
     p_i (position, ``k_p`` dimensions) and o_i (orientation times L, ``k_o``):
 
-        DL_m = sum_i 1/2 min(p_i^2 / s_p^2 + o_i^2 / s_o^2, 9 (k_p + k_o))
-               + n dof_m log(E / (s_p sqrt(2 pi e))) + 1/2 P_m log n
+        DL_m = sum_i 1/2 min(p_i^2 / s_p^2 + o_i^2 / s_o^2, c (k_p + k_o))
+               + n dof_m l + 1/2 P_m log n,   l = log(E / (s_p sqrt(2 pi e))),
+        c = max(9, 2 (l + log 20))
 
     The first term codes the constrained dimensions at the noise level (an outlier
-    costs at most 4.5 nats a dimension); the second codes each free degree of freedom
+    costs at most what coding that dimension freely costs plus log 20, the bits that say
+    it is one at a 5 % outlier rate: a model that constrains more dimensions must not
+    win with every sample an outlier); the second codes each free degree of freedom
     of every sample over the motion's extent E (:func:`motion_extent`): a model that
     constrains more of the motion saves it, when its errors stay at the noise; the third
     codes the P free geometric parameters. The noise levels are the data's own: s_p the
-    smallest per-dimension trimmed mean square position error (smallest 90 %) over the
-    models (the most flexible model's errors, tracker drifts included), floored at
-    10 um; s_o the white orientation noise times L (:func:`rotation_noise_rad`), and at
-    least s_p. A fit that did not converge, or whose geometry the
-    motion does not determine (``model.identifiable``), gets inf.
+    second smallest per-dimension trimmed mean square position error (smallest 90 %)
+    over the models that can win (tracker drifts included; the very smallest is often a
+    flexible model that hides the noise in its free dimensions, e.g. a pen tip's single
+    dimension on a real door), floored at 10 um; s_o the white orientation noise times L
+    (:func:`rotation_noise_rad`), and at least s_p. A fit that did not converge, or
+    whose geometry the motion does not determine (``model.identifiable``), gets inf.
     """
     batch = batch_from_samples(samples)
     n = len(samples)
@@ -333,8 +338,9 @@ def kinematic_description_lengths(
         else:
             o2, ko = length**2 * np.einsum("nd,nd->n", turn, turn), turn.shape[1]
         errors.append((c, np.square(p), o2, kp, ko))
-    sp2 = [_trimmed_mean(p2) / kp for _, p2, _, kp, _ in errors if kp > 0]
-    var_p = max(min(sp2, default=0.0), _NOISE_FLOOR_M**2)
+    sp2 = sorted(_trimmed_mean(p2) / kp for c, p2, _, kp, _ in errors
+                 if kp > 0 and c.fit.success and c.not_determined is None)
+    var_p = max(sp2[1] if len(sp2) > 1 else (sp2[0] if sp2 else 0.0), _NOISE_FLOOR_M**2)
     # Orientation: no model's turn residual can set it (when the object tilts, every model
     # that forbids tilting misfits), so it is the white noise of the orientations
     # (third differences) times L, and at least the position noise (L is the length at
@@ -352,7 +358,8 @@ def kinematic_description_lengths(
                 out[c.constraint] = float("inf")
                 continue
             z2 = p2 / var_p + (o2 / var_o if ko > 0 else 0.0)
-            cost = 0.5 * float(np.sum(np.minimum(z2, _MDL_CAP * (kp + ko))))
+            cap = max(_MDL_CAP, 2.0 * (per_dof + _OUTLIER_NATS)) * (kp + ko)
+            cost = 0.5 * float(np.sum(np.minimum(z2, cap)))
             n_free = c.model.n_params - c.model.parameter_equations(c.fit.alpha)[0].shape[0]
             out[c.constraint] = cost + n * c.model.dof * per_dof + 0.5 * n_free * log_n
         return out
