@@ -43,6 +43,7 @@ from cgi_infer.core.sim import (
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS
 from cgi_infer.io.streams import PoseStream
 from cgi_infer.io.sync import SyncOptions, pose_velocities
+from tests.core.test_fit import line_distance
 
 DEFAULT = SimulationOptions()  # 120 Hz, 6 s, default noise (0.1 mm, 5e-4 rad)
 OUTLIER_FRACTION = 0.05
@@ -98,16 +99,6 @@ def angle_deg(a: Any, b: Any) -> float:
     a, b = np.asarray(a, float), np.asarray(b, float)
     c = abs(float(a @ b)) / float(np.linalg.norm(a) * np.linalg.norm(b))
     return float(np.degrees(np.arccos(min(1.0, c))))
-
-
-def line_distance(p_true: Any, d_true: Any, p_fit: Any, d_fit: Any, near: np.ndarray) -> float:
-    """Distance (m) from the true line's point nearest ``near`` to the fitted line."""
-    p_true, p_fit = np.asarray(p_true, float), np.asarray(p_fit, float)
-    d_true = np.asarray(d_true, float) / np.linalg.norm(d_true)
-    d_fit = np.asarray(d_fit, float) / np.linalg.norm(d_fit)
-    c = p_true + ((near - p_true) @ d_true) * d_true
-    rel = c - p_fit
-    return float(np.linalg.norm(rel - (rel @ d_fit) * d_fit))
 
 
 def geometry_error(constraint: str, fitted: dict[str, Any], truth: dict[str, Any],

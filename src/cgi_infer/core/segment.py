@@ -21,7 +21,12 @@ from cgi_infer.core.rotations import (
     rotvecs_from_quats_xyzw,
 )
 from cgi_infer.core.samples import Samples
-from cgi_infer.core.sensor_bias import SensorBias, estimate_sensor_bias, remove_sensor_bias
+from cgi_infer.core.sensor_bias import (
+    SensorBias,
+    estimate_sensor_bias,
+    remove_sensor_bias,
+    white_noise_sigma,
+)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -342,16 +347,6 @@ def _acceleration(
     return out
 
 
-def _noise_sigma(w: FloatArray) -> float:
-    """RMS over columns of the white-noise s.d. estimated from first differences (MAD)."""
-    if w.shape[0] < 3:
-        return 0.0
-    d = np.diff(w, axis=0)
-    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
-    sigma = mad / (0.6745 * np.sqrt(2.0))
-    return float(np.sqrt(np.mean(sigma**2)))
-
-
 def _body_frame(rot: FloatArray, w: FloatArray) -> FloatArray:
     """``(n, 6)`` world wrenches ``(f, n / L)`` expressed in the body axes."""
     out: FloatArray = np.concatenate(
@@ -517,7 +512,7 @@ def contact_score(
         )
     length = params.moment_length_m
     w = np.concatenate((samples.force, samples.moment / length), axis=1)
-    sigma = _noise_sigma(w) / np.sqrt(2 * half + 1)
+    sigma = white_noise_sigma(w) / np.sqrt(2 * half + 1)
     enter = max(params.enter_threshold_n, params.noise_factor * sigma)
     exit_ = min(enter, max(params.exit_threshold_n, 0.5 * params.noise_factor * sigma))
     ws = _moving_mean(w, half, lo_b, hi_b)

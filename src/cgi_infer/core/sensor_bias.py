@@ -101,7 +101,7 @@ def _box_mean(x: FloatArray, half: int, weight: FloatArray | None = None) -> Flo
     return out
 
 
-def _white_sigma(v: FloatArray) -> float:
+def white_noise_sigma(v: FloatArray) -> float:
     """RMS over columns of the white-noise s.d. from first differences (MAD)."""
     if v.shape[0] < 3:
         return 0.0
@@ -249,7 +249,7 @@ def estimate_sensor_bias(
             estimated.append(False)
             score[i] = _norm(v)
             continue
-        sigma = _white_sigma(v) / np.sqrt(2 * half + 1)
+        sigma = white_noise_sigma(v) / np.sqrt(2 * half + 1)
         enter = max(enter_n, noise_factor * sigma)
         exit_ = min(enter, max(exit_n, 0.5 * noise_factor * sigma))
         enters[i], exits[i] = enter, exit_
