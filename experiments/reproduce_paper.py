@@ -139,8 +139,10 @@ CONFIG_STUDIES: dict[str, tuple[str, ...]] = {"cgi_free_space": ("sabre",)}
 CONFIG_NOTES: dict[str, str] = {
     "cgi_default": "force+moment voting; gravity estimated, L = 0.1 m, orientation in the "
     "kinematic criterion, velocity equations weighted 0.1 s in the fit (cgi defaults)",
-    "paper": "force+moment voting, all departures off (gravity=False, moment_length_m=None, "
-    "kinematic_orientation=False, velocity_weight_s=1.0)",
+    "paper": "force+moment voting, all departures off (core.options.PAPER_OPTIONS: "
+    "gravity=False, moment_length_m=None, kinematic_orientation=False, velocity_weight_s=1.0, "
+    "angle_weight_m=1.0, min_motion_m=0, undecided_ties=False, loss='linear', "
+    "kinematic_criteria='paper')",
     "position_votes": "WITHOUT force/moment: votes on the kinematic criterion alone "
     "(orientation-aware)",
     "paper_position_votes": "WITHOUT force/moment: votes on the paper's position-only "
