@@ -235,6 +235,7 @@ def motion_extent(samples: Samples, smoothing_s: float = 0.1) -> float:
 #: Per-dimension cap (in noise variances) of a sample's cost in the description length:
 #: an outlier costs a bounded amount.
 _MDL_CAP = 9.0
+_TWO_PI_E = 2.0 * float(np.pi) * float(np.exp(1.0))
 _OUTLIER_NATS = float(np.log(20.0))
 _NOISE_FLOOR_M = 1e-5
 _TRIM = 0.9  # noise levels from the smallest 90 % of the squared errors
@@ -351,7 +352,7 @@ def kinematic_description_lengths(
 
     def lengths(var_p: float, var_o: float) -> dict[str, float]:
         per_dof = max(float(np.log(max(extent, np.sqrt(var_p))
-                                    / np.sqrt(var_p * 2.0 * np.pi * np.e))), 1.0)
+                                    / np.sqrt(var_p * _TWO_PI_E))), 1.0)
         out: dict[str, float] = {}
         for c, p2, o2, kp, ko in errors:
             if not c.fit.success or c.not_determined is not None:
