@@ -6,7 +6,10 @@ Every constraint type, ``--trials`` seeded trials per type and rate, 2 mm positi
 differentiated from the corrupted poses (Savitzky-Golay on the stamps, so an outlier's
 neighbours are corrupted too, as on a real stream), no wrench: the selection by
 description length. Prints the accuracy and the median and worst axis error of the right
-answers per type and rate (target: the true type >= 95 %, axes within 2 degrees).
+answers per type and rate (target: the true type >= 95 %, axes within 2 degrees), and
+the worst excess of that error over the same model's plain least-squares fit to the same
+segment without the outliers ("clean excess"): what the noise and the motion allow is
+the clean fit's error; the excess is what the outliers cost.
 
     python benchmarks/kinematics_matrix.py [--trials 20] [--rates 10,30,120] [--outliers 0.03]
 
@@ -21,6 +24,7 @@ import time
 import numpy as np
 
 from cgi_infer.core.infer import infer_segment
+from cgi_infer.core.models import MODELS
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.rotations import (
     continuous_quats_xyzw,
@@ -49,7 +53,7 @@ def corrupted(constraint: str, rate: float, seed: int, fraction: float
     s = seg.samples
     n = len(s)
     pos, quat = s.position.copy(), s.quat_xyzw.copy()
-    idx = rng.choice(np.arange(2, n - 2), max(1, round(fraction * n)), replace=False)
+    idx = rng.choice(np.arange(2, n - 2), round(fraction * n), replace=False)
     flip = rng.random(idx.size) < 0.5
     d = rng.normal(size=(idx.size, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -68,18 +72,19 @@ def main() -> None:
     parser.add_argument("--outliers", type=float, default=0.03)
     args = parser.parse_args()
     options = InferenceOptions()
+    clean_options = InferenceOptions(loss="linear")
     print(f"{args.trials} trials per type and rate, {100 * args.outliers:g} % gross outliers,"
           " 2 mm / 0.005 rad noise, kinematics only")
     print(f"{'rate':>6}  {'type':20s} {'right':>7}  {'axis median / max (deg)':>23}  "
-          "wrong answers")
+          f"{'clean excess':>12}  wrong answers")
     total = right_all = 0
     start = time.perf_counter()
     for rate in [float(r) for r in args.rates.split(",")]:
         for k, constraint in enumerate(CONSTRAINT_TYPES):
-            right, errors, wrong = 0, [], []
+            right, errors, excess, wrong = 0, [], [], []
             for trial in range(args.trials):
-                samples, params = corrupted(constraint, rate, 100_000 * k + 1000 * trial
-                                            + int(rate), args.outliers)
+                seed = 100_000 * k + 1000 * trial + int(rate)
+                samples, params = corrupted(constraint, rate, seed, args.outliers)
                 result = infer_segment(samples, PAPER_THRESHOLDS, options)
                 if result.constraint != constraint:
                     wrong.append(result.constraint)
@@ -91,10 +96,18 @@ def main() -> None:
                     b = np.asarray(result.winner.parameters[key], dtype=float)
                     cos = abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b))
                     errors.append(float(np.degrees(np.arccos(min(1.0, cos)))))
+                    clean, _ = corrupted(constraint, rate, seed, 0.0)
+                    ref = infer_segment(clean, PAPER_THRESHOLDS, clean_options,
+                                        models={constraint: MODELS[constraint]})
+                    c = np.asarray(ref.candidates[0].parameters[key], dtype=float)
+                    cos = abs(a @ c) / (np.linalg.norm(a) * np.linalg.norm(c))
+                    excess.append(errors[-1] - float(np.degrees(np.arccos(min(1.0, cos)))))
             total += args.trials
             right_all += right
             axis = f"{np.median(errors):.2f} / {max(errors):.2f}" if errors else "-"
+            more = f"{max(excess):+.2f}" if excess else "-"
             print(f"{rate:6.0f}  {constraint:20s} {right:3d}/{args.trials:<3d}  {axis:>23}  "
+                  f"{more:>12}  "
                   f"{', '.join(sorted(set(wrong))) or '-'}", flush=True)
     print(f"overall {right_all}/{total} ({100.0 * right_all / total:.1f} %) in "
           f"{time.perf_counter() - start:.0f} s")

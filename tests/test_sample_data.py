@@ -89,3 +89,30 @@ def test_every_sample_has_config_truth_and_golden() -> None:
         assert (SAMPLE_DATA / "expected" / f"{p.stem}.json").is_file()
     total = sum(f.stat().st_size for f in SAMPLE_DATA.rglob("*") if f.is_file())
     assert total < 5 * 2**20, f"sample_data is {total / 2**20:.1f} MiB (limit 5 MiB)"
+
+
+def _can_win(candidate: dict[str, Any]) -> bool:
+    return "excluded" not in candidate
+
+
+@pytest.mark.parametrize("file", sorted(ENTRIES))
+def test_golden_winners_and_runners_up_converged(file: str) -> None:
+    """Issue 9: no fit stopped at its budget decides a golden. The winner and the
+    runner-up (the best-voted other candidate that can win, when it has any votes)
+    converged; every candidate that did not is marked ``excluded`` with the reason, and
+    one whose geometry the motion does not determine says so."""
+    stem = Path(file).stem if Path(file).suffix else file
+    golden = json.loads((SAMPLE_DATA / "expected" / f"{stem}.json").read_text(encoding="utf-8"))
+    for seg in golden["segments"]:
+        cands = {c["constraint"]: c for c in seg["candidates"]}
+        assert cands[seg["constraint"]]["fit"]["success"], seg["constraint"]
+        for c in cands.values():
+            assert c["fit"]["success"] or "did not converge" in c["excluded"]
+        others = sorted((c for c in cands.values() if c["constraint"] != seg["constraint"]),
+                        key=lambda c: -seg["votes"][c["constraint"]])
+        contenders = [c for c in others if _can_win(c) or "not determined" not in
+                      c.get("excluded", "")]
+        if contenders and seg["votes"][contenders[0]["constraint"]] > 0:
+            runner_up = contenders[0]
+            assert runner_up["fit"]["success"], (seg["constraint"], runner_up["constraint"],
+                                                 runner_up["fit"]["message"])

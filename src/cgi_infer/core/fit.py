@@ -60,6 +60,13 @@ LOSSES = ("tukey", "linear")
 TUKEY_C = 10.0
 #: A sample whose residual norm exceeds this many robust scales is an outlier (weight 0).
 OUTLIER_SCALES = TUKEY_C
+#: Tukey constant of the winner's final geometry fit (:func:`tighten_fit`): the standard
+#: 4.685 (95 % Gaussian efficiency). The wide ``TUKEY_C`` keeps the comparison between
+#: models honest; once the model is chosen, samples at 5-10 noise levels (the velocity
+#: rows of an outlier's Savitzky-Golay neighbours, tracker glitches) no longer pull its
+#: axis: on the seeded kinematics matrix (3 % gross outliers) the worst drawer axis went
+#: from 4.5 to 0.8 degrees.
+GEOMETRY_TUKEY_C = 4.685
 #: Default evaluation budget of the final run of :func:`fit_model` (all rounds); a fit
 #: that matters for the selection and has not converged gets :data:`REFINE_NFEV` more
 #: (:func:`refine_fit`).
@@ -180,8 +187,9 @@ class _Cache:
     """Residuals and Jacobian evaluated once per alpha (LM asks for both separately)."""
 
     def __init__(self, model: ConstraintModel, batch: PoseBatch, velocity_weight_s: float,
-                 angle_weight_m: float = 1.0) -> None:
+                 angle_weight_m: float = 1.0, tukey_c: float = TUKEY_C) -> None:
         self.model = model
+        self.tukey_c = tukey_c
         self.batch = batch
         self.tau = velocity_weight_s
         self.angle = angle_weight_m
@@ -229,6 +237,11 @@ class _Cache:
         return float(self.res @ self.res), 2.0 * (self.jac.T @ self.res)
 
 
+#: LM's relative tolerances (scipy's defaults): 1e-10 left a third of the wrong models'
+#: fits crawling at their budget with nothing left to gain at the noise level.
+_TOL = 1e-8
+
+
 def _solve(
     cache: _Cache, alpha0: FloatArray, optimizer: str, max_nfev: int = 40
 ) -> tuple[FloatArray, bool, str]:
@@ -238,9 +251,9 @@ def _solve(
             alpha0,
             jac=cache.jacobian,
             method="lm",
-            xtol=1e-10,
-            ftol=1e-10,
-            gtol=1e-10,
+            xtol=_TOL,
+            ftol=_TOL,
+            gtol=_TOL,
             max_nfev=max_nfev,
         )
         return np.asarray(sol.x, dtype=np.float64), bool(sol.success), str(sol.message)
@@ -297,9 +310,10 @@ def robust_scale(rho: FloatArray) -> float:
     return max(1.4826 * float(np.median(rho)), 1e-12) if rho.size else 1e-12
 
 
-def _tukey_sqrt_weights(rho: FloatArray) -> FloatArray:
-    """Square roots of Tukey's biweights of residual norms ``rho``: ``1 - (rho / c)^2``."""
-    c = TUKEY_C * robust_scale(rho)
+def _tukey_sqrt_weights(rho: FloatArray, scales: float = TUKEY_C) -> FloatArray:
+    """Square roots of Tukey's biweights of residual norms ``rho``: ``1 - (rho / c)^2``,
+    ``c`` = ``scales`` robust scales."""
+    c = scales * robust_scale(rho)
     out: FloatArray = np.clip(1.0 - np.square(rho / c), 0.0, 1.0)
     return out
 
@@ -317,10 +331,10 @@ def _robust_sqrt_weights(cache: _Cache, alpha: FloatArray) -> FloatArray:
     group with its own robust scale: a pose outlier corrupts the differentiated velocities
     of a whole window of neighbours, and one scale for both would let those inflate it."""
     pose, vel = sample_residual_parts(cache.model, cache.batch, alpha, cache.tau, cache.angle)
-    c_vel = TUKEY_C * max(_VELOCITY_QUANTILE_SCALE * float(np.quantile(vel, _VELOCITY_QUANTILE)),
-                          1e-12) if vel.size else 1.0
+    q = float(np.quantile(vel, _VELOCITY_QUANTILE)) if vel.size else 0.0
+    c_vel = cache.tukey_c * max(_VELOCITY_QUANTILE_SCALE * q, 1e-12) if vel.size else 1.0
     w_vel = np.clip(1.0 - np.square(vel / c_vel), 0.0, 1.0)
-    out: FloatArray = np.stack([_tukey_sqrt_weights(pose), w_vel], axis=1)
+    out: FloatArray = np.stack([_tukey_sqrt_weights(pose, cache.tukey_c), w_vel], axis=1)
     return out
 
 
@@ -506,6 +520,37 @@ def refine_fit(
         fit, alpha=alpha, success=bool(np.isfinite(cost)), cost=cost,
         message="continued: " + msg, nfev=fit.nfev + cache.nfev, scale=scale,
         n_outliers=int(np.count_nonzero(rho > OUTLIER_SCALES * scale)) if robust else 0,
+    )
+
+
+def tighten_fit(
+    model: ConstraintModel,
+    batch: PoseBatch,
+    fit: FitResult,
+    *,
+    optimizer: str = "least_squares",
+    velocity_weight_s: float = VELOCITY_WEIGHT_S,
+    angle_weight_m: float = ANGLE_WEIGHT_M,
+    tukey_c: float = GEOMETRY_TUKEY_C,
+    max_nfev: int = REFINE_NFEV,
+) -> FitResult:
+    """A converged robust fit continued with Tukey's constant ``tukey_c`` (the chosen
+    model's geometry, see :data:`GEOMETRY_TUKEY_C`). A fit that is not robust or has not
+    converged is returned unchanged, as is one whose continuation does not converge.
+    ``n_outliers`` keeps counting samples beyond ``OUTLIER_SCALES`` (gross outliers)."""
+    if fit.loss != "tukey" or not fit.success:
+        return fit
+    cache = _Cache(model, batch, velocity_weight_s, angle_weight_m, tukey_c=tukey_c)
+    alpha, ok, msg = _converge(cache, model, batch, fit.alpha, optimizer, True, max_nfev)
+    cost = objective(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    if not ok or not np.isfinite(cost):
+        return replace(fit, nfev=fit.nfev + cache.nfev)
+    rho, _ = sample_residual_parts(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    scale = robust_scale(rho)
+    return replace(
+        fit, alpha=alpha, cost=cost, nfev=fit.nfev + cache.nfev, scale=scale,
+        message=f"{fit.message}; geometry refitted at Tukey {tukey_c:g}: {msg}",
+        n_outliers=int(np.count_nonzero(rho > OUTLIER_SCALES * scale)),
     )
 
 

@@ -19,6 +19,7 @@ from cgi_infer.core.fit import (
     polish_on_criterion,
     refine_fit,
     sample_residual_parts,
+    tighten_fit,
 )
 from cgi_infer.core.forces import GravityEstimate, WrenchCriteria, wrench_criteria
 from cgi_infer.core.models import MODELS, ConstraintModel, ReportParameters
@@ -118,7 +119,10 @@ class CandidateResult:
                 "times": [float(t) * 1e-9 for t in self.t_ns[self.outliers[:_LISTED]]],
             },
         }
-        if not self.fit.success:
+        if not self.fit.success and self.not_determined is not None:
+            out["excluded"] = ("fit did not converge (geometry not determined: "
+                               f"{self.not_determined}): it cannot win")
+        elif not self.fit.success:
             out["excluded"] = "fit did not converge: it cannot win"
         elif self.not_determined is not None:
             out["excluded"] = f"geometry not determined: {self.not_determined}"
@@ -147,7 +151,6 @@ def _angle_weight(options: InferenceOptions, mode: str) -> float:
     return _criterion_length(options) if mode in ("kinematics", "kinematics_threshold") else 1.0
 
 
-_CONTENDER = 0.5  # a runner-up with this share of the winner's votes is refined too
 _LISTED = 50  # outlier times listed per candidate (the count is always complete)
 
 
@@ -238,6 +241,7 @@ _MDL_CAP = 9.0
 _TWO_PI_E = 2.0 * float(np.pi) * float(np.exp(1.0))
 _OUTLIER_NATS = float(np.log(20.0))
 _NOISE_FLOOR_M = 1e-5
+_WHITE_FACTOR = 2.0
 _TRIM = 0.9  # noise levels from the smallest 90 % of the squared errors
 
 
@@ -288,6 +292,16 @@ def rotation_noise_rad(samples: Samples) -> float:
     return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
 
 
+def position_noise_m(samples: Samples) -> float:
+    """White position noise (m per axis): the robust s.d. (MAD) of the third differences
+    of the positions over sqrt(20) (see :func:`rotation_noise_rad`)."""
+    if len(samples) < 8:
+        return 0.0
+    d3 = np.diff(samples.position, 3, axis=0)
+    mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
+    return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
+
+
 def kinematic_description_lengths(
     candidates: Sequence[CandidateResult], samples: Samples, options: InferenceOptions
 ) -> tuple[dict[str, float], float, float]:
@@ -315,11 +329,15 @@ def kinematic_description_lengths(
     win with every sample an outlier); the second codes each free degree of freedom
     of every sample over the motion's extent E (:func:`motion_extent`): a model that
     constrains more of the motion saves it, when its errors stay at the noise; the third
-    codes the P free geometric parameters. The noise levels are the data's own: s_p the
-    second smallest per-dimension trimmed mean square position error (smallest 90 %)
-    over the models that can win (tracker drifts included; the very smallest is often a
-    flexible model that hides the noise in its free dimensions, e.g. a pen tip's single
-    dimension on a real door), floored at 10 um; s_o the white orientation noise times L
+    codes the P free geometric parameters. The noise levels are the data's own: s_p is
+    the smallest per-dimension trimmed mean square position error (smallest 90 %) over
+    the models that can win (tracker drifts included), but at least twice the white
+    position noise (:func:`position_noise_m`: the smallest error is often a flexible
+    model's that hides the noise in its free dimensions, e.g. a pen tip's single
+    dimension on a real door) and at most the second smallest error (when only the
+    true model fits, the second smallest is a wrong model's misfit: taken as the noise,
+    it let fewer-DOF models win 4 of 20 seeded pen trials at 30 Hz), floored at 10 um;
+    s_o the white orientation noise times L
     (:func:`rotation_noise_rad`), and at least s_p. A fit that did not converge, or
     whose geometry the motion does not determine (``model.identifiable``), gets inf.
     """
@@ -341,7 +359,14 @@ def kinematic_description_lengths(
         errors.append((c, np.square(p), o2, kp, ko))
     sp2 = sorted(_trimmed_mean(p2) / kp for c, p2, _, kp, _ in errors
                  if kp > 0 and c.fit.success and c.not_determined is None)
-    var_p = max(sp2[1] if len(sp2) > 1 else (sp2[0] if sp2 else 0.0), _NOISE_FLOOR_M**2)
+    if sp2:
+        # The best fit's error, but at least twice the white noise (a flexible model can
+        # hide noise in its free dimensions) and at most the second best fit's error.
+        low = max(sp2[0], (_WHITE_FACTOR * position_noise_m(samples)) ** 2)
+        var_p = min(sp2[1], low) if len(sp2) > 1 else low
+    else:
+        var_p = 0.0
+    var_p = max(var_p, _NOISE_FLOOR_M**2)
     # Orientation: no model's turn residual can set it (when the object tilts, every model
     # that forbids tilting misfits), so it is the white noise of the orientations
     # (third differences) times L, and at least the position noise (L is the length at
@@ -503,10 +528,17 @@ def infer_segment(
             )
         )
 
-    # The fits that decide the selection (the winner, and the runner-up when it has at
-    # least half the winner's votes; kinematics only, all of them) must have converged:
+    # The fits that decide the selection (the winner and the runner-up with any votes;
+    # kinematics only, all of them) must have converged:
     # those that have not get more budget and other starts, and are scored again.
-    refined: set[str] = set()
+    # A fit whose geometry the motion does not determine (a plane through a drawer's
+    # line) crawls along its valley: it gets no more budget and, unconverged, is marked
+    # so (kinematics only, it cannot win even when converged, see _decide).
+    whole = batch_from_samples(samples)
+    for j, c in enumerate(candidates):
+        if not c.fit.success:
+            candidates[j] = replace(c, not_determined=c.model.identifiable(whole, c.fit.alpha))
+    refined = {c.constraint for c in candidates if c.not_determined is not None}
     for _ in range(len(candidates)):
         counts = vote_counts([c.votes() for c in candidates], mode)
         ranked = sorted(
@@ -516,9 +548,8 @@ def infer_segment(
         if mode == "kinematics":  # every model's description length counts
             todo = [c for c in candidates if not c.fit.success and c.constraint not in refined]
         else:
-            lead = counts[ranked[0].constraint] if ranked else 0
             todo = [c for c in ranked[:2] if not c.fit.success and c.constraint not in refined
-                    and counts[c.constraint] > 0 and counts[c.constraint] >= _CONTENDER * lead]
+                    and counts[c.constraint] > 0]
         if not todo:
             break
         for c in todo:
@@ -532,6 +563,45 @@ def infer_segment(
             candidates[i] = score_candidate(c.model, samples, fit, thresholds[c.constraint],
                                             options, use_wrench=use_wrench,
                                             gravity_prior=gravity_prior)
+    winner, final, extra = _decide(candidates, samples, mode, options)
+    # The chosen model's geometry, refitted with the efficient Tukey constant; kept when
+    # the answer stays the same (it is the geometry that is refined, not the choice).
+    chosen = next((j for j, c in enumerate(candidates) if c.constraint == winner), None)
+    if options.loss == "tukey" and chosen is not None and candidates[chosen].fit.success:
+        c = candidates[chosen]
+        fit = tighten_fit(c.model, fit_batch, c.fit, optimizer=options.optimizer,
+                          velocity_weight_s=options.velocity_weight_s,
+                          angle_weight_m=angle_weight)
+        if fit.alpha is not c.fit.alpha:
+            if polish:
+                fit = polish_on_criterion(c.model, fit_batch, fit, _criterion_length(options))
+            trial = list(candidates)
+            trial[chosen] = score_candidate(c.model, samples, fit, thresholds[c.constraint],
+                                       options, use_wrench=use_wrench,
+                                       gravity_prior=gravity_prior)
+            decided = _decide(trial, samples, mode, options)
+            if decided[0] == winner:
+                winner, final, extra = decided
+    return SegmentResult(
+        start_ns=int(samples.t_ns[0]),
+        end_ns=int(samples.t_ns[-1]),
+        n_samples=n,
+        constraint=winner,
+        mode=mode,
+        candidates=tuple(final),
+        extra=extra,
+    )
+
+
+def _decide(
+    candidates: Sequence[CandidateResult], samples: Samples, mode: str,
+    options: InferenceOptions,
+) -> tuple[str, list[CandidateResult], dict[str, Any]]:
+    """The selection on scored ``candidates``: the answer, the candidates as reported
+    (kinematics only, with ``not_determined`` and ``description_length``) and the
+    segment's extra report entries."""
+    n = len(samples)
+    candidates = list(candidates)
     winner = select(
         [c.votes() for c in candidates],
         n,
@@ -555,12 +625,5 @@ def infer_segment(
         extra["kinematic_selection"] = KinematicSelection(
             chosen, lengths, noise_p, noise_o, winner).to_report()
         winner = chosen
-    return SegmentResult(
-        start_ns=int(samples.t_ns[0]),
-        end_ns=int(samples.t_ns[-1]),
-        n_samples=n,
-        constraint=winner,
-        mode=mode,
-        candidates=tuple(candidates),
-        extra=extra,
-    )
+    return winner, candidates, extra
+

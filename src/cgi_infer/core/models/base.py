@@ -285,6 +285,41 @@ def principal_directions(points: FloatArray) -> tuple[FloatArray, FloatArray, Fl
     return mean, vt, spread
 
 
+#: A path in a plane is a line to the data when its narrower extent is below this many
+#: white-noise levels of the path (pure noise spans about 3.3 of them, 5th to 95th
+#: percentile) and below :data:`LINE_RATIO` of its wider extent: a plane through it is
+#: then not determined by it. (Both: at 2 Hz the third differences of an unresolved
+#: motion overstate the noise; a long, slightly bent path is not a line.)
+LINE_NOISE_LEVELS = 10.0
+LINE_RATIO = 0.1
+
+
+def is_line(wide: float, narrow: float, noise: float) -> bool:
+    """Whether a path with these in-plane extents and noise (:func:`path_in_plane`) is a
+    line to the data (see :data:`LINE_NOISE_LEVELS`)."""
+    return narrow < LINE_NOISE_LEVELS * noise and narrow < LINE_RATIO * wide
+
+
+#: Noise floor (m) of :func:`path_in_plane` (noise-free simulations).
+_PATH_NOISE_FLOOR_M = 1e-5
+
+
+def path_in_plane(points: FloatArray, normal: FloatArray) -> tuple[float, float, float]:
+    """The wider and narrower extent (m, 5th to 95th percentile) of ``(n, 3)`` points
+    projected on the plane with unit ``normal``, and the points' white noise (m, MAD of
+    their third differences over sqrt(20), floored at 10 um)."""
+    rel = points - points.mean(axis=0)
+    flat = rel - np.outer(rel @ normal, normal)
+    _, _, vt = np.linalg.svd(flat, full_matrices=False)
+    lo, hi = np.percentile(flat @ vt[:2].T, [5.0, 95.0], axis=0)
+    noise = 0.0
+    if len(points) >= 8:
+        d3 = np.diff(points, 3, axis=0)
+        mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
+        noise = float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
+    return float(hi[0] - lo[0]), float(hi[1] - lo[1]), max(noise, _PATH_NOISE_FLOOR_M)
+
+
 def fixed_point_lstsq(batch: PoseBatch) -> tuple[FloatArray, FloatArray]:
     """Least-squares body point ``s`` and world point ``P`` with ``r + A s = P``.
 

@@ -28,6 +28,8 @@ from cgi_infer.core.models.base import (
     ReportParams,
     Vec3,
     dominant_rotation_axis,
+    is_line,
+    path_in_plane,
     principal_directions,
     upper,
 )
@@ -56,6 +58,35 @@ class Planar(DirectionalModel):
     w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((1, True), (2, True))
     rotation_freedom: ClassVar[str] = "axis"
+    #: The plane is determined by the motion when the body turns about its normal by at
+    #: least this much (the turn axis is the normal), or when its origin's path in the
+    #: plane is not a line (:func:`~cgi_infer.core.models.base.path_in_plane`; a line
+    #: lies in every plane through it, e.g. a drawer's).
+    min_turn_rad: ClassVar[float] = np.deg2rad(10.0)
+
+    def motion_spread(self, batch: PoseBatch, alpha: FloatArray
+                      ) -> tuple[float, float, float, float]:
+        """The body's turn about the plane normal (rad, 5th to 95th percentile), the
+        wider and narrower extent (m) of its origin's path in the plane and that path's
+        white noise (m), see :func:`~cgi_infer.core.models.base.path_in_plane`."""
+        n = self.direction(alpha)
+        wide, narrow, noise = path_in_plane(batch.r, n)
+        t_bar = unit(alpha[T])
+        e_body = unit(np.cross(t_bar, np.eye(3)[int(np.argmin(np.abs(t_bar)))]))
+        e = batch.A @ e_body  # (n, 3) a body vector in the plane, in world axes
+        e0 = e[0]
+        phi = np.unwrap(np.arctan2(e @ np.cross(n, e0), e @ e0))
+        turn_lo, turn_hi = np.percentile(phi, [5.0, 95.0])
+        return float(turn_hi - turn_lo), wide, narrow, noise
+
+    def identifiable(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
+        turn, wide, narrow, noise = self.motion_spread(batch, alpha)
+        if turn < self.min_turn_rad and is_line(wide, narrow, noise):
+            return (f"turn about the normal {np.degrees(turn):.1f} deg < "
+                    f"{np.degrees(self.min_turn_rad):.0f} deg and the path in the plane is a "
+                    f"line ({1000 * narrow:.1f} mm across {1000 * wide:.0f} mm, noise "
+                    f"{1000 * noise:.2f} mm): every plane through it fits")
+        return None
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])

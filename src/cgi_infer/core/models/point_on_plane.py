@@ -20,6 +20,8 @@ from cgi_infer.core.models.base import (
     ReportParams,
     Vec3,
     dominant_rotation_axis,
+    is_line,
+    path_in_plane,
     principal_directions,
     upper,
 )
@@ -64,6 +66,18 @@ class PointOnPlane(DirectionalModel):
 
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
         return np.zeros(0), np.zeros((0, self.n_params))
+
+    def identifiable(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
+        """The plane is determined by the tip's path in it, unless that path is a line
+        (:func:`~cgi_infer.core.models.base.path_in_plane`): the body's turns do not
+        tell (a pen turns freely about its tip)."""
+        tip = batch.r + batch.A @ alpha[S]
+        wide, narrow, noise = path_in_plane(tip, self.direction(alpha))
+        if is_line(wide, narrow, noise):
+            return (f"the tip's path in the plane is a line ({1000 * narrow:.1f} mm across "
+                    f"{1000 * wide:.0f} mm, noise {1000 * noise:.2f} mm): every plane "
+                    "through it fits")
+        return None
 
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         # Distance between the body point s* and the plane.

@@ -1,0 +1,166 @@
+"""The chosen model's geometry refit (Tukey 4.685), the planar model's identifiability and
+the kinematics-only noise level (issue 9: axes within 2 degrees, the pen wins)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import cgi_infer.core.infer as infer_module
+from cgi_infer.core.fit import GEOMETRY_TUKEY_C, TUKEY_C, batch_from_samples, fit_model, tighten_fit
+from cgi_infer.core.infer import infer_segment, position_noise_m
+from cgi_infer.core.models import MODELS
+from cgi_infer.core.options import InferenceOptions
+from cgi_infer.core.samples import Samples
+from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment
+from cgi_infer.core.thresholds import PAPER_THRESHOLDS
+from tests.core.test_kinematic_selection import MATRIX_NOISE, kinematics_only
+from tests.core.test_robust_fit import angle_deg, inject_outliers
+
+MATRIX_30HZ = SimulationOptions(rate_hz=30.0, duration_s=6.0, noise=MATRIX_NOISE)
+AXIS = {"prismatic": "axis_direction_world", "planar": "plane_normal_world",
+        "axial_rotation": "axis_direction_world"}
+
+
+def corrupted(constraint: str, seed: int) -> tuple[dict[str, object], Samples]:
+    sim = simulate_segment(constraint, np.random.default_rng(seed), MATRIX_30HZ)
+    samples, _ = inject_outliers(sim.samples, 0.03, np.random.default_rng(seed + 500))
+    return dict(sim.params), samples
+
+
+@pytest.mark.parametrize("constraint", sorted(AXIS))
+def test_tightened_geometry_is_closer_to_the_truth(constraint: str) -> None:
+    """12 seeded 30 Hz segments, 2 mm noise, 3 % gross outliers: refitting at Tukey
+    4.685 from the wide fit cuts the summed axis error by at least a fifth (measured:
+    0.41 -> 0.30, 0.35 -> 0.26, 0.46 -> 0.18 degrees mean) and keeps every axis within a
+    degree. A refit that changed nothing would fail."""
+    assert GEOMETRY_TUKEY_C < TUKEY_C
+    model, key = MODELS[constraint], AXIS[constraint]
+    before, after = [], []
+    for seed in range(12):
+        truth, samples = corrupted(constraint, seed)
+        batch = batch_from_samples(samples)
+        wide = fit_model(model, batch, angle_weight_m=0.1, rng=np.random.default_rng(0))
+        tight = tighten_fit(model, batch, wide, angle_weight_m=0.1)
+        assert wide.success and tight.success
+        assert "geometry refitted at Tukey 4.685" in tight.message
+        before.append(angle_deg(model.report_parameters(wide.alpha, batch)[key], truth[key]))
+        after.append(angle_deg(model.report_parameters(tight.alpha, batch)[key], truth[key]))
+    assert sum(after) <= 0.8 * sum(before), (before, after)
+    assert max(after) < 1.0, after
+
+
+def test_tighten_leaves_plain_and_unconverged_fits_alone() -> None:
+    _, samples = corrupted("prismatic", 1)
+    batch = batch_from_samples(samples)
+    model = MODELS["prismatic"]
+    plain = fit_model(model, batch, loss="linear")
+    assert tighten_fit(model, batch, plain) is plain
+    stopped = replace(fit_model(model, batch), success=False)
+    assert tighten_fit(model, batch, stopped) is stopped
+
+
+def test_inference_reports_the_tightened_winner() -> None:
+    """infer_segment refits the winner's geometry and keeps it (the answer unchanged)."""
+    truth, samples = corrupted("axial_rotation", 3)
+    result = infer_segment(kinematics_only(samples), PAPER_THRESHOLDS, InferenceOptions())
+    assert result.constraint == "axial_rotation"
+    win = result.winner
+    assert win is not None and "geometry refitted" in win.fit.message
+    assert angle_deg(win.parameters["axis_direction_world"],
+                     truth["axis_direction_world"]) < 1.0
+    plain = infer_segment(kinematics_only(samples), PAPER_THRESHOLDS,
+                          InferenceOptions(loss="linear"))
+    assert all("geometry refitted" not in c.fit.message for c in plain.candidates)
+
+
+# -- the planar model's geometry on a line --------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_plane_through_a_drawers_line_is_not_determined(seed: int) -> None:
+    sim = simulate_segment("prismatic", np.random.default_rng(seed), SimulationOptions())
+    batch = batch_from_samples(sim.samples)
+    model = MODELS["planar"]
+    fit = fit_model(model, batch)
+    reason = model.identifiable(batch, fit.alpha)
+    assert reason is not None and "line" in reason
+    turn, wide, narrow, noise = model.motion_spread(batch, fit.alpha)
+    assert turn < np.deg2rad(1.0) and narrow < 10.0 * noise and narrow < 0.1 * wide
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_true_plane_is_determined(seed: int) -> None:
+    sim = simulate_segment("planar", np.random.default_rng(seed), SimulationOptions())
+    batch = batch_from_samples(sim.samples)
+    model = MODELS["planar"]
+    fit = fit_model(model, batch)
+    assert model.identifiable(batch, fit.alpha) is None
+
+
+def test_planar_turn_is_the_rotation_about_the_normal() -> None:
+    """A body turning 40 degrees about the plane normal while its origin runs along a
+    line: the turn alone determines the plane."""
+    n = 200
+    t = np.linspace(0.0, 1.0, n)
+    angle = np.deg2rad(40.0) * t
+    quat = np.stack([np.zeros(n), np.zeros(n), np.sin(angle / 2), np.cos(angle / 2)], axis=1)
+    position = np.stack([0.3 * t, np.zeros(n), np.full(n, 0.5)], axis=1)
+    samples = Samples((t * 1e9).astype(np.int64), position, quat,
+                      np.tile([0.3, 0.0, 0.0], (n, 1)),
+                      np.tile([0.0, 0.0, np.deg2rad(40.0)], (n, 1)))
+    batch = batch_from_samples(samples)
+    model = MODELS["planar"]
+    alpha = model.alpha_from_report({"plane_normal_world": [0.0, 0.0, 1.0],
+                                     "plane_offset": 0.5, "normal_body": [0.0, 0.0, 1.0]})
+    turn, wide, narrow, _ = model.motion_spread(batch, alpha)
+    assert turn == pytest.approx(np.deg2rad(40.0 * 0.9), rel=1e-6)
+    assert wide == pytest.approx(0.3 * 0.9, rel=1e-6) and narrow < 1e-12
+    assert model.identifiable(batch, alpha) is None
+    still = Samples(samples.t_ns, position, np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)),
+                    samples.velocity, np.zeros((n, 3)))
+    assert model.identifiable(batch_from_samples(still), alpha) is not None
+
+
+# -- the kinematics-only noise level ---------------------------------------------------
+
+
+@pytest.mark.parametrize("sigma", [2e-4, 2e-3])
+def test_position_noise_is_the_white_noise(sigma: float) -> None:
+    options = SimulationOptions(rate_hz=30.0, duration_s=6.0,
+                                noise=NoiseModel(position_m=sigma, orientation_rad=5e-3))
+    sim = simulate_segment("planar", np.random.default_rng(2), options)
+    assert position_noise_m(sim.samples) == pytest.approx(sigma, rel=0.2)
+
+
+def pen(seed: int) -> Samples:
+    sim = simulate_segment("point_on_plane", np.random.default_rng(seed), MATRIX_30HZ)
+    samples, _ = inject_outliers(sim.samples, 0.03, np.random.default_rng(seed + 1))
+    return kinematics_only(samples)
+
+
+def test_pen_tips_win_with_outliers_at_30_hz() -> None:
+    """20 seeded pens, 30 Hz, 2 mm noise, 3 % gross outliers: every one wins, and the
+    noise level used is the tip's (2 mm plus the orientation noise over the lever), not
+    a wrong model's misfit."""
+    for seed in range(20):
+        result = infer_segment(pen(seed), PAPER_THRESHOLDS, InferenceOptions())
+        sel = result.extra["kinematic_selection"]
+        assert result.constraint == "point_on_plane", (seed, sel)
+        assert sel["noise"]["position_m"] < 2.5 * MATRIX_NOISE.position_m, (seed, sel)
+
+
+def test_the_second_best_error_as_noise_loses_a_pen(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Seed 19: when the noise level was the second smallest model error (a wrong model's
+    11 mm misfit for 2 mm noise), the hinge won; with the best error, at least twice the
+    white noise, the pen wins at 4 mm."""
+    samples = pen(19)
+    monkeypatch.setattr(infer_module, "_WHITE_FACTOR", 1e6)  # = the second smallest
+    old = infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions())
+    assert old.constraint != "point_on_plane"
+    assert old.extra["kinematic_selection"]["noise"]["position_m"] > 8e-3
+    monkeypatch.undo()
+    new = infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions())
+    assert new.constraint == "point_on_plane"
