@@ -9,6 +9,8 @@ criteria, not in the fit.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -18,6 +20,8 @@ from cgi_infer.core.forces import (
     GravityEstimate,
     WrenchCriteria,
     constraint_wrench_basis,
+    estimate_gravity,
+    gravity_wrench_matrix,
     wrench_criteria,
 )
 from cgi_infer.core.models import MODELS, PoseBatch
@@ -380,3 +384,64 @@ def test_moment_length_matters_for_an_unrepresentable_wrench() -> None:
     assert np.max(np.abs(a.multipliers - b.multipliers)) > 1e-2
     # A short length trusts moments: the reaction reproduces the applied moment better.
     assert np.median(b.n_error) < np.median(a.n_error)
+
+
+# -- observability of the weight (issue 10) ----------------------------------------------
+
+
+@pytest.mark.parametrize("constraint", ["axial_rotation", "fixed_point"])
+def test_a_joint_that_carries_all_force_does_not_report_a_mass(constraint: str) -> None:
+    """A hinge or a ball joint carries every force: the weight's force is the reaction
+    whatever the mass, so the mass is null with the reason, never a number."""
+    sim = simulate(constraint, 1, WITH_GRAVITY)
+    crit = criteria(sim, gravity=True)
+    assert crit.gravity is not None
+    assert crit.gravity.mass_unobservable is not None
+    report = crit.gravity.to_report()
+    assert report["mass_kg"] is None and report["com_body"] is None
+    assert "carries the weight" in report["not_observable"]["mass_kg"]
+
+
+@pytest.mark.parametrize("seed", GENERIC_PLANE_SEEDS)
+def test_an_observable_mass_comes_with_its_standard_error(seed: int) -> None:
+    """Pen on a tilted plane with noise: mass and centre of mass reported, each within
+    four standard errors of the truth, and the errors are small but not zero."""
+    sim = simulate("point_on_plane", seed, replace(WITH_GRAVITY, noise=NoiseModel()))
+    crit = criteria(sim, noisy=True, gravity=True)
+    g = crit.gravity
+    assert g is not None and g.mass_unobservable is None and g.com_unobservable is None
+    assert g.mass_se_kg is not None and g.com_se_m is not None
+    assert 0.0 < g.mass_se_kg < 0.05 * sim.mass_kg
+    assert abs(g.mass_kg - sim.mass_kg) < 4.0 * g.mass_se_kg + 1e-6
+    assert np.all(np.abs(g.com_body - sim.com_body) < 4.0 * g.com_se_m + 1e-5)
+    report = g.to_report()
+    assert report["mass_kg"] == g.mass_kg and report["not_observable"] == {}
+
+
+def test_a_negative_mass_is_bounded_at_zero() -> None:
+    """No constraint (identity error maps) and a wrench that a weight of -0.2 kg would
+    explain: the estimate is bounded at m = 0 (no weight modelled) and says why."""
+    sim = simulate("planar", 2, WITH_GRAVITY)
+    batch = batch_from_samples(sim.truth)
+    g = np.array([0.0, 0.0, -9.81])
+    gmat = gravity_wrench_matrix(batch, g)
+    theta = np.array([-0.2, -0.2 * 0.01, 0.0, 0.0])
+    wrench = gmat @ theta
+    maps = np.broadcast_to(np.eye(6), (len(batch), 6, 6)).copy()
+    est = estimate_gravity(maps, wrench, gmat)
+    assert est.mass_kg == 0.0 and np.all(est.com_body == 0.0)
+    assert est.mass_unobservable is not None and "negative" in est.mass_unobservable
+    positive = estimate_gravity(maps, -wrench, gmat)  # the same wrench, +0.2 kg
+    assert positive.mass_kg == pytest.approx(0.2) and positive.mass_unobservable is None
+
+
+def test_a_centre_of_mass_of_no_mass_is_not_reported() -> None:
+    sim = simulate("planar", 2, WITH_GRAVITY)
+    batch = batch_from_samples(sim.truth)
+    gmat = gravity_wrench_matrix(batch, np.array([0.0, 0.0, -9.81]))
+    rng = np.random.default_rng(0)
+    wrench = rng.normal(scale=0.05, size=(len(batch), 6))  # noise, no weight
+    maps = np.broadcast_to(np.eye(6), (len(batch), 6, 6)).copy()
+    est = estimate_gravity(maps, wrench, gmat)
+    report = est.to_report()  # the mass is ~0 +- se: negative (bounded) or insignificant
+    assert report["com_body"] is None and report["not_observable"], report

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from cgi_infer.core.confidence import calibration_table
 from cgi_infer.core.constraint_types import CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
 
@@ -99,6 +100,8 @@ class Segment:
             floats (metres for lengths, unitless for directions).
         fit_error_mean: the report's ``fit_error.mean`` (m); None for truth segments or
             when absent.
+        confidence: the report's ``confidence.probability``; None for truth segments or
+            when absent.
     """
 
     start_ns: int
@@ -106,6 +109,7 @@ class Segment:
     type: str
     params: Mapping[str, FloatArray | float] = field(default_factory=dict)
     fit_error_mean: float | None = None
+    confidence: float | None = None
 
 
 @dataclass(frozen=True)
@@ -149,6 +153,8 @@ class SegmentResult:
         correct: matched and ``reported_type == truth_type``.
         errors: geometric errors (keys of :data:`METRICS`) for correct segments.
         fit_error_mean: the matched segment's ``fit_error.mean`` (m) when correct.
+        confidence: the matched segment's stated ``confidence.probability`` (None when
+            missed or not stated).
     """
 
     file: str
@@ -164,6 +170,7 @@ class SegmentResult:
     correct: bool
     errors: Mapping[str, float]
     fit_error_mean: float | None
+    confidence: float | None = None
 
 
 @dataclass(frozen=True)
@@ -243,6 +250,9 @@ class EvaluationResult:
         invented: the unmatched reported segments.
         n_truth, n_correct: totals; accuracy = n_correct / n_truth (None when no truth
             segment), accuracy_found = n_correct / found (None when none found).
+        calibration: accuracy against stated confidence over the matched segments that
+            state one (:func:`~cgi_infer.core.confidence.calibration_table`); empty when
+            none does.
     """
 
     min_iou: float
@@ -259,6 +269,7 @@ class EvaluationResult:
     n_correct: int
     accuracy: float | None
     accuracy_found: float | None
+    calibration: tuple[Mapping[str, Any], ...] = ()
 
 
 # --------------------------------------------------------------------------- parsing
@@ -338,7 +349,13 @@ def _parse_segment(value: object, where: str, type_key: str, params_key: str) ->
         fit = _mapping(data["fit_error"], f"{where}.fit_error")
         if fit.get("mean") is not None:
             fit_error_mean = _finite_number(fit["mean"], f"{where}.fit_error.mean")
-    return Segment(seconds_to_ns(start), seconds_to_ns(end), kind, params, fit_error_mean)
+    confidence: float | None = None
+    if type_key == "constraint" and data.get("confidence") is not None:
+        conf = _mapping(data["confidence"], f"{where}.confidence")
+        if conf.get("probability") is not None:
+            confidence = _finite_number(conf["probability"], f"{where}.confidence.probability")
+    return Segment(seconds_to_ns(start), seconds_to_ns(end), kind, params, fit_error_mean,
+                   confidence)
 
 
 def _segment_list(value: object, where: str) -> list[Any]:
@@ -630,6 +647,7 @@ def evaluate(
                     correct=correct,
                     errors=geometric_errors(seg.params, rep.params) if correct else {},
                     fit_error_mean=rep.fit_error_mean if correct else None,
+                    confidence=rep.confidence,
                 )
             )
         matched = set(pairs.values())
@@ -687,6 +705,7 @@ def evaluate(
         abs_end_error_s=statistics([abs(x) for x in ends]),
     )
     n_correct = sum(r.correct for r in results)
+    stated = [r for r in found_rows if r.confidence is not None]
     return EvaluationResult(
         min_iou=min_iou,
         files=tuple(e.file for e in truth),
@@ -702,4 +721,7 @@ def evaluate(
         n_correct=n_correct,
         accuracy=_ratio(n_correct, len(results)),
         accuracy_found=_ratio(n_correct, len(found_rows)),
+        calibration=tuple(calibration_table(np.array([r.confidence for r in stated]),
+                                            np.array([r.correct for r in stated])))
+        if stated else (),
     )

@@ -62,10 +62,22 @@ FRICTION_MODES = ("sequential", "joint")
 
 @dataclass(frozen=True)
 class GravityEstimate:
-    """Mass (kg) and centre of mass in the body frame (m) of the carried object."""
+    """Mass (kg) and centre of mass in the body frame (m) of the carried object.
+
+    ``mass_se_kg`` and ``com_se_m`` are standard errors (from the normal equations and
+    the criteria's residual variance; None for a prior). ``mass_unobservable`` says why
+    the mass is not reported (the constraint carries the weight, or the least-squares
+    mass was negative and is bounded at 0), ``com_unobservable`` why the centre of mass
+    is not (no mass to speak of, or the constraint carries the moments that would show
+    it). ``mass_kg`` and ``com_body`` keep the values used for the criteria.
+    """
 
     mass_kg: float
     com_body: FloatArray
+    mass_se_kg: float | None = None
+    com_se_m: FloatArray | None = None
+    mass_unobservable: str | None = None
+    com_unobservable: str | None = None
 
     @property
     def theta(self) -> FloatArray:
@@ -77,6 +89,33 @@ class GravityEstimate:
         m = float(theta[0])
         com = theta[1:] / m if abs(m) > 1e-9 else np.zeros(3)
         return GravityEstimate(mass_kg=m, com_body=np.asarray(com, dtype=np.float64))
+
+    def to_report(self) -> dict[str, object]:
+        """The candidate's ``gravity`` entry: a quantity the data does not determine is
+        null, with the reason under ``not_observable``."""
+        reasons = {k: v for k, v in (("mass_kg", self.mass_unobservable),
+                                     ("com_body", self.com_unobservable)) if v}
+        com_ok = self.mass_unobservable is None and self.com_unobservable is None
+        return {
+            "mass_kg": None if self.mass_unobservable else self.mass_kg,
+            "mass_se_kg": None if self.mass_unobservable else self.mass_se_kg,
+            "com_body": self.com_body.tolist() if com_ok else None,
+            "com_se_m": (self.com_se_m.tolist() if com_ok and self.com_se_m is not None
+                         else None),
+            "not_observable": reasons,
+        }
+
+
+#: A direction of theta is unobservable when its eigenvalue of the normal equations is
+#: below this fraction of the largest (the constraint's reaction absorbs it).
+_THETA_RCOND = 1e-6
+#: The mass is unobservable when more than this share of its unit vector lies in the
+#: unobservable directions.
+_MASS_LEAK = 0.5
+#: A centre of mass is reported only for a mass this many standard errors above zero
+#: and within this distance (m) of the body origin.
+_MASS_SIGNIFICANCE = 3.0
+_MAX_COM_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -143,7 +182,39 @@ def estimate_gravity(
     normal = np.einsum("nia,nib->ab", kg, kg)
     rhs = np.einsum("nia,ni->a", kg, kw)
     theta = np.linalg.lstsq(normal, rhs, rcond=1e-9)[0]
-    return GravityEstimate.from_theta(theta)
+    eig, vec = np.linalg.eigh(normal)
+    weak = eig < _THETA_RCOND * max(float(eig[-1]), 1e-300)
+    resid = kw - np.einsum("nia,a->ni", kg, theta)
+    dof = max(resid.size - int(np.count_nonzero(~weak)), 1)
+    inv = (vec[:, ~weak] / eig[~weak]) @ vec[:, ~weak].T
+    cov = float(np.sum(resid**2)) / dof * inv
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    mass_leak = float(np.linalg.norm(vec[0, weak]))
+    mass_reason = com_reason = None
+    if mass_leak > _MASS_LEAK:
+        mass_reason = ("the constraint carries the weight: the reaction explains it "
+                       "whatever the mass")
+    elif theta[0] < 0.0:
+        mass_reason = (f"the least-squares mass is negative ({theta[0]:.3g} kg +- "
+                       f"{se[0]:.2g}): bounded at 0, no weight modelled")
+        theta = np.zeros(4)
+    estimate = GravityEstimate.from_theta(theta)
+    m = estimate.mass_kg
+    com_se = None
+    if mass_reason is None:
+        if m <= _MASS_SIGNIFICANCE * se[0]:
+            com_reason = f"the mass ({m:.3g} kg +- {se[0]:.2g}) is not distinguishable from 0"
+        elif float(np.linalg.norm(vec[1:, weak], axis=1).max(initial=0.0)) > _MASS_LEAK:
+            com_reason = "the constraint carries the moments that would show it"
+        elif float(np.linalg.norm(estimate.com_body)) > _MAX_COM_M:
+            com_reason = (f"{np.linalg.norm(estimate.com_body):.3g} m from the body origin: "
+                          "not determined by this motion")
+        else:  # first order: c = (m c) / m
+            jac = np.hstack([-estimate.com_body[:, None] / m, np.eye(3) / m])
+            com_se = np.sqrt(np.clip(np.diag(jac @ cov @ jac.T), 0.0, None))
+    return GravityEstimate(mass_kg=m, com_body=estimate.com_body,
+                           mass_se_kg=None if mass_reason else float(se[0]), com_se_m=com_se,
+                           mass_unobservable=mass_reason, com_unobservable=com_reason)
 
 
 def wrench_criteria(

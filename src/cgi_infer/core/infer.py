@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.confidence import length_margin, segment_confidence, vote_margin
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.fit import (
     OUTLIER_SCALES,
@@ -23,6 +24,13 @@ from cgi_infer.core.fit import (
 )
 from cgi_infer.core.forces import GravityEstimate, WrenchCriteria, wrench_criteria
 from cgi_infer.core.models import MODELS, ConstraintModel, ReportParameters
+from cgi_infer.core.noise import (
+    AUTO_FALSE_REJECTION,
+    NoiseLevels,
+    auto_position_threshold,
+    estimate_noise,
+    with_auto_position,
+)
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.rotations import (
     continuous_quats_xyzw,
@@ -32,6 +40,7 @@ from cgi_infer.core.rotations import (
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.select import SELECTION_MODES, Votes, all_tied, select, vote_counts
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
+from cgi_infer.core.uncertainty import parameter_errors
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -133,10 +142,7 @@ class CandidateResult:
             out["force_error"] = _stats(self.criteria.f_error)
             out["moment_error"] = _stats(self.criteria.n_error)
             if self.criteria.gravity is not None:
-                out["gravity"] = {
-                    "mass_kg": self.criteria.gravity.mass_kg,
-                    "com_body": self.criteria.gravity.com_body.tolist(),
-                }
+                out["gravity"] = self.criteria.gravity.to_report()
         return out
 
 
@@ -470,8 +476,13 @@ def infer_segment(
     *,
     models: Mapping[str, ConstraintModel] = MODELS,
     gravity_prior: GravityEstimate | None = None,
+    noise: NoiseLevels | None = None,
 ) -> SegmentResult:
-    """Fit every model to ``samples`` (one constrained segment), score and vote."""
+    """Fit every model to ``samples`` (one constrained segment), score and vote.
+
+    With ``options.auto_thresholds`` each model's position threshold is derived from
+    ``noise`` (the recording's; default: the segment's own, :func:`estimate_noise`) and
+    its fitted geometry (:func:`~cgi_infer.core.noise.auto_position_threshold`)."""
     options = InferenceOptions() if options is None else options
     n = len(samples)
     if n < 10:
@@ -499,6 +510,18 @@ def infer_segment(
     polish = (mode == "kinematics" and options.kinematic_criteria == "cgi"
               and options.kinematic_orientation)
     angle_weight = _angle_weight(options, mode)
+    if options.auto_thresholds and noise is None:
+        noise = estimate_noise(samples)
+    derived: dict[str, float] = {}
+
+    def limits(name: str, alpha: FloatArray) -> Thresholds:
+        if not options.auto_thresholds or noise is None:
+            return thresholds[name]
+        derived[name] = auto_position_threshold(models[name], alpha, noise,
+                                                _criterion_length(options),
+                                                options.kinematic_orientation)
+        return with_auto_position(thresholds[name], derived[name])
+
     candidates = []
     for name, model in models.items():
         if name not in thresholds:
@@ -521,7 +544,7 @@ def infer_segment(
                 model,
                 samples,
                 fit,
-                thresholds[name],
+                limits(name, fit.alpha),
                 options,
                 use_wrench=use_wrench,
                 gravity_prior=gravity_prior,
@@ -560,7 +583,7 @@ def infer_segment(
             if polish:
                 fit = polish_on_criterion(c.model, fit_batch, fit, _criterion_length(options))
             i = next(j for j, x in enumerate(candidates) if x.constraint == c.constraint)
-            candidates[i] = score_candidate(c.model, samples, fit, thresholds[c.constraint],
+            candidates[i] = score_candidate(c.model, samples, fit, limits(c.constraint, fit.alpha),
                                             options, use_wrench=use_wrench,
                                             gravity_prior=gravity_prior)
     winner, final, extra = _decide(candidates, samples, mode, options)
@@ -576,12 +599,30 @@ def infer_segment(
             if polish:
                 fit = polish_on_criterion(c.model, fit_batch, fit, _criterion_length(options))
             trial = list(candidates)
-            trial[chosen] = score_candidate(c.model, samples, fit, thresholds[c.constraint],
+            trial[chosen] = score_candidate(c.model, samples, fit,
+                                            limits(c.constraint, fit.alpha),
                                        options, use_wrench=use_wrench,
                                        gravity_prior=gravity_prior)
             decided = _decide(trial, samples, mode, options)
             if decided[0] == winner:
                 winner, final, extra = decided
+            else:  # the derived threshold of the kept fit
+                limits(c.constraint, c.fit.alpha)
+    win = next((c for c in final if c.constraint == winner), None)
+    if win is not None:
+        se, unobservable = parameter_errors(win.model, fit_batch, win.fit.alpha, angle_weight)
+        reason = win.model.identifiable(batch_from_samples(samples), win.fit.alpha)
+        if reason is not None:
+            unobservable["geometry"] = reason
+        extra["parameters_se"] = se
+        if unobservable:
+            extra["not_observable"] = unobservable
+    if options.auto_thresholds and noise is not None:
+        extra["thresholds_auto"] = {
+            "noise": noise.to_report(),
+            "false_rejection_rate": AUTO_FALSE_REJECTION,
+            "position": {c.constraint: derived[c.constraint] for c in final},
+        }
     return SegmentResult(
         start_ns=int(samples.t_ns[0]),
         end_ns=int(samples.t_ns[-1]),
@@ -625,5 +666,15 @@ def _decide(
         extra["kinematic_selection"] = KinematicSelection(
             chosen, lengths, noise_p, noise_o, winner).to_report()
         winner = chosen
+        if winner in lengths:
+            runner, margin = length_margin(lengths, winner, n)
+            extra["confidence"] = segment_confidence("description_length", runner,
+                                                     margin).to_report()
+    elif any(c.constraint == winner for c in candidates):
+        counts = vote_counts([c.votes() for c in candidates], mode)
+        runner, margin, share = vote_margin(
+            {c.constraint: counts[c.constraint] for c in candidates if c.fit.success}, winner,
+            n)
+        extra["confidence"] = segment_confidence("votes", runner, margin, share).to_report()
     return winner, candidates, extra
 

@@ -72,6 +72,9 @@ class InferenceOptions:
         loss: "tukey" (robust fit: per-sample Tukey biweights from the data's own
             residual scale, see :mod:`cgi_infer.core.fit`; a departure) or "linear"
             (plain least squares, the paper).
+        auto_thresholds: each model's position threshold derived from the recording's
+            own noise and the model's fitted geometry (see :mod:`cgi_infer.core.noise`);
+            set by a config's ``thresholds: auto``. A departure from the paper.
         fit_max_nfev: evaluation budget of each model's final fit run; the fits that
             decide the selection and have not converged get
             :data:`~cgi_infer.core.fit.REFINE_NFEV` more, and a fit that still has not
@@ -99,6 +102,7 @@ class InferenceOptions:
     kinematic_criteria: str = "cgi"
     loss: str = "tukey"
     fit_max_nfev: int = 40
+    auto_thresholds: bool = False
 
     def __post_init__(self) -> None:
         choices = {

@@ -247,6 +247,11 @@ def _sensor(chk: _Checker, value: Any, path: str) -> SensorConfig:
     )
 
 
+#: ``thresholds: auto``: position thresholds derived from the recording's noise (force and
+#: moment: Table 3), see :mod:`cgi_infer.core.noise`.
+AUTO = "auto"
+
+
 def _thresholds(chk: _Checker, value: Any) -> dict[str, Thresholds]:
     out = dict(PAPER_THRESHOLDS)
     if value is None:
@@ -355,14 +360,19 @@ def config_from_mapping(data: Mapping[str, Any], source: str) -> ToolConfig:
             raise chk.error(f"sensors[{i}].name",
                             f"duplicate sensor name {sensor.name!r} (also sensors[{first}])")
         seen[sensor.name] = i
+    raw_thresholds = top.get("thresholds")
+    auto = raw_thresholds == AUTO
+    inference = _options(chk, top.get("inference"), "inference", InferenceOptions)
+    if auto:
+        inference = dataclasses.replace(inference, auto_thresholds=True)
     return ToolConfig(
         tool=chk.string(top["tool"], "tool"),
         object_pose=chk.pose_source(top["object_pose_topic"], "object_pose_topic"),
         sensors=sensors,
-        thresholds=_thresholds(chk, top.get("thresholds")),
+        thresholds=_thresholds(chk, None if auto else raw_thresholds),
         sync=_options(chk, top.get("sync"), "sync", SyncOptions),
         segmentation=_options(chk, top.get("segmentation"), "segmentation", SegmentationParams),
-        inference=_options(chk, top.get("inference"), "inference", InferenceOptions),
+        inference=inference,
         source=source,
     )
 

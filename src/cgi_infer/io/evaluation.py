@@ -189,6 +189,7 @@ def result_to_dict(
             "abs_start_error_s": _stats(seg.abs_start_error_s),
             "abs_end_error_s": _stats(seg.abs_end_error_s),
         },
+        "calibration": [dict(row) for row in result.calibration],
         "segments": [
             {
                 "file": r.file,
@@ -204,6 +205,7 @@ def result_to_dict(
                 "correct": r.correct,
                 "errors": dict(r.errors),
                 "fit_error_mean": r.fit_error_mean,
+                "confidence": r.confidence,
             }
             for r in result.segments
         ],
@@ -367,6 +369,15 @@ def _sections(result: EvaluationResult) -> list[tuple[str, list[str], list[list[
          s.reported_type]
         for s in result.invented
     ]  # fmt: skip
+    if result.calibration:
+        sections.append(
+            (
+                "Calibration (matched segments: accuracy against stated confidence)",
+                ["stated", "count", "mean stated", "accuracy"],
+                [[str(row["bin"]), str(row["count"]), _num(row["stated"], ".3f"),
+                  _pct(row["accuracy"])] for row in result.calibration],
+            )
+        )
     if problems:
         sections.append(
             (

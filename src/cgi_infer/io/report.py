@@ -50,15 +50,19 @@ def summary_table(report: Report) -> str:
     if report.segments:
         lines.append(
             f"  {'#':>2}  {'start':>14}  {'end':>14}  {'samples':>7}  "
-            f"{'constraint':<20} {'votes':>6}  fit error mean (mm)"
+            f"{'constraint':<20} {'votes':>6}  {'conf.':>5}  fit error mean (mm)"
         )
     for i, seg in enumerate(report.segments):
         votes = seg.votes.get(seg.constraint, 0)
         fit = "-" if seg.fit_error is None else f"{seg.fit_error['mean'] * 1e3:.3f}"
+        conf = seg.details.get("confidence")
+        stated = "-" if not conf else f"{conf['probability']:.2f}"
         lines.append(
             f"  {i:>2}  {seg.start:>14.3f}  {seg.end:>14.3f}  {seg.n_samples:>7}  "
-            f"{seg.constraint:<20} {votes:>6}  {fit}"
+            f"{seg.constraint:<20} {votes:>6}  {stated:>5}  {fit}"
         )
+        if conf and conf.get("ambiguous"):
+            lines.append(f"        ambiguous: the runner-up {conf['runner_up']} is close")
         for key, value in seg.parameters.items():
             lines.append(f"        {key}: {_fmt_vec(value)}")
     for warning in report.warnings:

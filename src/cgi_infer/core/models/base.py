@@ -80,6 +80,17 @@ class ConstraintModel(ABC):
     #: Dimensions the kinematic criterion measures: (position, orientation); None =
     #: the pose equations' (rows outside / inside ``orientation_rows``).
     criterion_dims: ClassVar[tuple[int, int] | None] = None
+    #: The slice of ``alpha`` holding the body point s_bar the position criterion
+    #: measures (None: it measures the body origin).
+    body_point_slice: ClassVar[slice | None] = None
+
+    def criterion_lever(self, alpha: FloatArray) -> float:
+        """Distance (m) from the body origin to the body point the position criterion
+        measures (``body_point_slice`` of ``alpha``; 0 when it measures the origin): the
+        orientation noise moves that point by the lever times the angle."""
+        if self.body_point_slice is None:
+            return 0.0
+        return float(np.linalg.norm(alpha[self.body_point_slice]))
 
     def criterion_dimensions(self) -> tuple[int, int]:
         """(position, orientation) dimensions of the kinematic criterion of a sample."""

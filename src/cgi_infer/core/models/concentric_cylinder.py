@@ -89,6 +89,7 @@ class ConcentricCylinder(DirectionalModel):
     dof: ClassVar[int] = 2
     n_rows: ClassVar[int] = 4
     n_params: ClassVar[int] = 10
+    body_point_slice: ClassVar[slice | None] = S
     parameters_type: ClassVar[type[ReportParameters]] = ConcentricCylinderParameters
     w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, False))

@@ -38,6 +38,7 @@ class FixedPoint(ConstraintModel):
     dof: ClassVar[int] = 3
     n_rows: ClassVar[int] = 3
     n_params: ClassVar[int] = 6
+    body_point_slice: ClassVar[slice | None] = S
     parameters_type: ClassVar[type[ReportParameters]] = FixedPointParameters
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:

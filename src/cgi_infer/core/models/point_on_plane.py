@@ -55,6 +55,7 @@ class PointOnPlane(DirectionalModel):
     dof: ClassVar[int] = 5
     n_rows: ClassVar[int] = 1
     n_params: ClassVar[int] = 6
+    body_point_slice: ClassVar[slice | None] = S
     parameters_type: ClassVar[type[ReportParameters]] = PointOnPlaneParameters
     w_slice: ClassVar[slice] = W
 

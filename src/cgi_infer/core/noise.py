@@ -1,0 +1,115 @@
+"""The recording's own noise, and position thresholds derived from it (``thresholds:
+auto``, a departure: the paper hand-sets its Table 3 per tool).
+
+The white noise of the mocap position (m per axis) and orientation (rad per axis) comes
+from the third differences of the pose stream (robust s.d. over sqrt(20): smooth motion
+cancels, single outliers do not count), and that of the object force (N) and moment
+(N m) from the third differences of the object wrench on the same time base: what the
+criteria see.
+
+A model's position criterion at a sample is the norm of its k_p position errors (the
+distance of the point it measures — the body origin, or a body point s* at a lever
+|s_bar| from it — from where the constraint allows it) and, with
+``kinematic_orientation``, its k_o forbidden angles times L. Under the noise each
+position error has the variance ``s_p^2 + |s_bar|^2 s_o^2`` (the orientation noise
+moves s* by the lever times the angle) and each angle term ``(L s_o)^2``, so the
+criterion's square is a weighted sum of chi-squares, approximated by c chi2(nu) with
+Satterthwaite's c = sum w^2 / sum w and nu = (sum w)^2 / sum w^2 (exact when the weights
+are equal): the threshold is ``sqrt(c chi2(1 - rate, nu))`` with the stated false
+rejection ``rate`` per sample (:data:`AUTO_FALSE_REJECTION`).
+
+Force and moment thresholds are not derived: a true model's reaction residuals are
+dominated by what the wrench model leaves out (friction off the motion direction, the
+dynamics of the object), not by the sensors' white noise (an independent simulator's
+collar: median force residual 0.29 N, white force noise 0.015 N), so ``auto`` keeps the
+config's (or Table 3's) force and moment thresholds; the noise estimate is reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from cgi_infer.core.models import ConstraintModel
+from cgi_infer.core.rotations import rotvecs_from_matrices
+from cgi_infer.core.samples import Samples
+from cgi_infer.core.thresholds import Thresholds
+
+FloatArray = NDArray[np.float64]
+
+#: Stated false rejection rate per sample of the derived position thresholds.
+AUTO_FALSE_REJECTION = 1e-4
+#: Floor (m) of the position noise (noise-free simulations).
+_POSITION_FLOOR_M = 1e-6
+#: Fewest samples for an estimate.
+MIN_SAMPLES = 8
+
+
+def white_noise_d3(values: FloatArray) -> float:
+    """White-noise s.d. per column of ``(n, c)`` ``values`` (RMS over columns): the
+    robust s.d. (MAD) of the third differences over sqrt(20), their variance ratio."""
+    if values.shape[0] < MIN_SAMPLES:
+        return 0.0
+    d3 = np.diff(values, 3, axis=0)
+    mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
+    return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
+
+
+@dataclass(frozen=True)
+class NoiseLevels:
+    """White noise per axis: mocap position (m) and orientation (rad), object force (N)
+    and moment (N m; None without wrenches), and the samples it came from."""
+
+    position_m: float
+    orientation_rad: float
+    force_n: float | None
+    moment_nm: float | None
+    n_samples: int
+
+    def to_report(self) -> dict[str, float | int | None]:
+        return {"position_m": self.position_m, "orientation_rad": self.orientation_rad,
+                "force_n": self.force_n, "moment_nm": self.moment_nm,
+                "n_samples": self.n_samples}
+
+
+def estimate_noise(samples: Samples) -> NoiseLevels | None:
+    """The white noise of ``samples`` (see the module docstring); None with fewer than
+    :data:`MIN_SAMPLES` samples."""
+    n = len(samples)
+    if n < MIN_SAMPLES:
+        return None
+    mats = samples.rotation
+    u, _, vt = np.linalg.svd(mats.mean(axis=0))
+    ref = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    rv = rotvecs_from_matrices(mats @ ref.T)
+    force = None if samples.force is None else white_noise_d3(samples.force)
+    moment = None if samples.moment is None else white_noise_d3(samples.moment)
+    return NoiseLevels(position_m=max(white_noise_d3(samples.position), _POSITION_FLOOR_M),
+                       orientation_rad=white_noise_d3(rv), force_n=force, moment_nm=moment,
+                       n_samples=n)
+
+
+def auto_position_threshold(
+    model: ConstraintModel, alpha: FloatArray, noise: NoiseLevels, length: float,
+    kinematic_orientation: bool, rate: float = AUTO_FALSE_REJECTION,
+) -> float:
+    """The position threshold (m) of ``model`` fitted as ``alpha`` under ``noise``: the
+    criterion's ``1 - rate`` quantile (see the module docstring)."""
+    kp, ko = model.criterion_dimensions()
+    if not kinematic_orientation:
+        ko = 0
+    lever = model.criterion_lever(alpha)
+    var_p = noise.position_m**2 + (lever * noise.orientation_rad) ** 2
+    var_o = (length * noise.orientation_rad) ** 2
+    weights = np.array([var_p] * kp + [var_o] * ko) if kp + ko else np.array([var_p])
+    scale = float(np.sum(weights**2) / np.sum(weights))
+    dof = float(np.sum(weights) ** 2 / np.sum(weights**2))
+    return float(np.sqrt(scale * chi2.ppf(1.0 - rate, dof)))
+
+
+def with_auto_position(thresholds: Thresholds, position_m: float) -> Thresholds:
+    """``thresholds`` with the derived position threshold."""
+    return Thresholds(position=position_m, force=thresholds.force, moment=thresholds.moment)
