@@ -17,7 +17,7 @@ from typing import Any
 
 from cgi_infer import __version__
 from cgi_infer.api import infer
-from cgi_infer.errors import CgiError
+from cgi_infer.errors import CgiError, describe
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.readers import READERS, detect_format
 from cgi_infer.io.report import write_report
@@ -142,7 +142,7 @@ def run_one(
             recording,
             str(report_path),
             "failed",
-            error=f"internal error: {type(err).__name__}: {err}",
+            error=f"internal error: {type(err).__name__}: {describe(err)}",
             seconds=time.perf_counter() - start,
         )
     return TaskResult(

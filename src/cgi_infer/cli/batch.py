@@ -19,8 +19,9 @@ from cgi_infer.batch import (
     summary_document,
     write_summary,
 )
-from cgi_infer.cli.main import app
+from cgi_infer.cli.app import app
 from cgi_infer.cli.options import ToolOption
+from cgi_infer.errors import one_line, show
 
 
 class Progress:
@@ -39,8 +40,9 @@ class Progress:
         self.failed += result.status == "failed"
         if self.quiet:
             return
-        name = Path(result.recording).name
+        name = show(Path(result.recording).name)
         status = result.status if result.error is None else f"failed: {result.error}"
+        status = one_line(status)
         if self.tty:
             width = 30
             filled = int(width * self.done / max(self.total, 1))

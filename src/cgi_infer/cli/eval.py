@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from cgi_infer.cli.main import app
+from cgi_infer.cli.app import app
 from cgi_infer.core.evaluate import evaluate
 from cgi_infer.io.evaluation import (
     OUTPUT_SUFFIXES,

@@ -10,8 +10,9 @@ from typing import Annotated
 import typer
 
 from cgi_infer.api import Window, load, run_inference
-from cgi_infer.cli.main import app
+from cgi_infer.cli.app import app
 from cgi_infer.cli.options import ConfigOption, ToolOption
+from cgi_infer.errors import one_line
 from cgi_infer.io.report import render_report, report_format, summary_table, write_report
 
 
@@ -31,9 +32,10 @@ def parse_window(text: str) -> tuple[Window, bool]:
 
 
 def note(message: str, quiet: bool) -> None:
-    """A line on stderr unless ``--quiet``."""
+    """Lines on stderr unless ``--quiet`` (control characters of names escaped, each line
+    of bounded length)."""
     if not quiet:
-        print(message, file=sys.stderr)
+        print("\n".join(one_line(line) for line in message.split("\n")), file=sys.stderr)
 
 
 @app.command("infer")
@@ -96,7 +98,7 @@ def infer_command(
     loaded = load(recording, config, tool=tool, jobs=jobs)
     note(f"cgi: {recording}: config {loaded.config.source}", quiet)
     for warning in loaded.summary.warnings:
-        note(f"cgi: warning: {warning}", quiet)
+        note(one_line(f"cgi: warning: {warning}"), quiet)
 
     def progress(done: int, total: int) -> None:
         if verbose and total:

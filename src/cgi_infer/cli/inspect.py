@@ -17,7 +17,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from cgi_infer.cli.main import app
+from cgi_infer.cli.app import app
 from cgi_infer.io.readers import open_recording
 from cgi_infer.io.readers._base import MessageReader
 from cgi_infer.io.readers._decode import (

@@ -1,64 +1,73 @@
 """The ``cgi`` console script: a thin typer layer over the library.
 
-Each command lives in its own module and is registered on :data:`app` here.
-Errors derived from :class:`cgi_infer.errors.CgiError` become a one-line message on
-stderr and exit code 1 (CONTRACT section 4); usage errors exit 2.
+Each command lives in its own module and is registered on the typer app
+(:mod:`cgi_infer.cli.app`, also reachable as ``cgi_infer.cli.main.app``). Errors derived
+from :class:`cgi_infer.errors.CgiError` become a one-line message on stderr and exit
+code 1 (CONTRACT section 4); usage errors exit 2; Ctrl-C exits 130 with one line.
+
+This module imports nothing heavy at import time: the console script imports it before
+:func:`main` runs, and a Ctrl-C during a slow import would otherwise end in a traceback.
 """
 
 from __future__ import annotations
 
 import sys
-
-import typer
-
-from cgi_infer import __version__
-from cgi_infer.errors import CgiError
-
-app = typer.Typer(
-    name="cgi",
-    help="Infer geometric constraints (hinges, drawers, collars, pen on paper, ...) "
-    "from recorded human demonstrations.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
+from typing import Any
 
 
-def _version_callback(value: bool) -> None:
-    if value:
-        typer.echo(f"cgi {__version__}")
-        raise typer.Exit()
-
-
-@app.callback()
-def _root(
-    version: bool = typer.Option(
-        False, "--version", callback=_version_callback, is_eager=True, help="Print the version."
-    ),
-) -> None:
-    """cgi: constraint inference from demonstrations."""
-
-
-def _register() -> None:
+def _register() -> Any:
     # Command modules register themselves on `app` when imported.
     from cgi_infer.cli import commands  # noqa: F401
+    from cgi_infer.cli.app import app
+
+    return app
+
+
+def __getattr__(name: str) -> Any:
+    if name == "app":
+        return _register()
+    raise AttributeError(f"module 'cgi_infer.cli.main' has no attribute {name!r}")
+
+
+def error_line(message: object) -> str:
+    """``cgi: error: <message>`` as one printable line of bounded length."""
+    from cgi_infer.errors import one_line
+
+    return f"cgi: error: {one_line(str(message))}"
+
+
+def _run(argv: list[str] | None) -> int:
+    import warnings
+
+    from cgi_infer.errors import CgiError
+
+    app = _register()
+    with warnings.catch_warnings():
+        # numpy's overflow / invalid-value warnings on absurd input are not for the
+        # user: the data checks turn such input into one error line naming the file.
+        warnings.simplefilter("ignore", RuntimeWarning)
+        try:
+            app(args=argv, prog_name="cgi")
+        except SystemExit as ex:  # typer's standalone mode: help, usage errors (2), Exit
+            code = ex.code
+            return code if isinstance(code, int) else (0 if code is None else 1)
+        except CgiError as err:
+            print(error_line(err), file=sys.stderr)
+            return 1
+        except MemoryError:
+            print(error_line("out of memory (the input is too large for this machine)"),
+                  file=sys.stderr)
+            return 1
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
-    _register()
     try:
-        app(args=argv, prog_name="cgi")
-    except SystemExit as ex:  # typer's standalone mode: help, usage errors (2), typer.Exit
-        code = ex.code
-        return code if isinstance(code, int) else (0 if code is None else 1)
-    except CgiError as err:
-        print(f"cgi: error: {err}", file=sys.stderr)
-        return 1
+        return _run(argv)
     except KeyboardInterrupt:
         print("cgi: interrupted", file=sys.stderr)
         return 130
-    return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,8 +11,9 @@ from typing import Annotated
 
 import typer
 
-from cgi_infer.cli.main import app
+from cgi_infer.cli.app import app
 from cgi_infer.cli.options import ConfigOption, ToolOption
+from cgi_infer.errors import one_line
 
 _FIGURE_CHOICES = ("timeline", "errors", "trajectory", "sampling", "all")
 
@@ -81,19 +82,19 @@ def plot_command(
     try:
         require_matplotlib()
     except MatplotlibMissingError as err:
-        print(f"cgi: error: {err}", file=sys.stderr)
+        print(f"cgi: error: {one_line(str(err))}", file=sys.stderr)
         raise typer.Exit(1) from err
 
     from cgi_infer.api import load
     from cgi_infer.io.errors import OutputError
 
     loaded = load(recording, config, tool=tool)
-    print(f"cgi: {recording}: config {loaded.config.source}", file=sys.stderr)
+    print(one_line(f"cgi: {recording}: config {loaded.config.source}"), file=sys.stderr)
     for warning in loaded.summary.warnings:
-        print(f"cgi: warning: {warning}", file=sys.stderr)
+        print(one_line(f"cgi: warning: {warning}"), file=sys.stderr)
 
     def warn(message: str) -> None:
-        print(f"cgi: warning: {report}: {message}", file=sys.stderr)
+        print(one_line(f"cgi: warning: {report}: {message}"), file=sys.stderr)
 
     run = run_for_plot(loaded, recording, report, warn=warn)
     if not run.results and any(f != "timeline" for f in figures):

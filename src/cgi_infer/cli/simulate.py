@@ -11,9 +11,10 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from cgi_infer.cli.main import app
+from cgi_infer.cli.app import app
 from cgi_infer.core.sim import CONSTRAINT_TYPES, NoiseModel, SimulationOptions
 from cgi_infer.core.sim.demonstration import TOOLS, simulate_demonstration, simulate_session
+from cgi_infer.errors import describe
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.config import canonical_tool_name
 from cgi_infer.io.demonstrations import RECORDING_FORMATS, write_demonstration
@@ -32,7 +33,7 @@ def read_truth(path: Path) -> list[dict[str, object]]:
         try:
             existing = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as err:
-            raise OutputError(f"{path}: existing truth file is not valid JSON ({err})") from err
+            raise OutputError(f"{path}: existing truth file is not valid JSON ({describe(err)})") from err
         if not isinstance(existing, list):
             raise OutputError(f"{path}: existing truth file is not a list")
     return existing

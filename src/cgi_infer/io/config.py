@@ -31,7 +31,9 @@ from numpy.typing import NDArray
 
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
+from cgi_infer.errors import describe
 from cgi_infer.io.errors import ConfigError
+from cgi_infer.io.files import check_regular
 from cgi_infer.io.streams import PoseSource
 from cgi_infer.io.sync import SyncOptions
 
@@ -370,27 +372,34 @@ def config_from_mapping(data: Mapping[str, Any], source: str) -> ToolConfig:
 def _parse_yaml(text: str, source: str) -> Any:
     try:
         return yaml.safe_load(text)
+    except RecursionError as err:
+        raise ConfigError(f"{source}: YAML nested too deeply to read") from err
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
         line = f"line {mark.line + 1}: " if mark is not None else ""
         raise ConfigError(f"{source}: {line}YAML syntax error: {err.problem}") from err
     except yaml.YAMLError as err:
-        raise ConfigError(f"{source}: YAML syntax error: {err}") from err
+        raise ConfigError(f"{source}: YAML syntax error: {describe(err)}") from err
 
 
 def load_config(path: Path) -> ToolConfig:
     """Read and validate a tool config file (``source`` = the path as given)."""
     source = str(path)
+    if Path(path).exists():
+        check_regular(Path(path), "config", ConfigError)
     try:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError as err:
         raise ConfigError(f"{source}: config file not found") from err
     except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{source}: cannot read config file: {err}") from err
+        raise ConfigError(f"{source}: cannot read config file: {describe(err)}") from err
     data = _parse_yaml(text, source)
     if data is None:
         raise ConfigError(f"{source}: empty config file")
-    return config_from_mapping(data, source)
+    try:
+        return config_from_mapping(data, source)
+    except RecursionError as err:
+        raise ConfigError(f"{source}: YAML nested too deeply to read") from err
 
 
 def canonical_tool_name(name: str) -> str | None:

@@ -30,6 +30,7 @@ from cgi_infer.core.evaluate import (
     parse_report,
     parse_truth,
 )
+from cgi_infer.errors import describe
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.errors import IoError, OutputError
 
@@ -85,7 +86,7 @@ def load_truth(path: Path) -> list[TruthEntry]:
     try:
         return parse_truth(data)
     except EvaluationDataError as err:
-        raise EvaluationInputError(f"{path}: {err}") from err
+        raise EvaluationInputError(f"{path}: {describe(err)}") from err
 
 
 def report_path(reports_dir: Path, entry: TruthEntry) -> Path:
@@ -116,7 +117,7 @@ def load_reports(reports_dir: Path, truth: Sequence[TruthEntry]) -> dict[str, li
         try:
             reports[entry.stem] = parse_report(data)
         except EvaluationDataError as err:
-            raise EvaluationInputError(f"{path}: {err}") from err
+            raise EvaluationInputError(f"{path}: {describe(err)}") from err
     return reports
 
 

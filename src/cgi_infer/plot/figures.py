@@ -30,7 +30,7 @@ from cgi_infer.core.infer import CandidateResult, SegmentResult
 from cgi_infer.core.models import MODELS
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.thresholds import Thresholds
-from cgi_infer.errors import CgiError
+from cgi_infer.errors import CgiError, describe
 from cgi_infer.io.atomic import atomic_output
 from cgi_infer.report import Report
 
@@ -467,15 +467,17 @@ def read_report(path: Path) -> Report:
         else:
             data = json.loads(text)
     except ValueError as err:  # json.JSONDecodeError and yaml.YAMLError's parse errors
-        raise ReportFileError(f"{path}: not a valid report file ({err})") from err
+        raise ReportFileError(f"{path}: not a valid report file ({describe(err)})") from err
     except Exception as err:  # yaml.YAMLError does not derive from ValueError
-        raise ReportFileError(f"{path}: not a valid report file ({err})") from err
+        raise ReportFileError(f"{path}: not a valid report file ({describe(err)})") from err
     if not isinstance(data, dict):
         raise ReportFileError(f"{path}: not a cgi report (expected a mapping)")
     try:
         return Report.from_dict(data)
     except (KeyError, TypeError, ValueError) as err:
-        raise ReportFileError(f"{path}: not a cgi report (bad or missing key {err})") from err
+        raise ReportFileError(
+            f"{path}: not a cgi report (bad or missing key {describe(err)})"
+        ) from err
 
 
 def recording_stem(path: str | Path) -> str:

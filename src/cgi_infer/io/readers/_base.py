@@ -6,10 +6,13 @@ topics only); :meth:`read` checks the request against the index, then decodes.
 
 from __future__ import annotations
 
+import stat
 from collections.abc import Sequence
 from pathlib import Path
 
+from cgi_infer.errors import describe
 from cgi_infer.io.errors import RecordingError
+from cgi_infer.io.files import check_regular
 from cgi_infer.io.readers._decode import (
     RawTopic,
     TfEdge,
@@ -28,11 +31,21 @@ def missing_topic(path: Path, topic: str, topics: dict[str, TopicInfo]) -> Recor
     return RecordingError(f"{path}: topic {topic} not in the recording (topics: {have})")
 
 
-def check_path(path: Path) -> None:
-    """Raise :class:`RecordingError` for a missing or empty input."""
-    if not path.exists():
-        raise RecordingError(f"{path}: no such file or directory")
-    if path.is_file() and path.stat().st_size == 0:
+def check_path(path: Path, directory: bool = True) -> None:
+    """Raise :class:`RecordingError` for a missing or empty input, or one that is neither
+    a regular file nor (where ``directory``) a directory (a FIFO, a device, a link to one)."""
+    try:
+        st = Path(path).stat()
+    except FileNotFoundError as err:
+        raise RecordingError(f"{path}: no such file or directory") from err
+    except OSError as err:
+        raise RecordingError(f"{path}: cannot read: {err.strerror or describe(err)}") from err
+    if stat.S_ISDIR(st.st_mode):
+        if not directory:
+            raise RecordingError(f"{path}: is a directory, not a recording file")
+        return
+    check_regular(path)
+    if st.st_size == 0:
         raise RecordingError(f"{path}: empty file, not a recording")
 
 
@@ -103,5 +116,5 @@ class MessageReader:
         except RecordingError:
             raise
         except Exception as err:  # a payload the library cannot deserialise
-            raise RecordingError(f"{self.path}: cannot decode messages: {err}") from err
+            raise RecordingError(f"{self.path}: cannot decode messages: {describe(err)}") from err
         return out

@@ -11,8 +11,12 @@ channel's records are evenly spaced in the chunk) into one buffer per channel.
 
 Anything this walk does not understand raises :class:`Unusual`; the caller then uses the
 ``mcap`` library reader. Damage it does understand (bad chunk CRC, undecodable compressed
-data) raises :class:`cgi_infer.io.errors.RecordingError`; a truncated tail is dropped with a
-warning saying how many bytes were lost.
+data, an offset, length or count that points outside the file, its chunk or its record)
+raises :class:`cgi_infer.io.errors.RecordingError`; a truncated tail is dropped with a
+warning saying how many bytes were lost. Every offset, length and count read from the file
+is checked against the size of the buffer it indexes before it is used, and decompression
+never produces more than the chunk's declared uncompressed size, itself at most
+:data:`MAX_CHUNK_BYTES` (a compression bomb fails at once, without the memory).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.streams import IntArray
 
@@ -31,6 +36,11 @@ MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
 OP_MSG_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_DATA_END = 7, 8, 0x0B, 0x0F
 _MSG_HEADER = 31  # opcode 1 + length 8 + channel 2 + sequence 4 + log 8 + publish 8
+#: The largest uncompressed chunk read (writers use chunks of a few MiB at most).
+MAX_CHUNK_BYTES = 256 * 1024 * 1024
+#: The most uncompressed chunk bytes one file may expand to, as a multiple of its size
+#: (at least MAX_CHUNK_BYTES): robot recordings compress a few times, bombs millions.
+MAX_EXPANSION = 100
 
 
 class Unusual(Exception):
@@ -84,26 +94,43 @@ class McapIndex:
     segments: dict[int, list[Segment]] = field(default_factory=dict)
 
 
-def _str(buf: bytes, off: int) -> tuple[str, int]:
-    (n,) = struct.unpack_from("<I", buf, off)
-    end = off + 4 + n
-    if end > len(buf):
+def _fits(off: int, size: int, end: int) -> bool:
+    """``[off, off + size)`` lies inside ``[0, end)``."""
+    return off >= 0 and size >= 0 and off + size <= end
+
+
+def _unpack(fmt: str, buf: bytes, off: int, end: int) -> tuple[Any, ...]:
+    """``struct.unpack_from`` of a field that must lie before ``end`` (else Unusual)."""
+    if not _fits(off, struct.calcsize(fmt), min(end, len(buf))):
+        raise Unusual("field past the end of its record")
+    return struct.unpack_from(fmt, buf, off)
+
+
+def _str(buf: bytes, off: int, end: int | None = None) -> tuple[str, int]:
+    end = len(buf) if end is None else min(end, len(buf))
+    (n,) = _unpack("<I", buf, off, end)
+    stop = off + 4 + n
+    if stop > end:
         raise Unusual("string past end of record")
-    return buf[off + 4 : end].decode("utf-8"), end
+    return buf[off + 4 : stop].decode("utf-8"), stop
 
 
-def _parse_schema(buf: bytes, off: int) -> Schema:
-    (sid,) = struct.unpack_from("<H", buf, off)
-    name, off = _str(buf, off + 2)
-    enc, off = _str(buf, off)
-    (n,) = struct.unpack_from("<I", buf, off)
+def _parse_schema(buf: bytes, off: int, end: int | None = None) -> Schema:
+    end = len(buf) if end is None else min(end, len(buf))
+    (sid,) = _unpack("<H", buf, off, end)
+    name, off = _str(buf, off + 2, end)
+    enc, off = _str(buf, off, end)
+    (n,) = _unpack("<I", buf, off, end)
+    if off + 4 + n > end:
+        raise Unusual("schema data past end of record")
     return Schema(sid, name, enc, bytes(buf[off + 4 : off + 4 + n]))
 
 
-def _parse_channel(buf: bytes, off: int) -> Channel:
-    cid, sid = struct.unpack_from("<HH", buf, off)
-    topic, off = _str(buf, off + 4)
-    enc, off = _str(buf, off)
+def _parse_channel(buf: bytes, off: int, end: int | None = None) -> Channel:
+    end = len(buf) if end is None else min(end, len(buf))
+    cid, sid = _unpack("<HH", buf, off, end)
+    topic, off = _str(buf, off + 4, end)
+    enc, off = _str(buf, off, end)
     return Channel(cid, sid, topic, enc)
 
 
@@ -114,37 +141,60 @@ class Walker:
         self.data = data
         self.path = path
         self._zstd: Any = None
+        self._budget = max(MAX_CHUNK_BYTES, MAX_EXPANSION * len(data))
         if len(data) < len(MAGIC) or data[: len(MAGIC)] != MAGIC:
             raise RecordingError(f"{path}: not an MCAP file (bad magic bytes)")
+
+    def damaged(self, what: str) -> RecordingError:
+        """The error for damage at a known place (``what`` says where and what)."""
+        return RecordingError(f"{self.path}: damaged MCAP file: {what}")
 
     # ------------------------------------------------------------------ decompression
     def _decompress(self, comp: str, payload: bytes | memoryview, usize: int, crc: int,
                     at: int) -> bytes:
+        if comp not in ("", "zstd", "lz4"):
+            raise Unusual(f"compression {comp!r}")
+        if usize > MAX_CHUNK_BYTES:
+            raise self.damaged(
+                f"chunk at byte {at} declares {usize} uncompressed bytes, more than the "
+                f"{MAX_CHUNK_BYTES >> 20} MiB a chunk may hold (a compression bomb?)")
+        if usize > self._budget:
+            raise self.damaged(
+                f"chunk at byte {at}: its chunks expand to more than {MAX_EXPANSION} times "
+                f"the file's {len(self.data)} bytes (a compression bomb?)")
+        self._budget -= usize
         try:
             if comp == "":
                 out = bytes(payload)
             elif comp == "zstd":
-                if self._zstd is None:
-                    import zstandard
+                import zstandard
 
+                if self._zstd is None:
                     self._zstd = zstandard.ZstdDecompressor()
-                out = self._zstd.decompress(payload, max_output_size=usize)
-            elif comp == "lz4":
+                declared = zstandard.frame_content_size(payload)
+                if declared > usize:
+                    raise self.damaged(
+                        f"zstd chunk at byte {at}: its frame declares {declared} bytes, the "
+                        f"chunk {usize} (a compression bomb?)")
+                # Never more than usize + 1 bytes, whatever the frames claim or hold.
+                with self._zstd.stream_reader(payload, read_across_frames=True) as reader:
+                    out = reader.read(usize + 1)
+            else:
                 import lz4.frame
 
-                out = lz4.frame.decompress(payload)
-            else:
-                raise Unusual(f"compression {comp!r}")
-        except Unusual:
+                out = lz4.frame.LZ4FrameDecompressor().decompress(payload,
+                                                                  max_length=usize + 1)
+        except RecordingError:
             raise
         except Exception as err:
             raise RecordingError(
-                f"{self.path}: damaged {comp} chunk at byte {at}: {err}"
+                f"{self.path}: damaged {comp} chunk at byte {at}: {describe(err)}"
             ) from err
         if len(out) != usize:
+            more = "more than" if len(out) > usize else f"{len(out)} bytes,"
             raise RecordingError(
-                f"{self.path}: damaged chunk at byte {at}: {len(out)} bytes after "
-                f"decompression, {usize} expected"
+                f"{self.path}: damaged chunk at byte {at}: {more} {usize} bytes expected "
+                "after decompression"
             )
         if crc and zlib.crc32(out) != crc:
             raise RecordingError(f"{self.path}: damaged chunk at byte {at}: CRC mismatch")
@@ -153,16 +203,29 @@ class Walker:
     def chunk_records(self, at: int) -> bytes:
         """The uncompressed records of the chunk record at file offset ``at``."""
         d = self.data
+        n = len(d)
+        if not _fits(at, 9, n) or at < len(MAGIC):
+            raise self.damaged(f"a chunk offset ({at}) points outside the file ({n} bytes)")
         op, length = struct.unpack_from("<BQ", d, at)
         if op != OP_CHUNK:
             raise Unusual("chunk index does not point at a chunk")
         body = at + 9
+        end = body + length
+        if end > n:
+            raise self.damaged(f"the chunk at byte {at} claims {length} bytes, past the end "
+                               f"of the file ({n} bytes)")
+        if length < 32:
+            raise self.damaged(f"the chunk at byte {at} is too short ({length} bytes)")
         _, _, usize, crc = struct.unpack_from("<QQQI", d, body)
-        comp, off = _str(d, body + 28)
-        (rlen,) = struct.unpack_from("<Q", d, off)
+        try:
+            comp, off = _str(d, body + 28, end)
+            (rlen,) = _unpack("<Q", d, off, end)
+        except (Unusual, UnicodeDecodeError) as err:
+            raise self.damaged(f"the chunk at byte {at} has a bad header ({err})") from err
         off += 8
-        if off + rlen > body + length or off + rlen > len(d):
-            raise Unusual("chunk records past the chunk")
+        if off + rlen > end:
+            raise self.damaged(f"the chunk at byte {at}: its records ({rlen} bytes) run past "
+                               f"the chunk's {length} bytes")
         return self._decompress(comp, memoryview(d)[off : off + rlen], usize, crc, at)
 
     # ------------------------------------------------------------------ summary
@@ -181,31 +244,36 @@ class Walker:
         have_stats = False
         pos = sum_start
         while pos < foot:
-            op, ln = struct.unpack_from("<BQ", d, pos)
+            op, ln = _unpack("<BQ", d, pos, foot)
             body = pos + 9
-            if body + ln > foot:
+            end = body + ln
+            if end > foot:
                 raise Unusual("summary record past footer")
             if op == OP_SCHEMA:
-                s = _parse_schema(d, body)
+                s = _parse_schema(d, body, end)
                 idx.schemas[s.id] = s
             elif op == OP_CHANNEL:
-                c = _parse_channel(d, body)
+                c = _parse_channel(d, body, end)
                 idx.channels[c.id] = c
             elif op == OP_CHUNK_INDEX:
-                _, _, cstart, clen, mlen = struct.unpack_from("<QQQQI", d, body)
+                _, _, cstart, clen, mlen = _unpack("<QQQQI", d, body, end)
                 moff = body + 36
+                if moff + mlen + 8 > end:
+                    raise Unusual("chunk index entries past the record")
                 entries = np.frombuffer(d, dtype=np.dtype([("c", "<u2"), ("o", "<u8")]),
                                         count=mlen // 10, offset=moff)
                 off = moff + mlen + 8  # message_index_length
-                comp, off = _str(d, off)
-                _csize, usize = struct.unpack_from("<QQ", d, off)
+                comp, off = _str(d, off, end)
+                _csize, usize = _unpack("<QQ", d, off, end)
                 idx.chunks.append(ChunkIndex(
                     int(cstart), int(clen),
                     {int(c): int(o) for c, o in zip(entries["c"], entries["o"], strict=True)},
                     comp, int(usize)))
             elif op == OP_STATISTICS:
                 have_stats = True
-                (mlen,) = struct.unpack_from("<I", d, body + 42)
+                (mlen,) = _unpack("<I", d, body + 42, end)
+                if body + 46 + mlen > end:
+                    raise Unusual("statistics entries past the record")
                 entries = np.frombuffer(d, dtype=np.dtype([("c", "<u2"), ("n", "<u8")]),
                                         count=mlen // 10, offset=body + 46)
                 idx.counts = {int(c): int(n) for c, n in zip(entries["c"], entries["n"],
@@ -216,7 +284,7 @@ class Walker:
         if not have_stats:
             for ci in idx.chunks:
                 for cid, off in ci.msg_index.items():
-                    (rl,) = struct.unpack_from("<I", d, off + 11)
+                    rl = self._message_index(off, cid)[1]
                     idx.counts[cid] = idx.counts.get(cid, 0) + rl // 16
         indexed = {c for ci in idx.chunks for c in ci.msg_index} | set(idx.counts)
         if not indexed <= set(idx.channels):
@@ -224,6 +292,22 @@ class Walker:
         for cid in idx.channels:
             idx.counts.setdefault(cid, 0)
         return idx
+
+    def _message_index(self, off: int, cid: int) -> tuple[int, int]:
+        """(offset of the entries, their length in bytes) of the message index record at
+        file offset ``off``, checked to lie in the file; Unusual when it is not channel
+        ``cid``'s message index."""
+        d = self.data
+        if not _fits(off, 15, len(d)):
+            raise self.damaged(f"the message index of channel {cid} is said to be at byte "
+                               f"{off}, outside the file ({len(d)} bytes)")
+        op, ln, mcid, rl = struct.unpack_from("<BQHI", d, off)
+        if op != OP_MSG_INDEX or mcid != cid:
+            raise Unusual("message index offset does not point at its index")
+        if 6 + rl > ln or off + 15 + rl > len(d):
+            raise self.damaged(f"the message index at byte {off} claims {rl} bytes of "
+                               "entries, past the end of its record or of the file")
+        return off + 15, rl
 
     # ------------------------------------------------------------------ linear scan
     def _walk(self, buf: bytes, start: int, end: int, idx: McapIndex, wanted: set[int] | None,
@@ -237,6 +321,8 @@ class Walker:
             if body + ln > end:
                 break
             if op == OP_MESSAGE:
+                if ln < _MSG_HEADER - 9:
+                    break  # a message record shorter than its header: damage
                 (cid,) = unpack("<H", buf, body)
                 if wanted is None or cid in wanted:
                     starts.setdefault(cid, []).append(pos)
@@ -254,10 +340,10 @@ class Walker:
                     )
                 self._add_segments(idx, recs, inner)
             elif op == OP_SCHEMA:
-                s = _parse_schema(buf, body)
+                s = _parse_schema(buf, body, body + ln)
                 idx.schemas[s.id] = s
             elif op == OP_CHANNEL:
-                c = _parse_channel(buf, body)
+                c = _parse_channel(buf, body, body + ln)
                 idx.channels[c.id] = c
             elif op in (OP_DATA_END, OP_FOOTER) and top:
                 return end
@@ -313,12 +399,14 @@ class Walker:
                 continue
             recs = self.chunk_records(ci.start)
             for cid in cids:
-                off = ci.msg_index[cid]
-                op, _ln, mcid, rl = struct.unpack_from("<BQHI", d, off)
-                if op != OP_MSG_INDEX or mcid != cid:
-                    raise Unusual("message index offset does not point at its index")
-                pairs = np.frombuffer(d, dtype="<u8", count=2 * (rl // 16), offset=off + 15)
-                out[cid].append(Segment(recs, pairs[1::2].astype(np.int64)))
+                at, rl = self._message_index(ci.msg_index[cid], cid)
+                pairs = np.frombuffer(d, dtype="<u8", count=2 * (rl // 16), offset=at)
+                offsets = pairs[1::2]
+                if offsets.size and int(offsets.max()) >= len(recs):
+                    raise self.damaged(
+                        f"the message index at byte {ci.msg_index[cid]} points at byte "
+                        f"{int(offsets.max())} of a chunk of {len(recs)} bytes")
+                out[cid].append(Segment(recs, offsets.astype(np.int64)))
         return out
 
 
@@ -362,14 +450,23 @@ def payloads(
         if st.shape[0] == 0:
             continue
         u = np.frombuffer(seg.buf, dtype=np.uint8)
-        if int(st.max()) + _MSG_HEADER > u.shape[0] or bool(np.any(u[st] != OP_MESSAGE)):
-            raise RecordingError(f"{path}: topic {topic}: message index points outside a record")
+        where = f"{show(path)}: topic {show(topic)}"
+        if (int(st.min()) < 0 or int(st.max()) + _MSG_HEADER > u.shape[0]
+                or bool(np.any(u[st] != OP_MESSAGE))):
+            raise RecordingError(f"{where}: message index points outside a record")
         head = _gather(u, st, _MSG_HEADER)
-        rec_len = head[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64)
+        rec_len_u = head[:, 1:9].copy().view("<u8")[:, 0]
+        # Compared unsigned, before any arithmetic: a length near 2**64 must not wrap.
+        room = (u.shape[0] - 9 - st).astype(np.uint64)
+        if bool(np.any(rec_len_u < _MSG_HEADER - 9)) or bool(np.any(rec_len_u > room)):
+            raise RecordingError(f"{where}: message record past its chunk")
+        rec_len = rec_len_u.astype(np.int64)
         log = head[:, 15:23].copy().view("<u8")[:, 0].astype(np.int64)
         sizes = rec_len - (_MSG_HEADER - 9)
-        if bool(np.any(sizes < 0)) or int((st + _MSG_HEADER + sizes).max()) > u.shape[0]:
-            raise RecordingError(f"{path}: topic {topic}: message record past its chunk")
+        order = np.argsort(st, kind="stable")
+        ends = st[order] + 9 + rec_len[order]
+        if bool(np.any(ends[:-1] > st[order][1:])):
+            raise RecordingError(f"{where}: message records overlap (a damaged index)")
         heads.append((u, st, sizes))
         sizes_all.append(sizes)
         logs.append(log)

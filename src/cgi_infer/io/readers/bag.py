@@ -12,7 +12,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from cgi_infer.errors import describe
 from cgi_infer.io.errors import RecordingError
+from cgi_infer.io.files import check_regular
 from cgi_infer.io.readers._base import MessageReader, check_path
 from cgi_infer.io.readers._decode import RawTopic, raw_from_payloads
 from cgi_infer.io.streams import TopicInfo
@@ -38,7 +40,9 @@ class _AnyBagReader(MessageReader):
             reader = AnyReader([self._bag_path()])
             reader.open()
         except Exception as err:
-            raise RecordingError(f"{self.path}: not a readable {self.format}: {err}") from err
+            raise RecordingError(
+                f"{self.path}: not a readable {self.format}: {describe(err)}"
+            ) from err
         return reader
 
     def topics(self) -> dict[str, TopicInfo]:
@@ -71,7 +75,7 @@ class _AnyBagReader(MessageReader):
                 payloads[conn.topic].append(bytes(data))
                 logs[conn.topic].append(t)
         except Exception as err:
-            raise RecordingError(f"{self.path}: damaged {self.format}: {err}") from err
+            raise RecordingError(f"{self.path}: damaged {self.format}: {describe(err)}") from err
         finally:
             reader.close()
         out = {
@@ -92,6 +96,7 @@ class Ros1BagReader(_AnyBagReader):
         super().__init__(path)
         if self.path.is_dir():
             raise RecordingError(f"{self.path}: is a directory, not a ROS 1 bag")
+        check_regular(self.path, "ROS 1 bag")
 
 
 class Ros2BagReader(_AnyBagReader):
@@ -103,6 +108,18 @@ class Ros2BagReader(_AnyBagReader):
 
     format = "ros2bag"
     _encoding = "cdr"
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path)
+        bag = self._bag_path()
+        try:
+            entries = sorted(bag.iterdir())
+        except OSError as err:
+            raise RecordingError(f"{bag}: cannot list the bag directory: "
+                                 f"{err.strerror or err}") from err
+        for entry in entries:  # a FIFO or a device in the bag would block or flood the read
+            if not entry.is_dir():
+                check_regular(entry, "bag")
 
     def _bag_path(self) -> Path:
         p = self.path

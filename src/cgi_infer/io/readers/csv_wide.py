@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from cgi_infer.errors import describe
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.readers._base import check_path
 from cgi_infer.io.streams import IntArray, PoseSource, PoseStream, RecordingStreams, TopicInfo
@@ -59,12 +60,12 @@ def seconds_text_to_ns(text: np.ndarray[Any, Any]) -> IntArray:
 
 def read_csv_table(path: Path) -> tuple[list[str], np.ndarray[Any, Any]]:
     """Header and the data rows (2-D array of str) of a comma-separated file."""
-    check_path(path)
+    check_path(path, directory=False)
     try:
         with path.open(newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
     except (OSError, UnicodeDecodeError, csv.Error) as err:
-        raise RecordingError(f"{path}: cannot read CSV: {err}") from err
+        raise RecordingError(f"{path}: cannot read CSV: {describe(err)}") from err
     rows = [r for r in rows if r and any(c.strip() for c in r)]
     if not rows:
         raise RecordingError(f"{path}: empty CSV, no header")

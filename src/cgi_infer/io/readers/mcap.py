@@ -13,11 +13,16 @@ import struct
 from collections.abc import Sequence
 from pathlib import Path
 
+from cgi_infer.errors import describe
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.readers import _mcap_fast as fast
 from cgi_infer.io.readers._base import MessageReader, check_path
 from cgi_infer.io.readers._decode import Encoding, RawTopic, raw_from_payloads
 from cgi_infer.io.streams import TopicInfo
+
+#: What damage the walk did not foresee raises from struct, numpy and int conversions.
+_DAMAGE = (struct.error, ValueError, OverflowError, IndexError, UnicodeDecodeError,
+           MemoryError)
 
 
 def _encoding(message_encoding: str) -> Encoding | None:
@@ -36,7 +41,7 @@ class McapReader(MessageReader):
 
     def __init__(self, path: Path) -> None:
         super().__init__(path)
-        check_path(self.path)
+        check_path(self.path, directory=False)
         if self.path.is_dir():
             raise RecordingError(f"{self.path}: is a directory, not an MCAP file")
         self._walker: fast.Walker | None = None
@@ -53,6 +58,8 @@ class McapReader(MessageReader):
             data = self.path.read_bytes()
         except OSError as err:
             raise RecordingError(f"{self.path}: cannot read: {err.strerror}") from err
+        except MemoryError as err:
+            raise RecordingError(f"{self.path}: too large to read into memory") from err
         walker = fast.Walker(data, str(self.path))
         try:
             try:
@@ -64,8 +71,8 @@ class McapReader(MessageReader):
         except fast.Unusual:
             self._library = True
             return None
-        except (struct.error, ValueError, UnicodeDecodeError) as err:
-            raise RecordingError(f"{self.path}: damaged MCAP records: {err}") from err
+        except _DAMAGE as err:
+            raise RecordingError(f"{self.path}: damaged MCAP records: {describe(err)}") from err
         self._walker, self._idx = walker, idx
         return idx
 
@@ -97,6 +104,8 @@ class McapReader(MessageReader):
                 return self._raw_fast(idx, self._walker, topics)
             except fast.Unusual:
                 self._library = True
+            except _DAMAGE as err:  # a check the walk lacks: still one line naming the file
+                raise RecordingError(f"{self.path}: damaged MCAP file: {describe(err)}") from err
         return self._raw_library(topics)
 
     def _raw_fast(self, idx: fast.McapIndex, walker: fast.Walker, topics: Sequence[str]
@@ -155,7 +164,7 @@ class McapReader(MessageReader):
         except RecordingError:
             raise
         except Exception as err:
-            raise RecordingError(f"{self.path}: not a readable MCAP file: {err}") from err
+            raise RecordingError(f"{self.path}: not a readable MCAP file: {describe(err)}") from err
 
     def _raw_library(self, topics: Sequence[str]) -> tuple[dict[str, RawTopic], list[str]]:
         from mcap.reader import make_reader
@@ -176,7 +185,7 @@ class McapReader(MessageReader):
                     if schema is not None:
                         defs[channel.topic] = schema.data.decode("utf-8", "replace")
         except Exception as err:
-            raise RecordingError(f"{self.path}: damaged MCAP file: {err}") from err
+            raise RecordingError(f"{self.path}: damaged MCAP file: {describe(err)}") from err
         out: dict[str, RawTopic] = {}
         for t in topics:
             name, menc = meta.get(t) or self._lib_types.get(t) or ("", "cdr")

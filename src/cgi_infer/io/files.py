@@ -1,0 +1,61 @@
+"""Checks on the files cgi reads and writes: inputs must be regular files (or bag
+directories), outputs must not be an input."""
+
+from __future__ import annotations
+
+import stat
+from collections.abc import Iterable
+from pathlib import Path
+
+from cgi_infer.errors import CgiError, describe
+from cgi_infer.io.errors import OutputError, RecordingError
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "a special file"
+
+
+def check_regular(path: Path, what: str = "recording",
+                  error: type[CgiError] = RecordingError) -> None:
+    """Raise ``error`` unless ``path`` (symbolic links followed) is a regular file.
+
+    A FIFO would block the read forever, ``/dev/zero`` would fill the memory: such inputs
+    are refused before a byte is read.
+    """
+    try:
+        st = Path(path).stat()
+    except FileNotFoundError as err:
+        raise error(f"{path}: no such file or directory") from err
+    except OSError as err:
+        raise error(f"{path}: cannot read: {err.strerror or describe(err)}") from err
+    if stat.S_ISDIR(st.st_mode):
+        raise error(f"{path}: is a directory, not a {what} file")
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{path}: is {_kind(st.st_mode)}, not a regular {what} file (only "
+                    "regular files are read)")
+
+
+def same_file(a: Path, b: Path) -> bool:
+    """``a`` and ``b`` name the same file (through links, ``..``, case-folding file
+    systems); False when either does not exist yet and their resolved paths differ."""
+    try:
+        return Path(a).samefile(b)
+    except OSError:
+        pass
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except (OSError, RuntimeError):
+        return False
+
+
+def refuse_overwrite(out: Path, inputs: Iterable[tuple[Path, str]]) -> None:
+    """Raise :class:`OutputError` when ``out`` is one of ``inputs`` ((path, role) pairs,
+    e.g. the recording and its config): a report must never replace its own input."""
+    for path, role in inputs:
+        if same_file(out, path):
+            raise OutputError(f"{out}: is the {role} ({path}); refusing to overwrite an "
+                              "input, choose another --out")
