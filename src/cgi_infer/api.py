@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from cgi_infer.core.errors import CoreError
 from cgi_infer.core.forces import GravityEstimate
 from cgi_infer.core.infer import STATIC, SegmentResult, infer_segment
 from cgi_infer.core.merge import merge_adjacent
@@ -27,9 +28,9 @@ from cgi_infer.core.samples import Samples
 from cgi_infer.core.segment import Segment, contact_score, segment, sensor_bias
 from cgi_infer.core.sensor_bias import remove_sensor_bias
 from cgi_infer.core.thresholds import Thresholds
-from cgi_infer.errors import CgiError
+from cgi_infer.errors import CgiError, show
 from cgi_infer.io.config import ToolConfig, resolve_config
-from cgi_infer.io.loading import LoadedRecording, load_recording
+from cgi_infer.io.loading import VALUES_TOO_LARGE, LoadedRecording, load_recording
 from cgi_infer.parallel import process_pool
 from cgi_infer.report import Report, SegmentReport
 
@@ -205,8 +206,26 @@ def run_inference(
 
     ``jobs`` > 1 infers the segments in that many processes (the result is the same).
     """
-    config = loaded.config
     name = recording_name if recording_name is not None else str(loaded.path)
+    try:
+        return _run_inference(loaded, whole=whole, windows=windows,
+                              relative_windows=relative_windows, name=name,
+                              progress=progress, jobs=jobs)
+    except CoreError as err:  # the core's checks do not know the file
+        raise PipelineError(f"{show(name)}: {err}{VALUES_TOO_LARGE}") from err
+
+
+def _run_inference(
+    loaded: LoadedRecording,
+    *,
+    whole: bool,
+    windows: Sequence[Window] | None,
+    relative_windows: bool,
+    name: str,
+    progress: Callable[[int, int], None] | None,
+    jobs: int,
+) -> InferenceRun:
+    config = loaded.config
     if len(loaded.samples) < MIN_SEGMENT_SAMPLES:
         raise PipelineError(
             f"{name}: only {len(loaded.samples)} valid samples (at least "

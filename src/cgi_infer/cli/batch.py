@@ -22,6 +22,7 @@ from cgi_infer.batch import (
 from cgi_infer.cli.app import app
 from cgi_infer.cli.options import ToolOption
 from cgi_infer.errors import one_line, show
+from cgi_infer.io.files import make_output_dir
 
 
 class Progress:
@@ -87,7 +88,7 @@ def batch_command(
 ) -> None:
     """Infer many recordings; keeps going past bad ones (exit 1 if any failed)."""
     recordings = find_recordings(inputs)
-    out.mkdir(parents=True, exist_ok=True)
+    make_output_dir(out)
     if any(report_stem(p) == "summary" for p in recordings):
         raise typer.BadParameter("a recording named 'summary' would overwrite summary.json")
     progress = Progress(len(recordings), quiet)

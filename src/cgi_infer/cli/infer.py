@@ -13,6 +13,8 @@ from cgi_infer.api import Window, load, run_inference
 from cgi_infer.cli.app import app
 from cgi_infer.cli.options import ConfigOption, ToolOption
 from cgi_infer.errors import one_line
+from cgi_infer.io.config import sibling_config_path
+from cgi_infer.io.files import refuse_overwrite
 from cgi_infer.io.report import render_report, report_format, summary_table, write_report
 
 
@@ -94,6 +96,12 @@ def infer_command(
     if len(relative_flags) > 1:
         raise typer.BadParameter("--window: use absolute or relative (+A:+B) windows, not both")
     out_fmt = report_format(out, fmt) if out is not None else (fmt or "json")
+    if out is not None:
+        inputs = [(recording, "recording"), (sibling_config_path(recording), "recording's config")]
+        inputs += [(Path(c), "config") for c in (config, tool) if c is not None]
+        if recording.is_dir():  # a ROS 2 bag: its metadata and storage files
+            inputs += [(child, "recording's file") for child in recording.iterdir()]
+        refuse_overwrite(out, inputs)
 
     loaded = load(recording, config, tool=tool, jobs=jobs)
     note(f"cgi: {recording}: config {loaded.config.source}", quiet)

@@ -19,6 +19,7 @@ from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.config import canonical_tool_name
 from cgi_infer.io.demonstrations import RECORDING_FORMATS, write_demonstration
 from cgi_infer.io.errors import OutputError
+from cgi_infer.io.files import make_output_dir
 
 
 def _scaled_noise(scale: float) -> NoiseModel:
@@ -153,9 +154,11 @@ def simulate_command(
     for f in formats:
         if f not in RECORDING_FORMATS:
             raise typer.BadParameter(f"--format {f!r}: use one of {', '.join(RECORDING_FORMATS)}")
+    if out.exists() and not out.is_dir():
+        make_output_dir(out)  # the error: a file, not a folder
     truth_path = truth if truth is not None else out / "truth.json"
     existing = read_truth(truth_path)  # a bad truth file fails before anything is written
-    out.mkdir(parents=True, exist_ok=True)
+    make_output_dir(out)
     options = replace(SimulationOptions(), rate_hz=rate_hz, noise=_scaled_noise(noise_scale))
     entries = []
     for k in range(count):

@@ -59,3 +59,18 @@ def refuse_overwrite(out: Path, inputs: Iterable[tuple[Path, str]]) -> None:
         if same_file(out, path):
             raise OutputError(f"{out}: is the {role} ({path}); refusing to overwrite an "
                               "input, choose another --out")
+
+
+def make_output_dir(out: Path) -> None:
+    """Create the output folder ``out`` (and its parents) unless it exists; raise
+    :class:`OutputError` naming it when it is a file or cannot be created."""
+    out = Path(out)
+    if out.is_dir():
+        return
+    if out.exists() or out.is_symlink():
+        raise OutputError(f"{out}: exists and is not a directory; --out must be a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"{out}: cannot create the output folder: "
+                          f"{err.strerror or describe(err)}") from err

@@ -19,8 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from cgi_infer.core.errors import CoreError
 from cgi_infer.core.rotations import matrices_from_quats_xyzw
 from cgi_infer.core.samples import Samples, SensorReadings
+from cgi_infer.errors import show
 from cgi_infer.io.config import ToolConfig
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.frames import SensorOnMocap, sensor_object_wrench_on_mocap
@@ -56,6 +58,9 @@ _POSE_TYPES = frozenset({
 })
 _TF_TYPES = frozenset({"tf2_msgs/TFMessage"})
 _WRENCH_TYPES = frozenset({"geometry_msgs/WrenchStamped"})
+#: The explanation a core error on a recording's values gets.
+VALUES_TOO_LARGE = (" (the recording holds values too large or too irregular to compute with, "
+                    "e.g. 1e308)")
 _DEFAULT_CUTOFF_FRACTION = 0.4  # wrench low-pass cutoff / mocap rate when not configured
 
 
@@ -461,6 +466,9 @@ def load_recording(
     poses, wrenches = requested_sources(config)
     streams = reader.read(poses, wrenches)
     del reader  # the file's bytes and index are not needed past this point
-    samples, summary = samples_from_streams(streams, config, threads)
+    try:
+        samples, summary = samples_from_streams(streams, config, threads)
+    except CoreError as err:  # the core's checks do not know the file
+        raise RecordingError(f"{show(path)}: {err}{VALUES_TOO_LARGE}") from err
     return LoadedRecording(path=path, format=streams.format, config=config, samples=samples,
                            summary=summary)

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+from typing import Any
 
+from cgi_infer.errors import show
 from cgi_infer.io.atomic import write_text_atomic
-from cgi_infer.io.errors import OutputError
+from cgi_infer.io.errors import OutputError, RecordingError
 from cgi_infer.report import Report
 
 REPORT_FORMATS = {".json": "json", ".yaml": "yaml", ".yml": "yaml"}
@@ -23,8 +26,38 @@ def report_format(path: Path, explicit: str | None = None) -> str:
     return fmt
 
 
+def _non_finite(value: Any, where: str) -> str | None:
+    """The key path of the first infinite number in a report document, or None."""
+    if isinstance(value, float):
+        return None if math.isfinite(value) else where
+    if isinstance(value, dict):
+        for k, v in value.items():
+            found = _non_finite(v, f"{where}.{k}" if where else str(k))
+            if found is not None:
+                return found
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            found = _non_finite(v, f"{where}[{i}]")
+            if found is not None:
+                return found
+    return None
+
+
+def check_finite(report: Report) -> None:
+    """Raise :class:`RecordingError` when the report holds an infinite number (from
+    absurd input such as a force of 1e308): neither JSON nor a sane YAML report can
+    carry it, and it would mean nothing."""
+    where = _non_finite(report.to_dict(), "")
+    if where is not None:
+        raise RecordingError(
+            f"{show(report.recording)}: the report would hold an infinite number "
+            f"({show(where)}): the recording holds values too large to compute with "
+            "(e.g. 1e308); no report written")
+
+
 def render_report(report: Report, fmt: str) -> str:
-    """The report as JSON or YAML text."""
+    """The report as JSON or YAML text (see :func:`check_finite`)."""
+    check_finite(report)
     return report.to_json() if fmt == "json" else report.to_yaml()
 
 

@@ -27,10 +27,17 @@ from typing import Any
 
 import numpy as np
 
+from cgi_infer.errors import show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.readers._base import check_path, missing_topic
 from cgi_infer.io.readers._decode import check_kind
-from cgi_infer.io.readers.csv_wide import float_columns, read_csv_table, seconds_text_to_ns
+from cgi_infer.io.readers.csv_wide import (
+    MAX_STAMP_S,
+    float_columns,
+    read_csv_table,
+    stamp_column,
+    text_column,
+)
 from cgi_infer.io.streams import (
     IntArray,
     PoseSource,
@@ -60,8 +67,11 @@ def file_stem_of_topic(topic: str) -> str:
 
 def _int_col(path: Path, header: list[str], table: np.ndarray[Any, Any], name: str) -> IntArray:
     try:
-        return np.char.strip(table[:, header.index(name)]).astype(np.int64)
-    except ValueError as err:
+        values = np.char.strip(text_column(path, header, table, name))
+        if values.shape[0] and int(np.char.str_len(np.char.lstrip(values, "+-0")).max()) > 19:
+            raise ValueError("more than 19 digits")  # would overflow int64
+        return values.astype(np.int64)
+    except (ValueError, OverflowError) as err:
         raise RecordingError(f"{path}: column {name}: not integers") from err
 
 
@@ -118,8 +128,11 @@ class TopicsCsvReader:
         else:
             secs = _int_col(f, h, table, "header.stamp.secs")
             nsecs = _int_col(f, h, table, "header.stamp.nsecs")
+            if secs.size and int(np.abs(secs).max()) > MAX_STAMP_S:
+                raise RecordingError(f"{show(f)}: column header.stamp.secs: out of range "
+                                     f"(stamps lie within +-{MAX_STAMP_S:.3g} s)")
             stamp = secs * 1_000_000_000 + nsecs
-            log = seconds_text_to_ns(table[:, h.index("Time")]) if "Time" in h else stamp
+            log = stamp_column(f, h, table, "Time") if "Time" in h else stamp
         frame = str(table[0, h.index("header.frame_id")]) if (
             "header.frame_id" in h and table.shape[0]) else ""
         return np.where(stamp == 0, log, stamp), frame

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from cgi_infer.errors import describe
+from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.readers._base import check_path
 from cgi_infer.io.streams import IntArray, PoseSource, PoseStream, RecordingStreams, TopicInfo
@@ -29,24 +29,55 @@ OBJECT = "object"
 WIDE_MSGTYPE = "cgi/WideCsvSample"
 
 
+#: The largest |stamp| in seconds: int64 nanoseconds end at 9.22e9 s (year 2262).
+MAX_STAMP_S = 9_223_372_035
+#: The longest cell read as a number or a stamp (longer ones are not numbers).
+MAX_NUMBER_CHARS = 100
+
+
+class StampError(ValueError):
+    """A stamp that cannot be int64 nanoseconds; ``row`` is its data row (from 0)."""
+
+    def __init__(self, row: int, text: str, why: str) -> None:
+        super().__init__(f"row {row}: {text!r}: {why}")
+        self.row, self.text, self.why = row, text, why
+
+
 def seconds_text_to_ns(text: np.ndarray[Any, Any]) -> IntArray:
     """Decimal seconds (array of str) -> int64 ns, rounded half away from zero.
 
     Plain decimals are parsed exactly; values in exponent notation go through float64.
+    Raises :class:`StampError` for a stamp beyond +-:data:`MAX_STAMP_S` seconds (or not
+    finite), ``ValueError`` for text that is not a decimal number.
     """
     s = np.char.strip(np.asarray(text, dtype=str)).reshape(-1)
     out = np.zeros(s.shape[0], dtype=np.int64)
     if s.shape[0] == 0:
         return out
+    out_of_range = f"out of range (stamps lie within +-{MAX_STAMP_S:.3g} s)"
     has_exp = np.char.find(np.char.lower(s), "e") >= 0
     if bool(np.any(has_exp)):
-        out[has_exp] = np.rint(s[has_exp].astype(np.float64) * 1e9).astype(np.int64)
+        seconds = s[has_exp].astype(np.float64)
+        bad = ~(np.abs(seconds) <= MAX_STAMP_S)  # also NaN
+        if bool(np.any(bad)):
+            row = int(np.flatnonzero(has_exp)[np.argmax(bad)])
+            raise StampError(row, str(s[row]), out_of_range)
+        out[has_exp] = np.rint(seconds * 1e9).astype(np.int64)
     plain = s[~has_exp]
     if plain.shape[0]:
         neg = np.char.startswith(plain, "-")
         parts = np.char.partition(np.char.lstrip(plain, "+-"), ".")
         ip_text, fp_text = parts[..., 0], parts[..., 2]
-        ip = np.where(np.char.str_len(ip_text) > 0, ip_text, "0").astype(np.int64)
+        ip_text = np.where(np.char.str_len(ip_text) > 0, ip_text, "0")
+        if not bool(np.all(np.char.isdigit(ip_text))):
+            raise ValueError("not a decimal number")
+        # Compared as text first: 20 digits would overflow the int64 conversion itself.
+        long = np.char.str_len(np.char.lstrip(ip_text, "0")) > len(str(MAX_STAMP_S))
+        ip = np.where(long, "0", ip_text).astype(np.int64)
+        bad = long | (ip > MAX_STAMP_S)
+        if bool(np.any(bad)):
+            row = int(np.flatnonzero(~has_exp)[np.argmax(bad)])
+            raise StampError(row, str(s[row]), out_of_range)
         fp10 = np.char.ljust(fp_text, 10, "0").astype("U10")  # first 10 fraction digits
         digits = fp10.view("U1").reshape(-1, 10)
         if not bool(np.all(np.char.isdigit(digits))):
@@ -59,7 +90,9 @@ def seconds_text_to_ns(text: np.ndarray[Any, Any]) -> IntArray:
 
 
 def read_csv_table(path: Path) -> tuple[list[str], np.ndarray[Any, Any]]:
-    """Header and the data rows (2-D array of str) of a comma-separated file."""
+    """Header and the data rows of a comma-separated file: a 2-D array of the cells
+    (``str`` objects, so one long cell does not widen every cell; columns are taken as
+    text with :func:`text_column`)."""
     check_path(path, directory=False)
     try:
         with path.open(newline="", encoding="utf-8") as f:
@@ -74,15 +107,52 @@ def read_csv_table(path: Path) -> tuple[list[str], np.ndarray[Any, Any]]:
     for i, r in enumerate(rows[1:], start=2):
         if len(r) != width:
             raise RecordingError(f"{path}: line {i}: {len(r)} fields, header has {width}")
-    table = np.array(rows[1:], dtype=str).reshape(len(rows) - 1, width)
+    table = np.empty((len(rows) - 1, width), dtype=object)
+    for i, r in enumerate(rows[1:]):
+        table[i] = r
     return header, table
+
+
+def text_column(path: Path, header: list[str], table: np.ndarray[Any, Any], name: str,
+                limit: int = MAX_NUMBER_CHARS) -> np.ndarray[Any, Any]:
+    """Column ``name`` as a fixed-width str array of at most ``limit`` characters a
+    cell: a longer cell (``0.000...0`` with 60,000 zeros) is replaced by the shortest text
+    of its float value, so one cell cannot widen the whole array; a long cell that is not
+    a number raises :class:`RecordingError` naming its line."""
+    col = table[:, header.index(name)]
+    if col.shape[0]:
+        lengths = np.fromiter((len(c) for c in col), dtype=np.int64, count=col.shape[0])
+        long = np.flatnonzero(lengths > limit)
+        if long.size:
+            col = col.copy()
+            for i in long.tolist():
+                try:
+                    col[i] = repr(float(col[i]))
+                except ValueError as err:
+                    raise RecordingError(
+                        f"{show(path)}: line {i + 2}: column {show(name)}: not a number "
+                        f"(a cell of {int(lengths[i])} characters)") from err
+    return col.astype(str)
+
+
+def stamp_column(path: Path, header: list[str], table: np.ndarray[Any, Any],
+                 name: str) -> IntArray:
+    """Column ``name`` (decimal seconds) as int64 ns; bad stamps name their line."""
+    try:
+        return seconds_text_to_ns(text_column(path, header, table, name))
+    except StampError as err:
+        raise RecordingError(f"{show(path)}: line {err.row + 2}: column {show(name)}: "
+                             f"{show(err.text, 40)} s is {err.why}") from err
+    except ValueError as err:
+        raise RecordingError(f"{show(path)}: column {show(name)}: not a time in seconds"
+                             ) from err
 
 
 def float_columns(path: Path, header: list[str], table: np.ndarray[Any, Any],
                   names: Sequence[str]) -> np.ndarray[Any, np.dtype[np.float64]]:
     """The named columns as float64 (n, len(names)); a bad value names its line."""
-    cols = [header.index(c) for c in names]
-    sub = table[:, cols]
+    sub = np.stack([text_column(path, header, table, c) for c in names], axis=1) if (
+        table.shape[0]) else np.zeros((0, len(names)), dtype=str)
     try:
         return sub.astype(np.float64)
     except ValueError:
@@ -129,10 +199,7 @@ class WideCsvReader:
     def read(self, poses: Sequence[PoseSource], wrenches: Sequence[str]) -> RecordingStreams:
         """The object pose (and wrench, when present) whatever is asked."""
         header, table = self._load()
-        try:
-            t_ns = seconds_text_to_ns(table[:, header.index("t")])
-        except ValueError as err:
-            raise RecordingError(f"{self.path}: column t: not a time in seconds") from err
+        t_ns = stamp_column(self.path, header, table, "t")
         pose = float_columns(self.path, header, table, POSE_COLUMNS)
         out = RecordingStreams(str(self.path), self.format, self.topics(),
                                object_frame_wrench=True)
