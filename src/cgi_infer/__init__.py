@@ -8,7 +8,11 @@ The pipeline as a library (see README)::
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+# No `typing` import at run time: the console script imports this package first, and a
+# Ctrl-C during a slow import would end in a traceback before `cgi` can catch it.
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from typing import Any
 
 __version__ = "0.1.0"
 

@@ -8,20 +8,20 @@ truncated report; ``skip_existing`` resumes one.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from cgi_infer import __version__
 from cgi_infer.api import infer
-from cgi_infer.errors import CgiError, describe
+from cgi_infer.errors import CgiError, describe, show
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.readers import READERS, detect_format
 from cgi_infer.io.report import write_report
-from cgi_infer.parallel import process_pool
 
 RECORDING_SUFFIXES = (".mcap", ".bag", ".csv")
 
@@ -165,7 +165,14 @@ def run_local(
     jobs: int,
     on_result: Callable[[TaskResult], None],
 ) -> list[TaskResult]:
-    """Run the batch on this machine, ``jobs`` processes (1 = in this process)."""
+    """Run the batch on this machine, ``jobs`` processes (1 = in this process).
+
+    With ``jobs`` > 1 each recording runs in a process of its own (forked where the
+    platform can), at most ``jobs`` at a time: a worker killed by a signal (the
+    out-of-memory killer's SIGKILL) is that recording's failure and the batch goes on; the
+    workers die with this process; on Ctrl-C (KeyboardInterrupt here) the running
+    workers are stopped before the interrupt goes on up.
+    """
     args = [(str(p), str(out_dir), config, tool, skip_existing) for p in recordings]
     results: list[TaskResult] = []
     if jobs <= 1 or len(args) <= 1:
@@ -173,19 +180,172 @@ def run_local(
             results.append(run_one(*a))
             on_result(results[-1])
         return results
-    from concurrent.futures import as_completed
-
-    with process_pool(min(jobs, len(args))) as pool:
-        futures = [pool.submit(run_one, *a) for a in args]
-        try:
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                on_result(results[-1])
-        except KeyboardInterrupt:
-            for fut in futures:
-                fut.cancel()
-            raise
+    for result in _run_processes(args, min(jobs, len(args))):
+        results.append(result)
+        on_result(result)
     return results
+
+
+_Args = tuple[str, str, str | None, str | None, bool]
+
+
+def _die_with_parent(parent: int) -> None:
+    """Make this worker process end when ``parent`` does: PR_SET_PDEATHSIG on Linux, and
+    everywhere a thread that watches the parent pid."""
+    import os
+    import signal
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent:
+                os._exit(1)
+            time.sleep(0.5)
+
+    if os.getppid() != parent:  # died between fork and prctl
+        os._exit(1)
+    threading.Thread(target=watch, name="cgi-parent-watch", daemon=True).start()
+
+
+def _worker(conn: Any, args: _Args, parent: int) -> None:
+    """One recording in a worker process; its TaskResult goes back through ``conn``."""
+    import signal
+    import sys
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+
+    def stop(signum: int, frame: Any) -> None:
+        sys.exit(128 + signum)  # unwinds: a report being written is removed, not left
+
+    signal.signal(signal.SIGTERM, stop)
+    _die_with_parent(parent)
+    from cgi_infer.parallel import single_threaded_blas
+
+    single_threaded_blas()
+    try:
+        result = run_one(*args)
+    except BaseException as err:  # run_one catches Exception; SystemExit from stop()
+        if isinstance(err, SystemExit):
+            raise
+        result = TaskResult(args[0], str(_report_path(args)), "failed",
+                            error=f"internal error: {type(err).__name__}")
+    conn.send(result)
+    conn.close()
+
+
+def _report_path(args: _Args) -> Path:
+    return Path(args[1]) / f"{report_stem(Path(args[0]))}.json"
+
+
+def _signal_name(code: int) -> str:
+    import signal
+
+    try:
+        return signal.Signals(code).name
+    except ValueError:
+        return f"signal {code}"
+
+
+def _run_processes(args: Sequence[_Args], jobs: int) -> Iterator[TaskResult]:
+    """Results of ``run_one(*a)`` for every ``a``, one process per recording."""
+    import multiprocessing
+    import os
+    from multiprocessing.connection import wait
+
+    methods = multiprocessing.get_all_start_methods()
+    ctx: Any = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    pending = list(args)
+    running: dict[Any, tuple[Any, Any, _Args, float]] = {}  # sentinel -> proc, conn, args
+    received: dict[Any, TaskResult] = {}
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                a = pending.pop(0)
+                recv, send = ctx.Pipe(duplex=False)
+                proc = ctx.Process(target=_worker, args=(send, a, os.getpid()), daemon=True,
+                                   name=f"cgi-batch-{report_stem(Path(a[0]))}")
+                proc.start()
+                send.close()
+                running[proc.sentinel] = (proc, recv, a, time.perf_counter())
+            conns = {entry[1]: key for key, entry in running.items() if key not in received}
+            ready: Any
+            for ready in wait([*running, *conns]):
+                if ready in conns:  # a result (read before the exit: a pipe can fill)
+                    key = conns[ready]
+                    with contextlib.suppress(EOFError, OSError):
+                        received[key] = ready.recv()
+                    continue
+                proc, recv, a, start = running.pop(ready)
+                proc.join()
+                result = received.pop(ready, None)
+                if result is None and recv.poll():
+                    with contextlib.suppress(EOFError, OSError):
+                        result = recv.recv()
+                recv.close()
+                if result is None:
+                    result = _died(a, proc.exitcode, time.perf_counter() - start)
+                yield result
+    finally:  # Ctrl-C, or the caller stopped early: no worker outlives the batch
+        for proc, _recv, _a, _start in running.values():
+            if proc.is_alive():
+                proc.terminate()
+        for proc, recv, _a, _start in running.values():
+            proc.join(5)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+            recv.close()
+
+
+def _died(args: _Args, exitcode: int | None, seconds: float) -> TaskResult:
+    """The result of a worker that ended without one (killed); removes the temporary
+    file of a report it was writing."""
+    report = _report_path(args)
+    for tmp in report.parent.glob(f".{glob.escape(report.name)}.*.tmp"):
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+    if exitcode is not None and exitcode < 0:
+        how = f"killed by {_signal_name(-exitcode)}"
+        if -exitcode == 9:
+            how += ", as the out-of-memory killer does"
+    else:
+        how = f"exit code {exitcode}"
+    return TaskResult(args[0], str(report), "failed",
+                      error=f"{show(args[0])}: the worker process died without a result: {how}",
+                      seconds=seconds)
+
+
+def reports_on_disk(recordings: Sequence[Path], out_dir: Path, done: Iterable[TaskResult],
+                    since: float) -> list[TaskResult]:
+    """Results for the recordings not in ``done`` whose report is in ``out_dir`` (an
+    interrupted batch: written by a stopped worker, "ok" when newer than ``since`` (a
+    ``time.time()``), else kept from an earlier run, "skipped")."""
+    import json
+
+    seen = {r.recording for r in done}
+    out: list[TaskResult] = []
+    for rec in recordings:
+        if str(rec) in seen:
+            continue
+        path = out_dir / f"{report_stem(rec)}.json"
+        try:
+            fresh = path.stat().st_mtime >= since
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            segments = doc["segments"]
+            constraints = tuple(str(seg["constraint"]) for seg in segments)
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        out.append(TaskResult(str(rec), str(path), "ok" if fresh else "skipped",
+                              n_segments=len(constraints), constraints=constraints))
+    return out
 
 
 def run_dask(
@@ -236,6 +396,31 @@ def summary_document(
         "n_skipped": sum(r.status == "skipped" for r in rows),
         "recordings": [r.to_dict() for r in rows],
     }
+
+
+@contextlib.contextmanager
+def batch_lock(out_dir: Path) -> Iterator[None]:
+    """Hold the lock of the output folder for a batch (``flock`` on the folder itself, so
+    no lock file is left in it): a second batch into the same folder, which would replace
+    the first one's summary.json, fails at once."""
+    import fcntl
+    import os
+
+    try:
+        fd = os.open(out_dir, os.O_RDONLY)
+    except OSError as err:
+        raise BatchInputError(f"{show(out_dir)}: cannot open the output folder: "
+                              f"{err.strerror or describe(err)}") from err
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            raise BatchInputError(
+                f"{show(out_dir)}: another cgi batch is writing into this folder; wait for "
+                "it to finish or choose another --out") from err
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def write_summary(document: dict[str, Any], out_dir: Path) -> Path:

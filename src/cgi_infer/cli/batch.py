@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -12,8 +13,10 @@ import typer
 
 from cgi_infer.batch import (
     TaskResult,
+    batch_lock,
     find_recordings,
     report_stem,
+    reports_on_disk,
     run_dask,
     run_local,
     summary_document,
@@ -68,7 +71,8 @@ def summary_lines(document: dict[str, object]) -> list[str]:
     for row in rows:
         cons = ", ".join(row["constraints"]) if row["constraints"] else (row["error"] or "")
         seg = "" if row["n_segments"] is None else str(row["n_segments"])
-        lines.append(f"  {Path(row['recording']).name:<32} {row['status']:<8} {seg:>8}  {cons}")
+        name = show(Path(row["recording"]).name)
+        lines.append(one_line(f"  {name:<32} {row['status']:<8} {seg:>8}  {cons}"))
     lines.append(
         f"  {document['n_ok']} ok, {document['n_failed']} failed, {document['n_skipped']} skipped"
     )
@@ -91,9 +95,16 @@ def batch_command(
     make_output_dir(out)
     if any(report_stem(p) == "summary" for p in recordings):
         raise typer.BadParameter("a recording named 'summary' would overwrite summary.json")
+    with batch_lock(out):
+        _run_batch(recordings, out, config, tool, jobs, skip_existing, scheduler, quiet)
+
+
+def _run_batch(recordings: list[Path], out: Path, config: Path | None, tool: str | None,
+               jobs: int, skip_existing: bool, scheduler: str | None, quiet: bool) -> None:
     progress = Progress(len(recordings), quiet)
     cfg = None if config is None else str(config)
     results: list[TaskResult] = []
+    started = time.time()
 
     def on_result(result: TaskResult) -> None:
         results.append(result)
@@ -109,15 +120,26 @@ def batch_command(
                       jobs=jobs, on_result=on_result)
     except KeyboardInterrupt:
         interrupted = True
-    document = summary_document(results, out, config=cfg, interrupted=interrupted)
+    if interrupted:
+        # A second Ctrl-C must not lose the summary of what is on disk.
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            found = reports_on_disk(recordings, out, results, since=started)
+            document = summary_document([*results, *found], out, config=cfg,
+                                        interrupted=True)
+            path = write_summary(document, out)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+        n_reports = document["n_ok"] + document["n_skipped"]
+        print(f"cgi: interrupted: {path} lists the {n_reports} report(s) on disk and "
+              f"{document['n_failed']} failure(s); rerun with --skip-existing to finish",
+              file=sys.stderr)
+        raise typer.Exit(130)
+    document = summary_document(results, out, config=cfg, interrupted=False)
     path = write_summary(document, out)
     if not quiet:
         for line in summary_lines(document):
             print(line, file=sys.stderr)
-        print(f"cgi: wrote {path}", file=sys.stderr)
-    if interrupted:
-        print("cgi: interrupted; finished reports are kept, rerun with --skip-existing",
-              file=sys.stderr)
-        raise typer.Exit(130)
+        print(one_line(f"cgi: wrote {path}"), file=sys.stderr)
     if document["n_failed"]:
         raise typer.Exit(1)

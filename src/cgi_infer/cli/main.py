@@ -12,7 +12,10 @@ This module imports nothing heavy at import time: the console script imports it 
 from __future__ import annotations
 
 import sys
-from typing import Any
+
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from typing import Any
 
 
 def _register() -> Any:
@@ -64,10 +67,15 @@ def _run(argv: list[str] | None) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     try:
-        return _run(argv)
+        code = _run(argv)
     except KeyboardInterrupt:
         print("cgi: interrupted", file=sys.stderr)
-        return 130
+        code = 130
+    if argv is None:  # the program itself: a Ctrl-C now must not replace its exit code
+        import signal
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover
