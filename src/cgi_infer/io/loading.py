@@ -166,14 +166,15 @@ def validate_topics(topics: dict[str, TopicInfo], config: ToolConfig, file: str)
     for topic, allowed, role in wanted:
         info = topics.get(topic)
         if info is None:
-            have = ", ".join(sorted(topics)) or "none"
+            have = ", ".join(show(t) for t in sorted(topics)) or "none"
             raise RecordingError(
-                f"{file}: topic {topic} (from config {config.source}) not in the recording "
-                f"(topics: {have})"
+                f"{show(file)}: topic {show(topic)} (from config {show(config.source)}) not in "
+                f"the recording (topics: {have})"
             )
         if normalize_msgtype(info.msgtype) not in allowed:
             raise RecordingError(
-                f"{file}: topic {topic} has type {info.msgtype}, not usable as a {role} "
+                f"{show(file)}: topic {show(topic)} has type {show(info.msgtype)}, not usable "
+                f"as a {role} "
                 f"source (expected {', '.join(sorted(allowed))})"
             )
 

@@ -30,6 +30,7 @@ from cgi_infer.core.rotations import (
     continuous_quats_xyzw,
     slerp_quats_xyzw,
 )
+from cgi_infer.errors import show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.streams import PoseStream, WrenchStream
 
@@ -144,7 +145,7 @@ class StampRepair:
 
 
 def _where(file: str, topic: str) -> str:
-    return f"{file}: {topic}"
+    return f"{show(file)}: {show(topic)}"
 
 
 def stamp_text(t_ns: int) -> str:

@@ -10,7 +10,7 @@ import stat
 from collections.abc import Sequence
 from pathlib import Path
 
-from cgi_infer.errors import describe
+from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.files import check_regular
 from cgi_infer.io.readers._decode import (
@@ -27,8 +27,9 @@ from cgi_infer.io.streams import PoseSource, RecordingStreams, TopicInfo
 
 def missing_topic(path: Path, topic: str, topics: dict[str, TopicInfo]) -> RecordingError:
     """The error for a topic the file does not have (lists the topics it has)."""
-    have = ", ".join(sorted(topics)) or "none"
-    return RecordingError(f"{path}: topic {topic} not in the recording (topics: {have})")
+    have = ", ".join(show(t) for t in sorted(topics)) or "none"
+    return RecordingError(f"{show(path)}: topic {show(topic)} not in the recording "
+                          f"(topics: {have})")
 
 
 def check_path(path: Path, directory: bool = True) -> None:

@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from cgi_infer.errors import show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.streams import FloatArray, IntArray, PoseStream, WrenchStream
 
@@ -364,7 +365,8 @@ def check_kind(raw_type: str, want: str, path: str, topic: str) -> str:
     if kind not in ok:
         allowed = ", ".join(sorted(ok))
         raise RecordingError(
-            f"{path}: topic {topic} has type {raw_type}, not usable as a {want} "
+            f"{show(path)}: topic {show(topic)} has type {show(raw_type)}, not usable as a "
+            f"{want} "
             f"source (expected {allowed})"
         )
     return kind
