@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, replace
 from decimal import Decimal
 from pathlib import Path
@@ -119,13 +120,17 @@ def _infer_segments(
         for s in segs
     ]
     if jobs > 1 and len(tasks) > 1:
-        with process_pool(min(jobs, len(tasks))) as pool:
-            results = []
-            for i, result in enumerate(pool.map(_infer_one, tasks)):
-                results.append(result)
-                if progress is not None:
-                    progress(i + 1, len(tasks))
-            return results
+        try:
+            with process_pool(min(jobs, len(tasks))) as pool:
+                results = []
+                for i, result in enumerate(pool.map(_infer_one, tasks)):
+                    results.append(result)
+                    if progress is not None:
+                        progress(i + 1, len(tasks))
+                return results
+        except BrokenProcessPool as err:  # a worker killed (the out-of-memory killer)
+            raise PipelineError(f"{show(loaded.path)}: a worker process inferring its "
+                                "segments died (killed by a signal?); try --jobs 1") from err
     results = []
     for i, task in enumerate(tasks):
         results.append(_infer_one(task))

@@ -189,32 +189,6 @@ def run_local(
 _Args = tuple[str, str, str | None, str | None, bool]
 
 
-def _die_with_parent(parent: int) -> None:
-    """Make this worker process end when ``parent`` does: PR_SET_PDEATHSIG on Linux, and
-    everywhere a thread that watches the parent pid."""
-    import os
-    import signal
-    import sys
-    import threading
-
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(Exception):
-            import ctypes
-
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-
-    def watch() -> None:
-        while True:
-            if os.getppid() != parent:
-                os._exit(1)
-            time.sleep(0.5)
-
-    if os.getppid() != parent:  # died between fork and prctl
-        os._exit(1)
-    threading.Thread(target=watch, name="cgi-parent-watch", daemon=True).start()
-
-
 def _worker(conn: Any, args: _Args, parent: int) -> None:
     """One recording in a worker process; its TaskResult goes back through ``conn``."""
     import signal
@@ -226,8 +200,9 @@ def _worker(conn: Any, args: _Args, parent: int) -> None:
         sys.exit(128 + signum)  # unwinds: a report being written is removed, not left
 
     signal.signal(signal.SIGTERM, stop)
-    _die_with_parent(parent)
-    from cgi_infer.parallel import single_threaded_blas
+    from cgi_infer.parallel import die_with_parent, single_threaded_blas
+
+    die_with_parent(parent)
 
     single_threaded_blas()
     try:
