@@ -11,13 +11,15 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from cgi_infer.cli.main import app
+from cgi_infer.cli.app import app
 from cgi_infer.core.sim import CONSTRAINT_TYPES, NoiseModel, SimulationOptions
 from cgi_infer.core.sim.demonstration import TOOLS, simulate_demonstration, simulate_session
+from cgi_infer.errors import describe
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.config import canonical_tool_name
 from cgi_infer.io.demonstrations import RECORDING_FORMATS, write_demonstration
 from cgi_infer.io.errors import OutputError
+from cgi_infer.io.files import make_output_dir
 
 
 def _scaled_noise(scale: float) -> NoiseModel:
@@ -32,7 +34,7 @@ def read_truth(path: Path) -> list[dict[str, object]]:
         try:
             existing = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as err:
-            raise OutputError(f"{path}: existing truth file is not valid JSON ({err})") from err
+            raise OutputError(f"{path}: existing truth file is not valid JSON ({describe(err)})") from err
         if not isinstance(existing, list):
             raise OutputError(f"{path}: existing truth file is not a list")
     return existing
@@ -152,9 +154,11 @@ def simulate_command(
     for f in formats:
         if f not in RECORDING_FORMATS:
             raise typer.BadParameter(f"--format {f!r}: use one of {', '.join(RECORDING_FORMATS)}")
+    if out.exists() and not out.is_dir():
+        make_output_dir(out)  # the error: a file, not a folder
     truth_path = truth if truth is not None else out / "truth.json"
     existing = read_truth(truth_path)  # a bad truth file fails before anything is written
-    out.mkdir(parents=True, exist_ok=True)
+    make_output_dir(out)
     options = replace(SimulationOptions(), rate_hz=rate_hz, noise=_scaled_noise(noise_scale))
     entries = []
     for k in range(count):
