@@ -9,7 +9,9 @@ description length. Prints the accuracy and the median and worst axis error of t
 answers per type and rate (target: the true type >= 95 %, axes within 2 degrees), and
 the worst excess of that error over the same model's plain least-squares fit to the same
 segment without the outliers ("clean excess"): what the noise and the motion allow is
-the clean fit's error; the excess is what the outliers cost.
+the clean fit's error; the excess is what the outliers cost; and how many right answers
+have an axis more than 2 degrees off and how many of those the report flags as not
+observable (``not_observable``: standard error above 2 degrees).
 
     python benchmarks/kinematics_matrix.py [--trials 20] [--rates 10,30,120] [--outliers 0.03]
 
@@ -76,12 +78,12 @@ def main() -> None:
     print(f"{args.trials} trials per type and rate, {100 * args.outliers:g} % gross outliers,"
           " 2 mm / 0.005 rad noise, kinematics only")
     print(f"{'rate':>6}  {'type':20s} {'right':>7}  {'axis median / max (deg)':>23}  "
-          f"{'clean excess':>12}  wrong answers")
+          f"{'clean excess':>12}  {'>2 deg / flagged':>16}  wrong answers")
     total = right_all = 0
     start = time.perf_counter()
     for rate in [float(r) for r in args.rates.split(",")]:
         for k, constraint in enumerate(CONSTRAINT_TYPES):
-            right, errors, excess, wrong = 0, [], [], []
+            right, errors, excess, wrong, over, flagged = 0, [], [], [], 0, 0
             for trial in range(args.trials):
                 seed = 100_000 * k + 1000 * trial + int(rate)
                 samples, params = corrupted(constraint, rate, seed, args.outliers)
@@ -96,6 +98,9 @@ def main() -> None:
                     b = np.asarray(result.winner.parameters[key], dtype=float)
                     cos = abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b))
                     errors.append(float(np.degrees(np.arccos(min(1.0, cos)))))
+                    if errors[-1] > 2.0:
+                        over += 1
+                        flagged += key in result.extra.get("not_observable", {})
                     clean, _ = corrupted(constraint, rate, seed, 0.0)
                     ref = infer_segment(clean, PAPER_THRESHOLDS, clean_options,
                                         models={constraint: MODELS[constraint]})
@@ -107,7 +112,7 @@ def main() -> None:
             axis = f"{np.median(errors):.2f} / {max(errors):.2f}" if errors else "-"
             more = f"{max(excess):+.2f}" if excess else "-"
             print(f"{rate:6.0f}  {constraint:20s} {right:3d}/{args.trials:<3d}  {axis:>23}  "
-                  f"{more:>12}  "
+                  f"{more:>12}  {f'{over} / {flagged}':>16}  "
                   f"{', '.join(sorted(set(wrong))) or '-'}", flush=True)
     print(f"overall {right_all}/{total} ({100.0 * right_all / total:.1f} %) in "
           f"{time.perf_counter() - start:.0f} s")

@@ -36,7 +36,7 @@ import numpy as np
 #: margin and w the winner's vote share (votes only; 0 for description lengths), fitted by
 #: ``benchmarks/calibration.py`` (votes) or fixed (description lengths, see above).
 PLATT: dict[str, tuple[float, float, float]] = {
-    "votes": (-0.348, 3.479, 1.244),
+    "votes": (-0.333, 2.245, 2.216),
     "description_length": (0.0, float(np.log(99.0)), 0.0),
 }
 #: An answer whose probability is below this is reported ``ambiguous``.

@@ -3,6 +3,7 @@ directories), outputs must not be an input."""
 
 from __future__ import annotations
 
+import os
 import stat
 from collections.abc import Iterable
 from pathlib import Path
@@ -19,6 +20,17 @@ def _kind(mode: int) -> str:
     return "a special file"
 
 
+def stat_input(path: Path, error: type[CgiError] = RecordingError) -> os.stat_result:
+    """``path``'s status (symbolic links followed); ``error`` when it is missing or
+    cannot be read."""
+    try:
+        return Path(path).stat()
+    except FileNotFoundError as err:
+        raise error(f"{path}: no such file or directory") from err
+    except OSError as err:
+        raise error(f"{path}: cannot read: {err.strerror or describe(err)}") from err
+
+
 def check_regular(path: Path, what: str = "recording",
                   error: type[CgiError] = RecordingError) -> None:
     """Raise ``error`` unless ``path`` (symbolic links followed) is a regular file.
@@ -26,12 +38,7 @@ def check_regular(path: Path, what: str = "recording",
     A FIFO would block the read forever, ``/dev/zero`` would fill the memory: such inputs
     are refused before a byte is read.
     """
-    try:
-        st = Path(path).stat()
-    except FileNotFoundError as err:
-        raise error(f"{path}: no such file or directory") from err
-    except OSError as err:
-        raise error(f"{path}: cannot read: {err.strerror or describe(err)}") from err
+    st = stat_input(path, error)
     if stat.S_ISDIR(st.st_mode):
         raise error(f"{path}: is a directory, not a {what} file")
     if not stat.S_ISREG(st.st_mode):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import RecordingError
-from cgi_infer.io.files import check_regular
+from cgi_infer.io.files import check_regular, stat_input
 from cgi_infer.io.readers._decode import (
     RawTopic,
     TfEdge,
@@ -35,12 +35,7 @@ def missing_topic(path: Path, topic: str, topics: dict[str, TopicInfo]) -> Recor
 def check_path(path: Path, directory: bool = True) -> None:
     """Raise :class:`RecordingError` for a missing or empty input, or one that is neither
     a regular file nor (where ``directory``) a directory (a FIFO, a device, a link to one)."""
-    try:
-        st = Path(path).stat()
-    except FileNotFoundError as err:
-        raise RecordingError(f"{path}: no such file or directory") from err
-    except OSError as err:
-        raise RecordingError(f"{path}: cannot read: {err.strerror or describe(err)}") from err
+    st = stat_input(path)
     if stat.S_ISDIR(st.st_mode):
         if not directory:
             raise RecordingError(f"{path}: is a directory, not a recording file")
