@@ -288,7 +288,8 @@ def load(
     format: str | None = None,
     jobs: int = 1,
 ) -> LoadedRecording:
-    """Read and synchronise a recording with its tool config (CONTRACT section 3 rules).
+    """Read and synchronise a recording with its tool config (``docs/format.md``, "Tool
+    configuration", for which config is used).
 
     ``jobs`` > 1 processes the force/torque sensors in parallel threads.
     """

@@ -1,4 +1,4 @@
-"""The typed report of one recording (CONTRACT section 5) and its serialisation."""
+"""The typed report of one recording (``docs/format.md``, "Report") and its serialisation."""
 
 from __future__ import annotations
 
@@ -88,9 +88,9 @@ class SegmentReport:
 
 @dataclass(frozen=True)
 class Report:
-    """The report of one recording. ``to_dict`` is the CONTRACT's JSON document.
+    """The report of one recording. ``to_dict`` is the JSON document of ``docs/format.md``.
 
-    Beyond the CONTRACT's keys it carries ``selection`` (force or kinematics-only),
+    Beyond the original report keys it carries ``selection`` (force or kinematics-only),
     ``thresholds`` used, ``streams`` (topics, counts, rates, dropped/gap samples),
     ``segmentation`` (how segments were found) and ``warnings``.
     """

@@ -17,7 +17,7 @@ import numpy as np
 import typer
 
 from cgi_infer.api import load
-from cgi_infer.cli.main import app
+from cgi_infer.cli.app import app
 from cgi_infer.cli.options import ConfigOption, ToolOption
 from cgi_infer.errors import CgiError
 

@@ -1,6 +1,6 @@
 """``cgi eval TRUTH.json REPORTS_DIR [--out FILE]...``: score reports against truth.
 
-Reads the truth file (CONTRACT section 6) and ``REPORTS_DIR/<recording stem>.json`` for
+Reads the truth file (``docs/format.md``, "Truth file") and ``REPORTS_DIR/<recording stem>.json`` for
 each of its entries, prints a readable summary on stdout and, with ``--out``, writes it
 as JSON (``.json``) or Markdown (``.md``); ``--out`` may be given several times.
 Warnings (missing reports) go to stderr.
@@ -28,7 +28,7 @@ from cgi_infer.io.evaluation import (
 def eval_command(
     truth: Annotated[
         Path,
-        typer.Argument(help="Truth file (JSON list, CONTRACT section 6).", metavar="TRUTH.json"),
+        typer.Argument(help="Truth file (JSON list, see docs/format.md).", metavar="TRUTH.json"),
     ],
     reports_dir: Annotated[
         Path,

@@ -1,4 +1,4 @@
-"""``cgi infer RECORDING``: one recording in, one report out (CONTRACT section 4)."""
+"""``cgi infer RECORDING``: one recording in, one report out (``docs/format.md``)."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 Each command lives in its own module and is registered on the typer app
 (:mod:`cgi_infer.cli.app`, also reachable as ``cgi_infer.cli.main.app``). Errors derived
 from :class:`cgi_infer.errors.CgiError` become a one-line message on stderr and exit
-code 1 (CONTRACT section 4); usage errors exit 2; Ctrl-C exits 130 with one line.
+code 1 (``docs/format.md``, "Exit codes"); usage errors exit 2; Ctrl-C exits 130 with one line.
 
 This module imports nothing heavy at import time: the console script imports it before
 :func:`main` runs, and a Ctrl-C during a slow import would otherwise end in a traceback.

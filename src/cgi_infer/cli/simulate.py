@@ -138,7 +138,7 @@ def simulate_command(
         ),
     ] = 0.0,
 ) -> None:
-    """Write simulated demonstrations (CONTRACT section 6 truth file beside them)."""
+    """Write simulated demonstrations with their configs and a truth file (docs/format.md)."""
     tool_name = canonical_tool_name(tool)
     if tool_name not in TOOLS:
         raise typer.BadParameter(

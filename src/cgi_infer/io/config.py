@@ -1,4 +1,5 @@
-"""Tool configurations (CONTRACT section 3): topics, sensor mounts, thresholds, options.
+"""Tool configurations (``docs/format.md``, ``docs/config.md``): topics, sensor mounts,
+thresholds, options.
 
 A tool config is a YAML mapping; every key is checked (an unknown key is an error that
 names it, so a typo is never silently ignored). Errors are :class:`ConfigError` with one

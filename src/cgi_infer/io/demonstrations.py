@@ -85,8 +85,8 @@ def write_demonstration(
     """Write ``demo`` as ``folder/<stem>.<fmt>`` plus its tool config beside it
     (``<recording stem>.yaml``, found automatically by ``cgi infer``); returns the path.
 
-    The wide CSV holds the object samples with the total object wrench (CONTRACT
-    section 2), the other formats the raw mocap and F/T topics. Mocap dropouts
+    The wide CSV holds the object samples with the total object wrench (the wide
+    CSV of ``docs/format.md``), the other formats the raw mocap and F/T topics. Mocap dropouts
     (``demo.pose_keep``) are left out of the pose streams, and their rows out of the CSV.
     """
     path = recording_path(folder, stem, fmt)

@@ -1,8 +1,8 @@
 """Files of ``cgi eval``: reading the truth and report JSON, writing the scores.
 
-- :func:`load_truth` reads a truth file (CONTRACT section 6).
+- :func:`load_truth` reads a truth file (``docs/format.md``, "Truth file").
 - :func:`load_reports` reads ``REPORTS_DIR/<recording stem>.json`` for every truth
-  entry (CONTRACT section 5); a missing report maps to None (all its segments missed).
+  entry (``docs/format.md``, "Report"); a missing report maps to None (all its segments missed).
 - :func:`result_to_dict`, :func:`render_text`, :func:`render_markdown` present an
   :class:`~cgi_infer.core.evaluate.EvaluationResult`.
 - :func:`write_outputs` writes JSON (``.json``) or Markdown (``.md``) files atomically

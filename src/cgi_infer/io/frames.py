@@ -1,4 +1,4 @@
-"""Force/torque sensor wrenches -> the wrench applied to the object (CONTRACT section 1, 3).
+"""Force/torque sensor wrenches -> the wrench applied to the object (``docs/format.md``).
 
 A wrench message holds force ``f`` and torque ``tau`` in the sensor's axes, torque about
 the sensor origin. The sensor frame is given in its tracked body's frame by the mount
@@ -55,7 +55,7 @@ def sensor_wrench_to_object(
             the sensor, at the wrench stamps.
         mount_translation, mount_quat_xyzw: ``(3,)``, ``(4,)`` sensor frame in the body frame.
         object_position: ``(n, 3)`` object body origin in the world at the wrench stamps.
-        wrench_sign: +1 or -1 (CONTRACT section 3).
+        wrench_sign: +1 or -1 (``docs/config.md``).
 
     Returns:
         ``force`` (n, 3) world axes and ``moment`` (n, 3) about the object origin, world axes.

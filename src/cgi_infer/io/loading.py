@@ -1,8 +1,8 @@
 """A recording and its tool config -> the core's :class:`~cgi_infer.core.samples.Samples`.
 
-Pipeline (CONTRACT sections 1-3): ask the reader for the config's topics only; clean
-every stream (invalid messages dropped, stamps, quaternion norm and sign, pose outliers
-dropped, see :mod:`cgi_infer.io.sync`);
+Pipeline (``docs/format.md``: conventions, inputs, tool configuration): ask the reader for
+the config's topics only; clean every stream (invalid messages dropped, stamps, quaternion
+norm and sign, pose outliers dropped, see :mod:`cgi_infer.io.sync`);
 the mocap stamps of the object pose are the time base; each sensor's wrench is moved to
 the object at the wrench stamps, low-passed, resampled onto the time base and summed
 (:mod:`cgi_infer.io.frames`); velocities come from Savitzky-Golay differentiation per

@@ -98,6 +98,6 @@ class RecordingStreams:
     poses: dict[str, PoseStream] = field(default_factory=dict)
     wrenches: dict[str, WrenchStream] = field(default_factory=dict)
     # Wrenches already expressed as the object wrench (world axes, about the
-    # object origin): the wide CSV of CONTRACT section 2.
+    # object origin): the wide CSV of docs/format.md.
     object_frame_wrench: bool = False
     warnings: list[str] = field(default_factory=list)

@@ -312,7 +312,7 @@ def _ns_text(t_ns: np.ndarray[Any, Any]) -> list[str]:
 
 def write_wide_csv(path: Path, t_ns: ArrayLike, position: ArrayLike, quat_xyzw: ArrayLike,
                    force: ArrayLike | None = None, moment: ArrayLike | None = None) -> None:
-    """The wide CSV of CONTRACT section 2 (t in exact decimal seconds; floats round-trip).
+    """The wide CSV of ``docs/format.md`` (t in exact decimal seconds; floats round-trip).
 
     ``t_ns`` (n,), ``position`` (n, 3), ``quat_xyzw`` (n, 4), ``force`` / ``moment``
     (n, 3) or both None (kinematics only).

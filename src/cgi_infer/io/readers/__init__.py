@@ -5,7 +5,7 @@ Formats (keys of :data:`READERS`):
 * ``mcap``: ``.mcap`` files, ROS 2 (``cdr``) and ROS 1 (``ros1``) profiles;
 * ``ros1bag``: ROS 1 ``.bag`` files;
 * ``ros2bag``: ROS 2 bag directories (``metadata.yaml``; sqlite3 or mcap storage);
-* ``csv``: the wide CSV of CONTRACT section 2;
+* ``csv``: the wide CSV of ``docs/format.md``;
 * ``csv-topics``: per-topic CSV exports (bagpy / ``rostopic echo -p``), see
   :mod:`cgi_infer.io.readers.csv_topics`.
 

@@ -1,4 +1,4 @@
-"""The wide CSV of CONTRACT section 2: already synchronised object samples.
+"""The wide CSV of ``docs/format.md``: already synchronised object samples.
 
 Header ``t,px,py,pz,qx,qy,qz,qw`` plus, optionally, all six of ``fx,fy,fz,mx,my,mz``
 (columns in any order, other columns ignored). ``t`` is seconds; it becomes int64 ns by
