@@ -210,7 +210,7 @@ def options_override(options: InferenceOptions) -> dict[str, object]:
 
 
 def _slim_segment(seg: Mapping[str, Any]) -> dict[str, Any]:
-    """A CONTRACT section 5 segment without its candidate list."""
+    """A report segment (``docs/format.md``) without its candidate list."""
     keys = ("start", "end", "n_samples", "constraint", "dof", "parameters", "fit_error",
             "votes")
     return {k: seg[k] for k in keys if k in seg}
@@ -235,7 +235,7 @@ class TrialTask:
 
 @dataclass
 class TrialOutcome:
-    """A trial's truth entry (CONTRACT section 6) and one slim report per configuration."""
+    """A trial's truth entry (``docs/format.md``) and one slim report per configuration."""
 
     study: str
     name: str

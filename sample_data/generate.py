@@ -4,7 +4,7 @@
     python sample_data/generate.py --goldens  # only re-run cgi on the recordings (goldens)
 
 Every recording ``<stem>.<ext>`` has its tool config ``<stem>.yaml`` beside it (found by
-``cgi infer`` automatically), its truth entry in ``truth.json`` (CONTRACT section 6) and
+``cgi infer`` automatically), its truth entry in ``truth.json`` (``docs/format.md``) and
 its expected report ``expected/<stem>.json`` (what ``tests/test_sample_data.py`` compares
 ``cgi infer`` against). Recordings are simulated (``cgi_infer.core.sim``) with fixed
 seeds; rates are reduced (mocap 100 Hz, F/T 200 Hz) to keep the folder small.

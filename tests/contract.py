@@ -1,5 +1,5 @@
-"""The CONTRACT's report parameter names (section 5), copied here once for the tests so
-they check the code against the public interface, not against itself."""
+"""The report's parameter names (``docs/format.md``, "Parameters"), copied here once for the
+tests so they check the code against the public interface, not against itself."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The Python API (``cgi_infer.api``: ``infer``, ``load``, ``run_inference``) on the
-bundled sample recordings: the report's CONTRACT keys, its round trips, option
+bundled sample recordings: the report's documented keys, its round trips, option
 overrides, and the per-sample arrays behind the votes."""
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ TONGS = SAMPLE_DATA / "tongs_demo.mcap"
 PRISMATIC = SAMPLE_DATA / "prismatic.mcap"
 TRUTH = {e["file"]: e for e in json.loads((SAMPLE_DATA / "truth.json").read_text("utf-8"))}
 
-# CONTRACT section 5 (parameters) and the README's DOF column
+# docs/format.md (parameters) and the README's DOF column
 PARAMS = CONTRACT_PARAMETERS
 DOF = {"fixed_point": 3, "point_on_plane": 5, "concentric_cylinder": 2, "planar": 3,
        "prismatic": 1, "axial_rotation": 1}

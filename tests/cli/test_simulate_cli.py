@@ -1,5 +1,5 @@
 """``cgi simulate`` end to end: recordings in every format with sibling configs, the
-truth file of CONTRACT section 6, `cgi infer` finding the simulated constraints,
+truth file of docs/format.md, `cgi infer` finding the simulated constraints,
 --count, merging of truth entries across runs, sessions with dropouts, usage errors."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import yaml
 from cgi_infer.cli.main import main
 from tests.contract import CONTRACT_PARAMETERS, DIRECTION_PARAMETERS
 
-# CONTRACT section 5: parameter names by constraint type
+# docs/format.md: parameter names by constraint type
 PARAMS = CONTRACT_PARAMETERS
 DIRECTIONS = DIRECTION_PARAMETERS
 # format -> where `cgi simulate --name demo` puts it (a directory when the name has no dot)
@@ -50,7 +50,7 @@ def read_truth(path: Path) -> list[dict[str, Any]]:
 
 
 def check_entry(entry: dict[str, Any], folder: Path, types: list[str], tool: str) -> None:
-    """One truth entry against CONTRACT section 6 and the files beside it."""
+    """One truth entry against docs/format.md ("Truth file") and the files beside it."""
     assert {"file", "config", "tool", "segments"} <= set(entry)
     assert entry["tool"] == tool
     assert (folder / entry["file"]).exists()

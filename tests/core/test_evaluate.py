@@ -30,7 +30,7 @@ from cgi_infer.errors import CgiError
 
 T0 = 1_700_000_000.0  # epoch-like clock, as real recordings use
 
-# Parameters of one segment of each type (CONTRACT section 5 names).
+# Parameters of one segment of each type (docs/format.md names).
 PARAMS: dict[str, dict[str, Any]] = {
     "fixed_point": {"point_world": [0.4, -0.1, 0.3], "point_body": [0.0, 0.0, 0.12]},
     "point_on_plane": {

@@ -3,7 +3,7 @@
 Ground truth comes from the independent simulator (core/sim): its report parameters,
 turned into ``alpha`` with the model's ``alpha_from_report``, must satisfy the
 constraint exactly on noise-free motion, and ``fit_model`` must recover them.
-Directions are compared up to sign (CONTRACT section 1), plane offsets after aligning
+Directions are compared up to sign (docs/format.md), plane offsets after aligning
 the sign of the normal, and axis lines by their distance where the motion happens.
 """
 

@@ -164,7 +164,7 @@ def test_segments_ordered_disjoint_and_typed(tool: str, gentle: bool) -> None:
         assert np.all((dur > 3.0 - 0.02) & (dur < 6.0 + 0.02))
     for s in demo.segments:
         assert demo.t_ns[s.start_index] == s.start_ns and demo.t_ns[s.end_index - 1] == s.end_ns
-        assert s.params  # CONTRACT names from the segment simulator
+        assert s.params  # documented names from the segment simulator
     n = len(demo.truth)
     assert demo.object_position.shape == (n, 3) and demo.object_quat_xyzw.shape == (n, 4)
 

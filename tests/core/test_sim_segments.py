@@ -69,7 +69,7 @@ EXPECTED_KEYS = CONTRACT_PARAMETERS
 
 
 def _check_geometry(seg: SimulatedSegment) -> None:
-    """The constraint holds for the noise-free truth, with the CONTRACT parameters."""
+    """The constraint holds for the noise-free truth, with the documented parameters."""
     tr = seg.truth
     r = tr.position
     a = _matrices(tr.quat_xyzw)
