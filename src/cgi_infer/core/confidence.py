@@ -15,8 +15,8 @@ The probability is a logistic curve (Platt scaling) of those. For votes it is fi
 seeded simulated segments of every type with forces, under three noise levels (the
 default, 10 and 30 times the mocap noise with 0.2 and 0.5 N of force noise) and two
 durations (2 and 6 s), with Table 3's thresholds; ``benchmarks/calibration.py`` refits
-it on the even seeds and prints the calibration table of the odd ones (shipped: 52
-held-out answers at >= 0.9, 96 % right). Kinematics only, the description length's
+it on the even seeds and prints the calibration table of the odd ones (shipped: 60
+held-out answers at >= 0.9, 96.7 % right). Kinematics only, the description length's
 answers were right in 359 of 360 such segments, too few errors to fit a curve: a fixed
 one (0 nats per sample: 0.5; 1 nat per sample: 0.99) stands in, conservative on that
 suite. ``cgi eval`` prints the same table for any reports against their truth.

@@ -1,4 +1,4 @@
-"""The constraint type names of CONTRACT section 1 (these six never change)."""
+"""The constraint type names (docs/format.md; these six never change)."""
 
 from __future__ import annotations
 

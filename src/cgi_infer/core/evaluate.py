@@ -1,6 +1,6 @@
 """Scoring constraint reports against ground truth (``cgi eval``), pure numerics.
 
-Inputs are the parsed JSON documents of CONTRACT sections 5 (report) and 6 (truth);
+Inputs are the parsed JSON documents of the report and truth formats (docs/format.md);
 outputs are plain result records (:class:`EvaluationResult`) that the I/O layer renders
 as a table, JSON or Markdown. Nothing here reads or writes files.
 
@@ -38,14 +38,14 @@ from cgi_infer.core.errors import CoreError
 
 FloatArray = NDArray[np.float64]
 
-#: The constraint types of CONTRACT section 1, in the order tables list them.
+#: The constraint types (docs/format.md), in the order tables list them.
 KNOWN_TYPES: tuple[str, ...] = CONSTRAINT_TYPES
 #: Reported type of a segment no model explains.
 UNKNOWN = "unknown"
 #: Reported type of a truth segment no reported segment matches.
 MISSED = "missed"
 
-#: Parameters that are 3-vectors, and the scalar ones (CONTRACT section 5).
+#: Parameters that are 3-vectors, and the scalar ones (docs/format.md, Report).
 VECTOR_PARAMETERS: frozenset[str] = frozenset(
     {
         "point_world",
@@ -79,7 +79,7 @@ _NS_PER_S = 1_000_000_000
 
 
 class EvaluationDataError(CoreError):
-    """A truth or report document does not have the structure of CONTRACT 5/6.
+    """A truth or report document does not have the structure docs/format.md gives it.
 
     The message names the offending key path (e.g. ``[2].segments[0].start``); the I/O
     layer prefixes the file name.
@@ -365,7 +365,7 @@ def _segment_list(value: object, where: str) -> list[Any]:
 
 
 def parse_truth(data: object) -> list[TruthEntry]:
-    """Parse a truth document (CONTRACT section 6): a list of
+    """Parse a truth document (docs/format.md, Truth file): a list of
     ``{"file", "segments": [{"start", "end", "type", "params"}]}``; other keys ignored.
 
     Raises:
@@ -398,7 +398,7 @@ def parse_truth(data: object) -> list[TruthEntry]:
 
 
 def parse_report(data: object) -> list[Segment]:
-    """Parse a report document (CONTRACT section 5) into its segments; only ``start``,
+    """Parse a report document (docs/format.md, Report) into its segments; only ``start``,
     ``end``, ``constraint``, ``parameters`` and ``fit_error.mean`` are read.
 
     Raises:

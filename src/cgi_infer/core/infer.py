@@ -73,7 +73,7 @@ class CandidateResult:
 
     @property
     def parameters(self) -> dict[str, Any]:
-        """The report's parameters (CONTRACT section 5) of the fitted model."""
+        """The report's parameters (docs/format.md, Report) of the fitted model."""
         return self.record.to_report()
 
     @property
@@ -103,7 +103,7 @@ class CandidateResult:
         )
 
     def to_report(self) -> dict[str, Any]:
-        """The CONTRACT's ``candidates`` entry (plus fit diagnostics)."""
+        """The report's ``candidates`` entry, fit diagnostics included (docs/format.md)."""
         v = self.votes()
         out: dict[str, Any] = {
             "constraint": self.constraint,
@@ -188,7 +188,7 @@ class SegmentResult:
         return dict(vote_counts([c.votes() for c in self.candidates], self.mode))
 
     def to_report(self) -> dict[str, Any]:
-        """The CONTRACT section 5 segment entry."""
+        """The report's segment entry (docs/format.md)."""
         win = self.winner
         return {
             "start": self.start_ns * 1e-9,

@@ -1,6 +1,6 @@
 """Rotations, batched over samples.
 
-Conventions (CONTRACT section 1):
+Conventions (docs/format.md, Conventions):
 
 * Quaternions are stored **x, y, z, w** (scalar last) in every array whose name
   says ``quat_xyzw``. The paper writes them scalar first, ``q = [e0, e]``;

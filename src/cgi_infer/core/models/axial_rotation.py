@@ -59,7 +59,7 @@ def _alpha(
 
 @dataclass(frozen=True)
 class AxialRotationParameters(ReportParameters):
-    """The report's parameters of this constraint (CONTRACT section 5)."""
+    """The report's parameters of this constraint (docs/format.md, Report)."""
 
     axis_direction_world: Vec3
     axis_point_world: Vec3

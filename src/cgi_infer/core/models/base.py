@@ -23,7 +23,7 @@ Vec3 = tuple[float, float, float]
 @dataclass(frozen=True)
 class ReportParameters:
     """Base of each model's frozen parameter record: its fields are the report's names
-    (CONTRACT section 5), 3-vectors as ``(x, y, z)`` tuples, scalars as floats."""
+    (docs/format.md, Report), 3-vectors as ``(x, y, z)`` tuples, scalars as floats."""
 
     def to_report(self) -> ReportParams:
         """The report's ``parameters`` mapping (JSON-able lists and floats)."""
@@ -165,7 +165,7 @@ class ConstraintModel(ABC):
 
     @abstractmethod
     def report_parameters(self, alpha: FloatArray, batch: PoseBatch) -> ReportParams:
-        """The report's semantic parameters (CONTRACT section 5) of ``alpha``."""
+        """The report's semantic parameters (docs/format.md, Report) of ``alpha``."""
 
     @abstractmethod
     def alpha_from_report(
@@ -260,7 +260,7 @@ def _mean_rotation(mats: FloatArray) -> FloatArray:
 
 
 def upper(direction: FloatArray) -> FloatArray:
-    """The unit direction with a non-negative z component (sign is arbitrary, CONTRACT 1)."""
+    """The unit direction with a non-negative z component (signs are arbitrary: docs/format.md)."""
     d = unit(direction)
     return -d if d[2] < 0.0 else d
 

@@ -77,7 +77,7 @@ def axis_point_and_body_vectors(
 
 @dataclass(frozen=True)
 class ConcentricCylinderParameters(ReportParameters):
-    """The report's parameters of this constraint (CONTRACT section 5)."""
+    """The report's parameters of this constraint (docs/format.md, Report)."""
 
     axis_direction_world: Vec3
     axis_point_world: Vec3

@@ -27,7 +27,7 @@ S = slice(3, 6)
 
 @dataclass(frozen=True)
 class FixedPointParameters(ReportParameters):
-    """The report's parameters of this constraint (CONTRACT section 5)."""
+    """The report's parameters of this constraint (docs/format.md, Report)."""
 
     point_world: Vec3
     point_body: Vec3

@@ -42,7 +42,7 @@ W = slice(4, 6)
 
 @dataclass(frozen=True)
 class PlanarParameters(ReportParameters):
-    """The report's parameters of this constraint (CONTRACT section 5)."""
+    """The report's parameters of this constraint (docs/format.md, Report)."""
 
     plane_normal_world: Vec3
     plane_offset: float

@@ -43,7 +43,7 @@ def _hemisphere(count: int) -> FloatArray:
 
 @dataclass(frozen=True)
 class PointOnPlaneParameters(ReportParameters):
-    """The report's parameters of this constraint (CONTRACT section 5)."""
+    """The report's parameters of this constraint (docs/format.md, Report)."""
 
     plane_normal_world: Vec3
     plane_offset: float

@@ -39,7 +39,7 @@ of the original simulator, bit for bit), for the situations of real recording se
 
 :func:`simulate_session` chains many interactions with all of these into a long session.
 
-Conventions (CONTRACT section 1): pose (r, q), q stored x, y, z, w, ``A(q)`` body ->
+Conventions (docs/format.md, Conventions): pose (r, q), q stored x, y, z, w, ``A(q)`` body ->
 world; world-frame angular velocity; int64 ns stamps; the object wrench is applied TO
 the object BY the tool about its body origin in world axes. Sensor messages are in the
 sensor frame, moment about the sensor origin, sign per ``wrench_sign``.
@@ -117,7 +117,7 @@ _SESSION_LEAD_S = (1.0, 2.0)
 
 @dataclass(frozen=True)
 class SensorSetup:
-    """A sensor's static description (the CONTRACT section 3 ``sensors`` entry)."""
+    """A sensor's static description (a config's ``sensors`` entry, docs/format.md)."""
 
     name: str
     wrench_topic: str
@@ -174,13 +174,13 @@ class SimulatedSensor(SensorSetup):
 
 @dataclass(frozen=True)
 class TruthSegment:
-    """A constrained interaction of a demonstration (CONTRACT section 6 entry).
+    """A constrained interaction of a demonstration (a truth-file entry, docs/format.md).
 
     Attributes:
         start_ns: stamp of its first mocap sample.
         end_ns: stamp of its last mocap sample.
         constraint: constraint type.
-        params: CONTRACT section 5 parameters.
+        params: the report's parameters (docs/format.md).
         start_index, end_index: ``[start, end)`` into the demonstration's mocap samples.
     """
 
@@ -239,7 +239,7 @@ class SimulatedDemonstration:
         object.__setattr__(self, "pose_keep", keep)
 
     def config_dict(self) -> dict[str, Any]:
-        """The CONTRACT section 3 tool config describing this setup (plain YAML types)."""
+        """The tool config describing this setup (docs/format.md; plain YAML types)."""
         sensors = [
             {
                 "name": s.name,
@@ -265,7 +265,7 @@ class SimulatedDemonstration:
         }
 
     def truth_entry(self, file: str, config: str) -> dict[str, Any]:
-        """This demonstration's CONTRACT section 6 truth-file entry (times in float s)."""
+        """This demonstration's truth-file entry (docs/format.md; times in float s)."""
         return {
             "file": file,
             "config": config,

@@ -14,7 +14,7 @@ tool applies is assembled quasi-statically from
 * minus the gravity wrench of the object (force ``m g`` at the centre of mass, so the
   moment about the body origin is ``(A c) x m g``).
 
-Conventions (CONTRACT section 1): pose (r, q), r the body origin in the world (m),
+Conventions (docs/format.md, Conventions): pose (r, q), r the body origin in the world (m),
 quaternions stored x, y, z, w, ``A(q)`` maps body vectors to world vectors; angular
 velocity is world-frame, ``dA/dt = skew(omega) A``; time stamps are int64 nanoseconds;
 wrenches are applied TO the object BY the tool, moment about the body origin, world axes.
@@ -142,7 +142,7 @@ class SimulatedSegment:
 
     Attributes:
         constraint: the constraint type (one of :data:`CONSTRAINT_TYPES`).
-        params: the CONTRACT section 5 parameters of that type (lists of floats / float).
+        params: the report's parameters of that type (docs/format.md) (lists of floats / float).
         truth: noise-free poses, exact velocities and the exact applied wrench.
         samples: ``truth`` with :class:`NoiseModel` noise on every field.
         mass_kg: the object's mass.
