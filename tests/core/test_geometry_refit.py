@@ -12,6 +12,7 @@ import cgi_infer.core.infer as infer_module
 from cgi_infer.core.fit import GEOMETRY_TUKEY_C, TUKEY_C, batch_from_samples, fit_model, tighten_fit
 from cgi_infer.core.infer import infer_segment, position_noise_m
 from cgi_infer.core.models import MODELS
+from cgi_infer.core.models.base import turn_about
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment
@@ -164,3 +165,47 @@ def test_the_second_best_error_as_noise_loses_a_pen(monkeypatch: pytest.MonkeyPa
     monkeypatch.undo()
     new = infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions())
     assert new.constraint == "point_on_plane"
+
+
+# -- the collar's axis, body points that run off, the turn about an axis -----------------
+
+
+def test_a_collar_that_only_slides_does_not_place_its_axis() -> None:
+    """A collar fitted to a drawer's run (no turn about the axis): every parallel axis
+    fits; a true collar, which turns on its shaft, is determined."""
+    model = MODELS["concentric_cylinder"]
+    drawer = simulate_segment("prismatic", np.random.default_rng(0), SimulationOptions())
+    batch = batch_from_samples(drawer.samples)
+    reason = model.identifiable(batch, fit_model(model, batch).alpha)
+    assert reason is not None and ("parallel axis" in reason or "runs off" in reason)
+    collar = simulate_segment("concentric_cylinder", np.random.default_rng(0),
+                              SimulationOptions())
+    batch = batch_from_samples(collar.samples)
+    assert model.identifiable(batch, fit_model(model, batch).alpha) is None
+
+
+def test_a_body_point_metres_away_is_not_determined() -> None:
+    sim = simulate_segment("fixed_point", np.random.default_rng(0), SimulationOptions())
+    batch = batch_from_samples(sim.samples)
+    model = MODELS["fixed_point"]
+    alpha = fit_model(model, batch).alpha
+    assert model.identifiable(batch, alpha) is None
+    far = alpha.copy()
+    far[model.body_point_slice] = [3.0, 0.0, 0.0]
+    reason = model.identifiable(batch, far)
+    assert reason is not None and "runs off to 3 m" in reason
+
+
+def test_turn_about_by_hand() -> None:
+    """A body turning 40 degrees about z at a steady rate: the 5th-95th percentile of the
+    swept angle is 90 % of it, for any body vector normal to the axis; none about x."""
+    n = 101
+    angle = np.deg2rad(40.0) * np.linspace(0.0, 1.0, n)
+    quat = np.stack([np.zeros(n), np.zeros(n), np.sin(angle / 2), np.cos(angle / 2)], axis=1)
+    samples = Samples(np.arange(n, dtype=np.int64) * 10_000_000, np.zeros((n, 3)), quat,
+                      np.zeros((n, 3)), np.zeros((n, 3)))
+    batch = batch_from_samples(samples)
+    z = np.array([0.0, 0.0, 1.0])
+    for v in ([1.0, 0.0, 0.0], [0.3, -0.7, 0.0]):
+        assert turn_about(batch, np.array(v), z) == pytest.approx(np.deg2rad(36.0), rel=1e-9)
+    assert turn_about(batch, np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])) < 1e-9

@@ -270,7 +270,7 @@ def _solve(
 _SCREEN_NFEV = 6
 _ROUND_NFEV = 40  # evaluations per run before the convergence is looked at
 _SUBSETS = 8  # random subsets whose data-driven guesses join the starts (robust fit)
-_SCREENED = 2  # starts (ranked by median residual) that get the short screening run
+_SCREENED = 4  # starts (ranked by median residual) that get the short screening run
 _IRLS_ROUNDS = 4
 _WEIGHT_TOL = 0.02  # reweighting stops when no weight moves more than this
 

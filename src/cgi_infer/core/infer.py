@@ -337,8 +337,8 @@ def kinematic_description_lengths(
     constrains more of the motion saves it, when its errors stay at the noise; the third
     codes the P free geometric parameters. The noise levels are the data's own: s_p is
     the smallest per-dimension trimmed mean square position error (smallest 90 %) over
-    the models that can win (tracker drifts included), but at least twice the white
-    position noise (:func:`position_noise_m`: the smallest error is often a flexible
+    the converged fits (determined or not; tracker drifts included), but at least twice
+    the white position noise (:func:`position_noise_m`: the smallest error is often a flexible
     model's that hides the noise in its free dimensions, e.g. a pen tip's single
     dimension on a real door) and at most the second smallest error (when only the
     true model fits, the second smallest is a wrong model's misfit: taken as the noise,
@@ -364,7 +364,7 @@ def kinematic_description_lengths(
             o2, ko = length**2 * np.einsum("nd,nd->n", turn, turn), turn.shape[1]
         errors.append((c, np.square(p), o2, kp, ko))
     sp2 = sorted(_trimmed_mean(p2) / kp for c, p2, _, kp, _ in errors
-                 if kp > 0 and c.fit.success and c.not_determined is None)
+                 if kp > 0 and c.fit.success)
     if sp2:
         # The best fit's error, but at least twice the white noise (a flexible model can
         # hide noise in its free dimensions) and at most the second best fit's error.
@@ -586,6 +586,9 @@ def infer_segment(
             candidates[i] = score_candidate(c.model, samples, fit, limits(c.constraint, fit.alpha),
                                             options, use_wrench=use_wrench,
                                             gravity_prior=gravity_prior)
+            if not fit.success:  # say why, where the geometry is the reason
+                candidates[i] = replace(candidates[i], not_determined=c.model.identifiable(
+                    whole, fit.alpha))
     winner, final, extra = _decide(candidates, samples, mode, options)
     # The chosen model's geometry, refitted with the efficient Tukey constant; kept when
     # the answer stays the same (it is the geometry that is refined, not the choice).

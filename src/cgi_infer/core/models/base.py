@@ -120,7 +120,13 @@ class ConstraintModel(ABC):
 
     def identifiable(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
         """Why the fitted geometry is not determined by this motion (e.g. a hinge that
-        barely turns is a line), or None when it is."""
+        barely turns is a line), or None when it is. Here: a body point more than
+        :data:`MAX_LEVER_M` from the body origin (an ill-posed fit runs off along its
+        valley; no hand-held object has its contact metres away)."""
+        lever = self.criterion_lever(alpha)
+        if lever > MAX_LEVER_M:
+            return (f"the body point runs off to {lever:.3g} m from the body origin "
+                    f"(> {MAX_LEVER_M:g} m): the motion does not place it")
         return None
 
     @abstractmethod
@@ -296,6 +302,10 @@ def principal_directions(points: FloatArray) -> tuple[FloatArray, FloatArray, Fl
     return mean, vt, spread
 
 
+#: Farthest a body point (contact, ball centre, collar point) may lie from the body
+#: origin and count as determined (m).
+MAX_LEVER_M = 2.0
+
 #: A path in a plane is a line to the data when its narrower extent is below this many
 #: white-noise levels of the path (pure noise spans about 3.3 of them, 5th to 95th
 #: percentile) and below :data:`LINE_RATIO` of its wider extent: a plane through it is
@@ -313,6 +323,24 @@ def is_line(wide: float, narrow: float, noise: float) -> bool:
 
 #: Noise floor (m) of :func:`path_in_plane` (noise-free simulations).
 _PATH_NOISE_FLOOR_M = 1e-5
+
+
+def turn_about(batch: PoseBatch, body_vector: FloatArray, world_axis: FloatArray) -> float:
+    """How far (rad, 5th to 95th percentile) the body turns about ``world_axis``: the
+    angle swept in the plane normal to it by ``body_vector`` (body axes; one that stays
+    normal to the axis under the model's motion)."""
+    e = batch.A @ (body_vector / max(float(np.linalg.norm(body_vector)), 1e-300))
+    e0 = e[0]
+    phi = np.unwrap(np.arctan2(e @ np.cross(world_axis, e0), e @ e0))
+    lo, hi = np.percentile(phi, [5.0, 95.0])
+    return float(hi - lo)
+
+
+def normal_to(v: FloatArray) -> FloatArray:
+    """A unit vector normal to ``v`` ``(3,)``."""
+    u = np.cross(v, np.eye(3)[int(np.argmin(np.abs(v)))])
+    out: FloatArray = u / np.linalg.norm(u)
+    return out
 
 
 def path_in_plane(points: FloatArray, normal: FloatArray) -> tuple[float, float, float]:

@@ -34,6 +34,7 @@ from cgi_infer.core.models.base import (
     Vec3,
     dominant_rotation_axis,
     principal_directions,
+    turn_about,
     upper,
 )
 from cgi_infer.core.rotations import (
@@ -94,6 +95,20 @@ class ConcentricCylinder(DirectionalModel):
     w_slice: ClassVar[slice] = W
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, False))
     rotation_freedom: ClassVar[str] = "axis"
+    #: The axis's place is determined by the motion only when the body turns about it
+    #: by at least this much: sliding alone fits every parallel axis (a drawer's run).
+    min_turn_rad: ClassVar[float] = np.deg2rad(10.0)
+
+    def identifiable(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
+        far = super().identifiable(batch, alpha)
+        if far is not None:
+            return far
+        turn = turn_about(batch, alpha[T], self.direction(alpha))  # A t_bar is normal to it
+        if turn < self.min_turn_rad:
+            return (f"turn about the axis {np.degrees(turn):.1f} deg < "
+                    f"{np.degrees(self.min_turn_rad):.0f} deg: sliding alone fits every "
+                    "parallel axis")
+        return None
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
         frame = Frame.from_w(alpha[W])

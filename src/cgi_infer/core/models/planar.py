@@ -29,8 +29,10 @@ from cgi_infer.core.models.base import (
     Vec3,
     dominant_rotation_axis,
     is_line,
+    normal_to,
     path_in_plane,
     principal_directions,
+    turn_about,
     upper,
 )
 from cgi_infer.core.rotations import exp_coords_from_axis, matrices_from_quats_xyzw
@@ -71,13 +73,7 @@ class Planar(DirectionalModel):
         white noise (m), see :func:`~cgi_infer.core.models.base.path_in_plane`."""
         n = self.direction(alpha)
         wide, narrow, noise = path_in_plane(batch.r, n)
-        t_bar = unit(alpha[T])
-        e_body = unit(np.cross(t_bar, np.eye(3)[int(np.argmin(np.abs(t_bar)))]))
-        e = batch.A @ e_body  # (n, 3) a body vector in the plane, in world axes
-        e0 = e[0]
-        phi = np.unwrap(np.arctan2(e @ np.cross(n, e0), e @ e0))
-        turn_lo, turn_hi = np.percentile(phi, [5.0, 95.0])
-        return float(turn_hi - turn_lo), wide, narrow, noise
+        return turn_about(batch, normal_to(alpha[T]), n), wide, narrow, noise
 
     def identifiable(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
         turn, wide, narrow, noise = self.motion_spread(batch, alpha)

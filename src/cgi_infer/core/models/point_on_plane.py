@@ -72,6 +72,9 @@ class PointOnPlane(DirectionalModel):
         """The plane is determined by the tip's path in it, unless that path is a line
         (:func:`~cgi_infer.core.models.base.path_in_plane`): the body's turns do not
         tell (a pen turns freely about its tip)."""
+        far = super().identifiable(batch, alpha)
+        if far is not None:
+            return far
         tip = batch.r + batch.A @ alpha[S]
         wide, narrow, noise = path_in_plane(tip, self.direction(alpha))
         if is_line(wide, narrow, noise):
