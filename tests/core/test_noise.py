@@ -116,3 +116,4 @@ def test_calibrate_prints_a_pasteable_snippet(capsys: pytest.CaptureFixture[str]
     for entry in snippet["thresholds"].values():
         assert set(entry) == {"position", "force", "moment"} and entry["position"] > 0
     assert "# white noise per axis" in out
+

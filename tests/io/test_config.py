@@ -247,3 +247,13 @@ def test_resolve_sibling_of_a_ros2_bag_directory(tmp_path: Path) -> None:
     assert resolve_config(bag).source == "default:instrumented_tongs"
     sibling = _write(tmp_path / "take_08.yaml", "bag")
     assert resolve_config(bag).source == str(sibling)
+
+
+def test_config_inference_paper_preset() -> None:
+    from cgi_infer.core.options import PAPER_OPTIONS, InferenceOptions
+
+    data = tongs()
+    data["inference"] = "paper"
+    cfg = config_from_mapping(data, "test")
+    assert cfg.inference == PAPER_OPTIONS == InferenceOptions.paper()
+    assert not cfg.inference.gravity and cfg.inference.loss == "linear"

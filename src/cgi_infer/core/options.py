@@ -104,6 +104,11 @@ class InferenceOptions:
     fit_max_nfev: int = 40
     auto_thresholds: bool = False
 
+    @classmethod
+    def paper(cls) -> InferenceOptions:
+        """The paper's method exactly: every departure off (:data:`PAPER_OPTIONS`)."""
+        return PAPER_OPTIONS
+
     def __post_init__(self) -> None:
         choices = {
             "optimizer": (self.optimizer, OPTIMIZERS),

@@ -250,6 +250,9 @@ def _sensor(chk: _Checker, value: Any, path: str) -> SensorConfig:
     )
 
 
+#: ``inference: paper``: the paper's method exactly (``InferenceOptions.paper()``).
+PAPER_PRESET = "paper"
+
 #: ``thresholds: auto``: position thresholds derived from the recording's noise (force and
 #: moment: Table 3), see :mod:`cgi_infer.core.noise`.
 AUTO = "auto"
@@ -365,7 +368,11 @@ def config_from_mapping(data: Mapping[str, Any], source: str) -> ToolConfig:
         seen[sensor.name] = i
     raw_thresholds = top.get("thresholds")
     auto = raw_thresholds == AUTO
-    inference = _options(chk, top.get("inference"), "inference", InferenceOptions)
+    raw_inference = top.get("inference")
+    if raw_inference == PAPER_PRESET:  # the paper's method exactly, every departure off
+        inference = InferenceOptions.paper()
+    else:
+        inference = _options(chk, raw_inference, "inference", InferenceOptions)
     if auto:
         inference = dataclasses.replace(inference, auto_thresholds=True)
     return ToolConfig(
