@@ -16,24 +16,29 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, replace
 from decimal import Decimal
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cgi_infer.core.errors import CoreError
-from cgi_infer.core.forces import GravityEstimate
-from cgi_infer.core.infer import STATIC, SegmentResult, infer_segment
-from cgi_infer.core.merge import merge_adjacent
-from cgi_infer.core.options import InferenceOptions
-from cgi_infer.core.samples import Samples
-from cgi_infer.core.segment import Segment, contact_score, segment, sensor_bias
-from cgi_infer.core.sensor_bias import remove_sensor_bias
-from cgi_infer.core.thresholds import Thresholds
 from cgi_infer.errors import CgiError, show
 from cgi_infer.io.config import ToolConfig, resolve_config
 from cgi_infer.io.loading import VALUES_TOO_LARGE, LoadedRecording, load_recording
 from cgi_infer.parallel import process_pool
 from cgi_infer.report import Report, SegmentReport
+
+if TYPE_CHECKING:
+    from cgi_infer.core.forces import GravityEstimate
+    from cgi_infer.core.infer import SegmentResult
+    from cgi_infer.core.options import InferenceOptions
+    from cgi_infer.core.samples import Samples
+    from cgi_infer.core.segment import Segment
+    from cgi_infer.core.thresholds import Thresholds
+
+    _Task = tuple[Samples, dict[str, Thresholds], InferenceOptions, GravityEstimate | None]
+
+# The inference (cgi_infer.core.infer, .segment, .merge: scipy.optimize, scipy.stats) is
+# imported where it runs, so a recording is read, and a bad one reported, without it.
 
 MIN_SEGMENT_SAMPLES = 10
 
@@ -63,37 +68,70 @@ def seconds_to_ns(seconds: float) -> int:
     return int((Decimal(repr(float(seconds))) * 1_000_000_000).to_integral_value())
 
 
+def format_seconds(value: float) -> str:
+    """``100.0`` -> ``100``, ``3.5`` -> ``3.5``; epoch times keep all their digits (the
+    shortest text that reads back as the same float)."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def window_text(window: Window, relative: bool) -> str:
+    """A window as ``cgi infer --window`` takes it: ``3.5:9``, or ``+3.5:+9`` when it
+    counts from the recording's first sample."""
+    sign = "+" if relative else ""
+    return ":".join(f"{sign}{format_seconds(v)}" for v in window)
+
+
+def _span_hint(t_ns: np.ndarray, window: Window, relative: bool) -> str:
+    """Why a window wholly outside the recording holds nothing: the recording's span and,
+    for an absolute window, the relative form to use instead."""
+    first, last = int(t_ns[0]), int(t_ns[-1])
+    duration = (last - first) * 1e-9
+    if relative:
+        return f"; the recording lasts {duration:.3f} s"
+    return (f"; the recording spans {first * 1e-9:.3f} to {last * 1e-9:.3f} s on its clock "
+            f"({duration:.3f} s): for seconds from its first sample write "
+            f"--window {window_text(window, True)}")
+
+
 def _window_segments(
     t_ns: np.ndarray, windows: Sequence[Window], relative: bool, path: str
 ) -> list[Segment]:
+    from cgi_infer.core.segment import Segment
+
     out = []
     origin = int(t_ns[0]) if relative else 0
     for start_s, end_s in windows:
+        text = window_text((start_s, end_s), relative)
         if not end_s > start_s:
-            raise PipelineError(f"{path}: window {start_s}:{end_s}: end must be after start")
+            raise PipelineError(f"{path}: window {text}: end must be after start")
         lo_ns = origin + seconds_to_ns(start_s)
         hi_ns = origin + seconds_to_ns(end_s)
         lo = int(np.searchsorted(t_ns, lo_ns, side="left"))
         hi = int(np.searchsorted(t_ns, hi_ns, side="right"))
         if hi - lo < MIN_SEGMENT_SAMPLES:
+            outside = hi_ns < int(t_ns[0]) or lo_ns > int(t_ns[-1])
             raise PipelineError(
-                f"{path}: window {start_s}:{end_s} holds {hi - lo} valid samples "
+                f"{path}: window {text} holds {hi - lo} valid samples "
                 f"(at least {MIN_SEGMENT_SAMPLES} needed)"
+                + (_span_hint(t_ns, (start_s, end_s), relative) if outside else "")
             )
         out.append(Segment(lo, hi, int(t_ns[lo]), int(t_ns[hi - 1])))
     return sorted(out, key=lambda s: s.start_ns)
 
 
-_Task = tuple[Samples, dict[str, Thresholds], InferenceOptions, GravityEstimate | None]
-
-
 def _infer_one(task: _Task) -> SegmentResult:
+    from cgi_infer.core.infer import infer_segment
+
     samples, thresholds, options, prior = task
     return infer_segment(samples, thresholds, options, gravity_prior=prior)
 
 
 def free_space_gravity(loaded: LoadedRecording) -> GravityEstimate | None:
     """The object's weight fitted by the segmentation to free-space motion, if any."""
+    from cgi_infer.core.forces import GravityEstimate
+    from cgi_infer.core.segment import contact_score
+
     if not loaded.samples.has_wrench:
         return None
     weight = contact_score(loaded.samples, loaded.config.segmentation).weight
@@ -145,6 +183,9 @@ def _without_sensor_bias(
     """``loaded`` with the separately tracked sensors' idle bias tracks removed from their
     readings and the object wrench (``segmentation.sensor_bias_removal``), the warnings
     of the estimate and its per-sensor summary for the report (empty when not done)."""
+    from cgi_infer.core.segment import sensor_bias
+    from cgi_infer.core.sensor_bias import remove_sensor_bias
+
     samples = loaded.samples
     params = loaded.config.segmentation
     sensors = samples.sensors
@@ -165,6 +206,9 @@ def _tidy_recognized(
 ) -> tuple[list[Segment], list[SegmentResult], list[str]]:
     """Recognized segments less the static ones (dropped with a warning: nothing moved,
     nothing to classify), with neighbours one constraint explains merged."""
+    from cgi_infer.core.infer import STATIC, infer_segment
+    from cgi_infer.core.merge import merge_adjacent
+
     config = loaded.config
     samples = loaded.samples
     t0 = int(samples.t_ns[0])
@@ -230,6 +274,8 @@ def _run_inference(
     progress: Callable[[int, int], None] | None,
     jobs: int,
 ) -> InferenceRun:
+    from cgi_infer.core.segment import Segment, segment
+
     config = loaded.config
     if len(loaded.samples) < MIN_SEGMENT_SAMPLES:
         raise PipelineError(
@@ -249,6 +295,7 @@ def _run_inference(
             "method": "windows",
             "windows": [list(w) for w in windows],
             "relative": relative_windows,
+            "windows_text": [window_text(w, relative_windows) for w in windows],
         }
     elif whole:
         segs = [Segment(0, len(samples), int(samples.t_ns[0]), int(samples.t_ns[-1]))]
@@ -297,7 +344,7 @@ def load(
     if isinstance(config, ToolConfig):
         cfg = config
     else:
-        cfg = resolve_config(path, None if config is None else Path(config), tool)
+        cfg = resolve_config(path, None if config is None else Path(config), tool, format)
     return load_recording(path, cfg, format, threads=jobs)
 
 

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
-from cgi_infer.errors import describe
+from cgi_infer.errors import CgiError, describe
 from cgi_infer.io.errors import ConfigError
 from cgi_infer.io.files import check_regular
 from cgi_infer.io.streams import PoseSource
@@ -47,10 +47,14 @@ FloatArray = NDArray[np.float64]
 BUILTIN_CONFIGS: Mapping[str, str] = types.MappingProxyType({
     "instrumented_tongs": "instrumented_tongs.yaml",
     "constraint_sabre": "constraint_sabre.yaml",
+    "wide_csv": "wide_csv.yaml",
     "tongs": "instrumented_tongs.yaml",
     "sabre": "constraint_sabre.yaml",
 })
 DEFAULT_TOOL = "instrumented_tongs"
+#: The config of a wide CSV that comes without one (its wrench columns, if any, are the
+#: object wrench; none: kinematics only).
+WIDE_CSV_TOOL = "wide_csv"
 #: The word of ``body_pose_topic`` for a sensor mounted rigidly on the object.
 ON_OBJECT = "object"
 UNIT_TOLERANCE = 1e-6
@@ -441,14 +445,16 @@ def sibling_config_path(recording: Path) -> Path:
 
 
 def resolve_config(
-    recording: Path, config: Path | None = None, tool: str | None = None
+    recording: Path, config: Path | None = None, tool: str | None = None,
+    format: str | None = None,
 ) -> ToolConfig:
     """The tool config of a recording, by precedence.
 
     1. ``config`` (``--config FILE``);
     2. ``tool`` (``--tool NAME_OR_PATH``): a built-in name/alias, else a YAML path;
     3. ``<stem>.yaml`` beside the recording (``<dir>.yaml`` beside a ROS 2 bag directory);
-    4. the built-in :data:`DEFAULT_TOOL` config.
+    4. for a wide CSV (``format`` ``csv``, or detected), the built-in
+       :data:`WIDE_CSV_TOOL` config; else the built-in :data:`DEFAULT_TOOL` config.
 
     The returned config's ``source`` says which was used.
     """
@@ -464,4 +470,19 @@ def resolve_config(
     sibling = sibling_config_path(recording)
     if sibling.is_file() and sibling.resolve() != Path(recording).resolve():
         return load_config(sibling)
+    if _is_wide_csv(Path(recording), format):
+        return builtin_config(WIDE_CSV_TOOL)
     return builtin_config(DEFAULT_TOOL)
+
+
+def _is_wide_csv(recording: Path, format: str | None) -> bool:
+    if format is not None:
+        return format == "csv"
+    if recording.suffix.lower() != ".csv" or not recording.is_file():
+        return False
+    from cgi_infer.io.readers import detect_format  # the readers' own test of the header
+
+    try:
+        return detect_format(recording) == "csv"
+    except CgiError:  # unreadable: the reader says why when it opens the file
+        return False

@@ -81,3 +81,24 @@ def make_output_dir(out: Path) -> None:
     except OSError as err:
         raise OutputError(f"{out}: cannot create the output folder: "
                           f"{err.strerror or describe(err)}") from err
+
+
+def check_output_file(out: Path) -> None:
+    """Raise :class:`OutputError` naming ``out`` unless its folder exists and is a
+    writable directory (checked before any work, so a long run cannot end in a failed
+    write), or when ``out`` itself is a directory."""
+    out = Path(out)
+    parent = out.parent
+    try:
+        st = parent.stat()
+    except FileNotFoundError as err:
+        raise OutputError(f"{out}: cannot write: folder {parent} does not exist") from err
+    except OSError as err:
+        raise OutputError(f"{out}: cannot write: folder {parent}: "
+                          f"{err.strerror or describe(err)}") from err
+    if not stat.S_ISDIR(st.st_mode):
+        raise OutputError(f"{out}: cannot write: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{out}: cannot write: folder {parent} is not writable")
+    if out.is_dir():
+        raise OutputError(f"{out}: is a directory; --out must name a file")

@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
-from scipy import signal
 
 from cgi_infer.core.rotations import (
     angular_velocities_from_quat_derivatives_xyzw,
@@ -661,6 +660,8 @@ def lowpass_runs(
     rate = median_rate_hz(t_ns)
     if rate is None or cutoff_hz >= 0.45 * rate:
         return values.copy(), False
+    from scipy import signal  # on first use: `cgi` reads a recording before this loads
+
     sos = signal.butter(_LOWPASS_ORDER, cutoff_hz, btype="low", fs=rate, output="sos")
     default_pad = 3 * (2 * len(sos) + 1)
     out = values.copy()
