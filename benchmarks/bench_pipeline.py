@@ -9,9 +9,13 @@
   (released tongs with free arms, untared drifting sensors; ``simulate_session``): the
   recognizer's time (target <= 0.5 s) and interactions found / invented (target >= 98 %
   found, none invented).
+* Start-up of the console script, best of 5 fresh processes: ``cgi --version`` and
+  ``cgi --help`` (target < 0.3 s; the test suite allows 0.5 s), and ``cgi infer`` up to
+  the reading of the recording (the library imported; target < 0.5 s), measured on a
+  recording that does not exist.
 
-Run: ``python benchmarks/bench_pipeline.py [--keep DIR]``. Prints figures and ratios;
-asserts nothing (these machines are noisy: compare the ratios of one run).
+Run: ``python benchmarks/bench_pipeline.py [--keep DIR] [--startup-only]``. Prints figures
+and ratios; asserts nothing (these machines are noisy: compare the ratios of one run).
 """
 
 from __future__ import annotations
@@ -68,6 +72,27 @@ def session_segmentation() -> None:
           f"({100.0 * hits / n:.1f} %, target 98 %), invented {max(len(found) - hits, 0)}")
 
 
+def start_up() -> None:
+    """Wall time of ``cgi`` answering before any work, best of 5 runs each."""
+    entry = "import sys; from cgi_infer.cli.main import main; sys.exit(main(sys.argv[1:]))"
+    missing = str(Path(tempfile.gettempdir()) / "cgi-bench-no-such-recording.mcap")
+    print("start-up (best of 5 fresh processes):")
+    for label, args, target, ok in (
+        ("cgi --version", ["--version"], 0.3, 0),
+        ("cgi --help", ["--help"], 0.3, 0),
+        ("cgi infer, up to reading", ["infer", missing, "-q"], 0.5, 1),
+    ):
+        best = float("inf")
+        for _ in range(5):
+            start = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-c", entry, *args], check=False,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            best = min(best, time.perf_counter() - start)
+            if proc.returncode != ok:
+                raise SystemExit(f"{label}: exit {proc.returncode}: {proc.stderr}")
+        print(f"  {label:<26} {best:6.3f} s (target {target} s, ratio {best / target:.2f})")
+
+
 def run_cli(args: list[str]) -> tuple[float, float]:
     """Wall time (s) and peak RSS (MiB) of one ``cgi`` run in a fresh process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
@@ -113,7 +138,12 @@ def stages(path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keep", type=Path, help="Folder to keep the generated recordings in.")
+    parser.add_argument("--startup-only", action="store_true",
+                        help="Only the start-up figures (a few seconds).")
     args = parser.parse_args()
+    start_up()
+    if args.startup_only:
+        return
     folder = args.keep or Path(tempfile.mkdtemp(prefix="cgi-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "long_tongs.mcap"
@@ -141,8 +171,9 @@ def main() -> None:
     two, _ = run_cli(["batch", str(batch_dir), "--out", str(folder / "r2"), "--jobs", "2", "-q"])
     print(f"cgi batch, 8 recordings: --jobs 1 {one:.2f} s, --jobs 2 {two:.2f} s, "
           f"speed-up {one / two:.2f}x (target 1.7x)")
-    # The end-to-end ratio includes the one-off start-up (imports, ~0.75 s) that no number
-    # of workers shortens; the work itself scales as the summed per-recording times show.
+    # The end-to-end ratio includes the one-off start-up (the library's imports, see the
+    # start-up figures) that no number of workers shortens; the work itself scales as the
+    # summed per-recording times show.
     import json
 
     def work_s(d: Path) -> float:

@@ -13,6 +13,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Inherited by every command: `cgi infer -h` is `cgi infer --help`.
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 
 

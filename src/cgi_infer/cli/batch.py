@@ -7,25 +7,17 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from cgi_infer.batch import (
-    TaskResult,
-    batch_lock,
-    find_recordings,
-    report_stem,
-    reports_on_disk,
-    run_dask,
-    run_local,
-    summary_document,
-    write_summary,
-)
 from cgi_infer.cli.app import app
 from cgi_infer.cli.options import ToolOption
 from cgi_infer.errors import one_line, show
 from cgi_infer.io.files import make_output_dir
+
+if TYPE_CHECKING:  # cgi_infer.batch (the library) is imported when the command runs
+    from cgi_infer.batch import TaskResult
 
 
 class Progress:
@@ -83,7 +75,7 @@ def summary_lines(document: dict[str, object]) -> list[str]:
 def batch_command(
     inputs: Annotated[list[str], typer.Argument(help="Recordings, folders of recordings, or glob patterns.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the reports (<stem>.json) and summary.json.")],
-    config: Annotated[Path | None, typer.Option("--config", "-c", help="One tool config for all (default: each recording's <stem>.yaml, else the tongs config).")] = None,
+    config: Annotated[Path | None, typer.Option("--config", "-c", help="One tool config for all (default: each recording's <stem>.yaml, else the built-in wide_csv config for a wide CSV and the tongs config for other formats).")] = None,
     tool: ToolOption = None,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Parallel processes (default: all cores).")] = os.cpu_count() or 1,
     skip_existing: Annotated[bool, typer.Option("--skip-existing", help="Keep reports already in --out (resume an interrupted batch).")] = False,
@@ -91,6 +83,8 @@ def batch_command(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress or summary on stderr.")] = False,
 ) -> None:
     """Infer many recordings; keeps going past bad ones (exit 1 if any failed)."""
+    from cgi_infer.batch import batch_lock, find_recordings, report_stem
+
     recordings = find_recordings(inputs)
     make_output_dir(out)
     if any(report_stem(p) == "summary" for p in recordings):
@@ -101,6 +95,14 @@ def batch_command(
 
 def _run_batch(recordings: list[Path], out: Path, config: Path | None, tool: str | None,
                jobs: int, skip_existing: bool, scheduler: str | None, quiet: bool) -> None:
+    from cgi_infer.batch import (
+        reports_on_disk,
+        run_dask,
+        run_local,
+        summary_document,
+        write_summary,
+    )
+
     progress = Progress(len(recordings), quiet)
     cfg = None if config is None else str(config)
     results: list[TaskResult] = []

@@ -13,10 +13,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 
-from cgi_infer.api import load
 from cgi_infer.cli.app import app
 from cgi_infer.cli.options import ConfigOption, ToolOption
 from cgi_infer.errors import CgiError
@@ -36,6 +34,9 @@ def calibrate_command(
     ] = 0.1,
 ) -> None:
     """Estimate the recording's noise and print it, with derived thresholds, as YAML."""
+    import numpy as np
+
+    from cgi_infer.api import load
     from cgi_infer.core.models import MODELS
     from cgi_infer.core.noise import AUTO_FALSE_REJECTION, auto_position_threshold, estimate_noise
 

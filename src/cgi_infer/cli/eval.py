@@ -14,14 +14,9 @@ from typing import Annotated
 import typer
 
 from cgi_infer.cli.app import app
-from cgi_infer.core.evaluate import evaluate
-from cgi_infer.io.evaluation import (
-    OUTPUT_SUFFIXES,
-    load_reports,
-    load_truth,
-    render_text,
-    write_outputs,
-)
+from cgi_infer.cli.choices import EVAL_OUTPUT_SUFFIXES
+from cgi_infer.cli.options import out_format
+from cgi_infer.errors import CgiError
 
 
 @app.command("eval")
@@ -58,13 +53,19 @@ def eval_command(
         raise typer.BadParameter(f"{min_iou} is not in (0, 1]", param_hint="--min-iou")
     outputs = list(out or [])
     for path in outputs:
-        if path.suffix.lower() not in OUTPUT_SUFFIXES:
-            known = ", ".join(OUTPUT_SUFFIXES)
-            raise typer.BadParameter(
-                f"{path}: unsupported output suffix (use {known})", param_hint="--out"
-            )
+        out_format(path, EVAL_OUTPUT_SUFFIXES)
+
+    from cgi_infer.core.evaluate import evaluate
+    from cgi_infer.io.evaluation import load_reports, load_truth, render_text, write_outputs
+    from cgi_infer.io.files import check_output_file
+
+    for path in outputs:
+        check_output_file(path)
     entries = load_truth(truth)
     reports = load_reports(reports_dir, entries)
+    if entries and all(r is None for r in reports.values()):  # a wrong folder, not 0 %
+        raise CgiError(f"{reports_dir}: no report for any of the {len(entries)} recordings "
+                       f"of {truth}")
     result = evaluate(entries, reports, min_iou=min_iou)
     for file in result.missing_reports:
         typer.echo(f"cgi eval: warning: no report for {file} in {reports_dir}", err=True)

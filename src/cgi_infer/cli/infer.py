@@ -9,13 +9,13 @@ from typing import Annotated
 
 import typer
 
-from cgi_infer.api import Window, load, run_inference
 from cgi_infer.cli.app import app
-from cgi_infer.cli.options import ConfigOption, ToolOption
+from cgi_infer.cli.choices import REPORT_FORMATS
+from cgi_infer.cli.options import ConfigOption, ToolOption, config_note, out_format
 from cgi_infer.errors import one_line
-from cgi_infer.io.config import sibling_config_path
-from cgi_infer.io.files import refuse_overwrite
-from cgi_infer.io.report import render_report, report_format, summary_table, write_report
+
+# The library (numpy, scipy) is imported inside the command: `cgi --help` stays quick.
+Window = tuple[float, float]
 
 
 def parse_window(text: str) -> tuple[Window, bool]:
@@ -88,23 +88,31 @@ def infer_command(
     if fmt is not None and fmt not in ("json", "yaml"):
         raise typer.BadParameter(f"--format {fmt!r}: use json or yaml")
     windows: list[Window] = []
-    relative_flags = set()
+    relative_flags: set[bool] = set()
     for text in window or []:
         w, rel = parse_window(text)
         windows.append(w)
         relative_flags.add(rel)
     if len(relative_flags) > 1:
         raise typer.BadParameter("--window: use absolute or relative (+A:+B) windows, not both")
-    out_fmt = report_format(out, fmt) if out is not None else (fmt or "json")
+    out_fmt = out_format(out, REPORT_FORMATS, fmt) if out is not None else (fmt or "json")
+    relative = bool(relative_flags) and next(iter(relative_flags))
+
+    from cgi_infer.api import load, run_inference
+    from cgi_infer.io.config import sibling_config_path
+    from cgi_infer.io.files import check_output_file, refuse_overwrite
+    from cgi_infer.io.report import render_report, summary_table, write_report
+
     if out is not None:
         inputs = [(recording, "recording"), (sibling_config_path(recording), "recording's config")]
         inputs += [(Path(c), "config") for c in (config, tool) if c is not None]
         if recording.is_dir():  # a ROS 2 bag: its metadata and storage files
             inputs += [(child, "recording's file") for child in recording.iterdir()]
         refuse_overwrite(out, inputs)
+        check_output_file(out)  # before the (possibly long) inference
 
     loaded = load(recording, config, tool=tool, jobs=jobs)
-    note(f"cgi: {recording}: config {loaded.config.source}", quiet)
+    note(f"cgi: {recording}: config {config_note(loaded, config is not None or tool is not None)}", quiet)
     for warning in loaded.summary.warnings:
         note(one_line(f"cgi: warning: {warning}"), quiet)
 
@@ -116,7 +124,7 @@ def infer_command(
         loaded,
         whole=whole,
         windows=windows or None,
-        relative_windows=bool(relative_flags and relative_flags.pop()),
+        relative_windows=relative,
         recording_name=str(recording),
         progress=progress,
         jobs=jobs,

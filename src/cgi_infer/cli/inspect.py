@@ -4,7 +4,8 @@ Describes a recording: per topic its type, message count, rate (Hz, from the hea
 stamps), duration, largest stamp gap and the number of gaps longer than 3x the median
 period; the recording's start / duration span the topics with two or more messages
 (a latched ``/tf_static`` may be stamped on another clock); with ``--config`` also which
-of the config's topics the recording lacks.
+of the config's topics the recording lacks (the description is printed, then exit 1 with
+one error line naming them).
 A human table goes to stdout, or JSON with ``--json``. Times in seconds.
 """
 
@@ -12,25 +13,21 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
 
 from cgi_infer.cli.app import app
-from cgi_infer.io.readers import open_recording
-from cgi_infer.io.readers._base import MessageReader
-from cgi_infer.io.readers._decode import (
-    POSE_TYPES,
-    WRENCH_TYPES,
-    header_stamps,
-    normalize_msgtype,
-)
-from cgi_infer.io.streams import IntArray, PoseSource, TopicInfo
+from cgi_infer.errors import CgiError
+
+if TYPE_CHECKING:  # the readers (numpy) are imported when a command runs
+    from cgi_infer.io.streams import IntArray, TopicInfo
 
 
 def stamp_stats(t_ns: IntArray) -> dict[str, Any]:
     """Rate, duration and gaps of one topic's stamps (sorted first); seconds / Hz."""
+    import numpy as np
+
     t = np.sort(np.asarray(t_ns, dtype=np.int64))
     out: dict[str, Any] = {"start": None, "end": None, "duration": 0.0, "rate_hz": None,
                            "max_gap": None, "gaps_over_3x_median": 0}
@@ -51,6 +48,15 @@ def stamp_stats(t_ns: IntArray) -> dict[str, Any]:
 
 def _topic_stamps(reader: Any, topics: dict[str, TopicInfo], warnings: list[str]
                   ) -> dict[str, IntArray]:
+    from cgi_infer.io.readers._base import MessageReader
+    from cgi_infer.io.readers._decode import (
+        POSE_TYPES,
+        WRENCH_TYPES,
+        header_stamps,
+        normalize_msgtype,
+    )
+    from cgi_infer.io.streams import PoseSource
+
     if isinstance(reader, MessageReader):
         raw, warn = reader.raw_topics(list(topics))
         warnings += warn
@@ -70,6 +76,10 @@ def _topic_stamps(reader: Any, topics: dict[str, TopicInfo], warnings: list[str]
 def describe(path: Path, format: str | None = None, config: Path | None = None
              ) -> dict[str, Any]:
     """What ``cgi inspect`` reports, as a JSON-ready dict."""
+    import numpy as np
+
+    from cgi_infer.io.readers import open_recording
+
     reader = open_recording(path, format)
     topics = reader.topics()
     warnings: list[str] = []
@@ -156,3 +166,7 @@ def inspect_command(
     """Streams, types, counts, rates, duration and gaps of a recording."""
     desc = describe(recording, format, config)
     typer.echo(json.dumps(desc, indent=2) if as_json else render_table(desc))
+    missing = desc.get("missing_topics")
+    if missing:  # the description is printed; the recording does not fit the config
+        raise CgiError(f"{recording}: lacks topic(s) of the config {config}: "
+                       + ", ".join(missing))

@@ -42,6 +42,13 @@ def error_line(message: object) -> str:
 def _run(argv: list[str] | None) -> int:
     import warnings
 
+    args = sys.argv[1:] if argv is None else argv
+    if args[:1] == ["--version"]:  # answered before typer and the commands are imported
+        from cgi_infer import __version__
+
+        print(f"cgi {__version__}")
+        return 0
+
     from cgi_infer.errors import CgiError
 
     app = _register()

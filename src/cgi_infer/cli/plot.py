@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 
 from cgi_infer.cli.app import app
-from cgi_infer.cli.options import ConfigOption, ToolOption
+from cgi_infer.cli.options import ConfigOption, ToolOption, config_note
 from cgi_infer.errors import one_line
 
 _FIGURE_CHOICES = ("timeline", "errors", "trajectory", "sampling", "all")
@@ -89,7 +89,8 @@ def plot_command(
     from cgi_infer.io.errors import OutputError
 
     loaded = load(recording, config, tool=tool)
-    print(one_line(f"cgi: {recording}: config {loaded.config.source}"), file=sys.stderr)
+    chosen = config is not None or tool is not None
+    print(one_line(f"cgi: {recording}: config {config_note(loaded, chosen)}"), file=sys.stderr)
     for warning in loaded.summary.warnings:
         print(one_line(f"cgi: warning: {warning}"), file=sys.stderr)
 

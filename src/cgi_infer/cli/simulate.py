@@ -6,23 +6,27 @@ import json
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 
 from cgi_infer.cli.app import app
-from cgi_infer.core.sim import CONSTRAINT_TYPES, NoiseModel, SimulationOptions
-from cgi_infer.core.sim.demonstration import TOOLS, simulate_demonstration, simulate_session
+from cgi_infer.cli.choices import CONSTRAINT_TYPES, RECORDING_FORMATS, SIM_TOOLS
 from cgi_infer.errors import describe
 from cgi_infer.io.atomic import write_text_atomic
-from cgi_infer.io.config import canonical_tool_name
-from cgi_infer.io.demonstrations import RECORDING_FORMATS, write_demonstration
 from cgi_infer.io.errors import OutputError
 from cgi_infer.io.files import make_output_dir
 
+if TYPE_CHECKING:  # the simulator (numpy, scipy) is imported when the command runs
+    from cgi_infer.core.sim import NoiseModel
+
+#: Aliases of the simulated tools (``cgi_infer.io.config.BUILTIN_CONFIGS``).
+_TOOL_ALIASES = {"tongs": "instrumented_tongs", "sabre": "constraint_sabre"}
+
 
 def _scaled_noise(scale: float) -> NoiseModel:
+    from cgi_infer.core.sim import NoiseModel
+
     base = NoiseModel()
     return NoiseModel(*(scale * getattr(base, f) for f in base.__dataclass_fields__))
 
@@ -139,10 +143,10 @@ def simulate_command(
     ] = 0.0,
 ) -> None:
     """Write simulated demonstrations with their configs and a truth file (docs/format.md)."""
-    tool_name = canonical_tool_name(tool)
-    if tool_name not in TOOLS:
+    tool_name = _TOOL_ALIASES.get(tool, tool)
+    if tool_name not in SIM_TOOLS:
         raise typer.BadParameter(
-            f"--tool {tool!r}: use one of {', '.join(TOOLS)} (or tongs, sabre)"
+            f"--tool {tool!r}: use one of {', '.join(SIM_TOOLS)} (or tongs, sabre)"
         )
     kinds = list(types) if types else list(CONSTRAINT_TYPES)
     for t in kinds:
@@ -159,6 +163,13 @@ def simulate_command(
     truth_path = truth if truth is not None else out / "truth.json"
     existing = read_truth(truth_path)  # a bad truth file fails before anything is written
     make_output_dir(out)
+
+    import numpy as np
+
+    from cgi_infer.core.sim import SimulationOptions
+    from cgi_infer.core.sim.demonstration import simulate_demonstration, simulate_session
+    from cgi_infer.io.demonstrations import write_demonstration
+
     options = replace(SimulationOptions(), rate_hz=rate_hz, noise=_scaled_noise(noise_scale))
     entries = []
     for k in range(count):
