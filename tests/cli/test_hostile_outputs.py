@@ -58,7 +58,9 @@ def test_out_onto_an_input_is_refused(target: str, tmp_path: Path,
     out = {"recording": rec, "sidecar": cfg, "config": other,
            "dotted": tmp_path / "." / ".." / tmp_path.name / "planar.yaml"}[target]
     before = {p: digest(p) for p in (rec, cfg, other)}
-    argv = ["infer", str(rec), "--out", str(out), "--format", "json", "-q"]
+    argv = ["infer", str(rec), "--out", str(out), "-q"]
+    if out.suffix == ".mcap":  # no report suffix: --format names the format
+        argv += ["--format", "json"]
     if target == "config":
         argv += ["--config", str(other)]
     code, err = run(argv, capsys)

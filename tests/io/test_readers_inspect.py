@@ -65,14 +65,25 @@ def test_inspect_table_and_config(tmp_path: Path, capsys: pytest.CaptureFixture[
         "    mount: {translation: [0, 0, 0], rotation: [0, 0, 0, 1]}\n    wrench_sign: 1\n"
         "  - name: right\n    wrench_topic: /ft/right\n    body_pose_topic: object\n"
         "    mount: {translation: [0, 0, 0], rotation: [0, 0, 0, 1]}\n    wrench_sign: 1\n")
-    code, out, _ = _run(capsys, str(path), "--config", str(cfg))
-    assert code == 0
+    # Topics missing: the table is printed, then one error line naming them, exit 1.
+    code, out, err = _run(capsys, str(path), "--config", str(cfg))
+    assert code == 1
     assert "/mocap/object/pose" in out and "ros1bag" in out
     line = next(x for x in out.splitlines() if x.startswith("/mocap/object/pose"))
     assert line.split()[2] == "200"  # topic, type, count
     assert "missing topic(s): /mocap/tongs/pose, /ft/right" in out
-    code, out, _ = _run(capsys, str(path), "--config", str(cfg), "--json")
+    (err_line,) = err.splitlines()
+    assert err_line.startswith("cgi: error: ") and str(path) in err_line
+    assert "/mocap/tongs/pose, /ft/right" in err_line
+    code, out, err = _run(capsys, str(path), "--config", str(cfg), "--json")
+    assert code == 1 and len(err.splitlines()) == 1
     assert json.loads(out)["missing_topics"] == ["/mocap/tongs/pose", "/ft/right"]
+    # All present: exit 0.
+    cfg.write_text(cfg.read_text().replace("/mocap/tongs/pose", "/mocap/object/pose")
+                   .replace("/ft/right", "/ft/wrench"))
+    code, out, err = _run(capsys, str(path), "--config", str(cfg))
+    assert code == 0 and err == ""
+    assert "all topics present" in out
 
 
 def test_inspect_wide_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
