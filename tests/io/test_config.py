@@ -70,7 +70,7 @@ def test_builtin_sabre_and_aliases() -> None:
         builtin_config("spoon")
 
 
-@pytest.mark.parametrize("name", ["instrumented_tongs", "constraint_sabre"])
+@pytest.mark.parametrize("name", ["instrumented_tongs", "constraint_sabre", "wide_csv"])
 def test_to_dict_round_trips_through_yaml(name: str, tmp_path: Path) -> None:
     cfg = builtin_config(name)
     path = tmp_path / "cfg.yaml"
