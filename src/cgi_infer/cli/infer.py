@@ -52,13 +52,13 @@ def infer_command(
         typer.Option(
             "--out",
             "-o",
-            help="Write the report here (.json, .yaml or .yml); default: JSON on stdout.",
+            help="Write the report here (.json, .yaml or .yml; its folder must exist); default: JSON on stdout.",
         ),
     ] = None,
     fmt: Annotated[
         str | None,
         typer.Option(
-            "--format", help="json or yaml (default: from the --out suffix; json on stdout)."
+            "--format", help="json or yaml: the format of an --out without a .json/.yaml/.yml suffix (one that says otherwise is refused); default: from the suffix; json on stdout."
         ),
     ] = None,
     whole: Annotated[
