@@ -91,7 +91,15 @@ def test_timeline_shows_wrench_magnitudes_and_segment_spans(run: InferenceRun) -
     ny = np.asarray(ax_n.lines[0].get_data()[1], dtype=np.float64)
     np.testing.assert_allclose(fx, t, atol=1e-9)
     np.testing.assert_allclose(fy, np.sqrt((samples.force**2).sum(axis=1)), rtol=1e-12)
-    np.testing.assert_allclose(ny, np.sqrt((samples.moment**2).sum(axis=1)) / 0.2, rtol=1e-12)
+    np.testing.assert_allclose(ny, np.sqrt((samples.moment**2).sum(axis=1)), rtol=1e-12)
+    assert ax_n.get_ylabel() == "moment |n| (N m)"
+    # the right axis reads the same curve as |n| / L in N
+    (right,) = ax_n.child_axes
+    assert right.get_ylabel() == "|n| / L (N), L = 0.2 m"
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    np.testing.assert_allclose(right.get_ylim(), np.asarray(ax_n.get_ylim()) / 0.2)
     # one span per segment in each panel, covering the segment's time range
     spans = [p for p in ax_f.patches if isinstance(p, Polygon | Rectangle)]
     assert len(spans) == len(run.results)

@@ -17,7 +17,7 @@ seconds on the recording's clock, is given in the title).
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -120,6 +120,19 @@ def _positive(values: FloatArray) -> FloatArray:
 # --------------------------------------------------------------------------- timeline
 
 
+def _label_levels(centres: Sequence[float], min_gap: float, levels: int = 3) -> list[int]:
+    """A vertical level (0 = top) per label at x ``centres`` (ascending) so labels closer
+    than ``min_gap`` to a neighbour on the same level move down a level."""
+    last: list[float] = [-np.inf] * levels
+    out: list[int] = []
+    for x in centres:
+        level = next((k for k in range(levels) if x - last[k] >= min_gap),
+                     int(np.argmin(last)))
+        last[level] = x
+        out.append(level)
+    return out
+
+
 def timeline_figure(
     samples: Samples,
     results: Sequence[SegmentResult],
@@ -127,31 +140,48 @@ def timeline_figure(
     moment_length_m: float = 0.1,
     title: str = "",
 ) -> Figure:
-    """|f| (top) and |n| / L (bottom) over the recording, segments as coloured spans.
+    """|f| in N (top) and |n| in N m (bottom) over the recording, segments as coloured spans.
 
     ``samples``: the whole recording (n samples). ``results``: the inferred segments
-    (their ``start_ns``/``end_ns`` and ``constraint``). Without wrenches the panels show
-    the speed |v| (m/s) and the angular speed |omega| (rad/s) instead. The paper's
+    (their ``start_ns``/``end_ns`` and ``constraint``), numbered in order inside the top
+    panel. The bottom panel's right axis reads the moment as |n| / L in N, with
+    ``L = moment_length_m`` (the length the inference scales moments by). Without
+    wrenches the panels show the speed |v| (m/s) and the angular speed |omega| (rad/s)
+    instead. Times are seconds since the recording's first sample. The paper's
     Figure 4c.
     """
     fig = _new_figure(10.0, 5.0)
     ax_f, ax_n = fig.subplots(2, 1, sharex=True)
     t0 = int(samples.t_ns[0])
     t = _seconds(samples.t_ns, t0)
+    wrench = samples.force is not None and samples.moment is not None
     if samples.force is not None and samples.moment is not None:
         top = np.linalg.norm(samples.force, axis=1)
-        bottom = np.linalg.norm(samples.moment, axis=1) / moment_length_m
-        labels = ("|f| (N)", f"|n| / L (N), L = {moment_length_m:g} m")
+        bottom = np.linalg.norm(samples.moment, axis=1)
+        labels = ("force |f| (N)", "moment |n| (N m)")
     else:
         top = np.linalg.norm(samples.velocity, axis=1)
         bottom = np.linalg.norm(samples.angular_velocity, axis=1)
-        labels = ("|v| (m/s)", "|ω| (rad/s)")
+        labels = ("speed |v| (m/s)", "angular speed |ω| (rad/s)")
     ax_f.plot(t, top, color="black", lw=0.8)
     ax_n.plot(t, bottom, color="black", lw=0.8)
     ax_f.set_ylabel(labels[0])
     ax_n.set_ylabel(labels[1])
-    ax_n.set_xlabel(f"time since first sample (s); t0 = {t0 * 1e-9:.3f} s")
+    if wrench:
+        length = float(moment_length_m)
+        right = ax_n.secondary_yaxis(
+            "right", functions=(lambda n: n / length, lambda x: x * length)
+        )
+        right.set_ylabel(f"|n| / L (N), L = {length:g} m")
+    ax_n.set_xlabel(f"time since recording start (s); start = {t0 * 1e-9:.3f} s")
     seen: dict[str, Any] = {}
+    span_t = max(float(t[-1] - t[0]), 1e-9)
+    centres = [((r.start_ns + r.end_ns) / 2 - t0) * 1e-9 for r in results]
+    order = np.argsort(centres, kind="stable")
+    # a number's box is about (0.075 in per digit + 0.1 in) wide at 9 pt, on ~8.5 in of axes
+    gap = (0.075 * len(str(max(len(results) - 1, 0))) + 0.1) / 8.5 * span_t * 1.2
+    levels = dict(zip(order.tolist(),
+                      _label_levels([centres[i] for i in order], gap), strict=True))
     for i, res in enumerate(results):
         lo = (res.start_ns - t0) * 1e-9
         hi = (res.end_ns - t0) * 1e-9
@@ -159,12 +189,18 @@ def timeline_figure(
         for ax in (ax_f, ax_n):
             span = ax.axvspan(lo, hi, color=colour, alpha=0.25, lw=0)
         seen.setdefault(res.constraint, span)
-        ax_f.text((lo + hi) / 2, 1.0, str(i), transform=ax_f.get_xaxis_transform(),
-                  ha="center", va="bottom", fontsize=8)
+        ax_f.text(centres[i], 0.96 - 0.13 * levels[i], str(i),
+                  transform=ax_f.get_xaxis_transform(), ha="center", va="top", fontsize=9,
+                  zorder=5, clip_on=True, gid=f"segment-number-{i}",
+                  bbox={"boxstyle": "round,pad=0.2", "facecolor": "white",
+                        "edgecolor": colour, "alpha": 0.9})
     if seen:
-        ax_f.legend(list(seen.values()), list(seen.keys()), loc="upper right", fontsize=8,
-                    framealpha=0.9, title="inferred", title_fontsize=8)
-    ax_f.set_ylim(bottom=0.0)
+        ax_f.legend(list(seen.values()), list(seen.keys()), loc="lower right",
+                    bbox_to_anchor=(1.0, 1.0), ncols=len(seen), fontsize=8, frameon=False,
+                    title=None, borderaxespad=0.2)
+    # headroom above the curve for the segment numbers (up to three rows)
+    top_max = float(np.max(top)) if top.size else 1.0
+    ax_f.set_ylim(0.0, (top_max or 1.0) * 1.45)
     ax_n.set_ylim(bottom=0.0)
     ax_n.set_xlim(float(t[0]), float(t[-1]))
     fig.suptitle(title or "wrench and segments")
@@ -185,8 +221,10 @@ def errors_figure(
     """Kinematic, force and moment errors of every candidate over one segment (log scale).
 
     ``samples``: the segment's samples (n, matching every candidate's per-sample arrays);
-    ``thresholds[type]`` are drawn dashed in the candidate's colour; ``t0_ns`` the time
-    origin (default: the segment's first sample). The selected model's lines are thick.
+    ``thresholds[type]`` are drawn dashed in the candidate's colour, above the error
+    curves and always inside the y range; ``t0_ns`` the recording's first sample, the
+    time origin (default: the segment's first sample; the x label says which). The
+    selected model's lines are thick.
     The paper's Figure 5.
     """
     fig = _new_figure(10.0, 8.0)
@@ -204,7 +242,7 @@ def errors_figure(
     handles = []
     for ax, (label, key, get) in zip(axes, rows, strict=True):
         drawn = False
-        low = np.inf
+        limits: list[tuple[str, float]] = []
         for cand in result.candidates:
             values = get(cand)
             if values is None:
@@ -220,21 +258,37 @@ def errors_figure(
                 handles.append(line)
             limit = thresholds.get(cand.constraint)
             if limit is not None:
-                ax.axhline(getattr(limit, key), color=colour, ls="--", lw=0.9, zorder=1)
-                low = min(low, getattr(limit, key))
+                limits.append((colour, float(getattr(limit, key))))
+        # Thresholds above every error curve (zorder 4 > 3), each in its model's colour;
+        # models sharing a threshold get interleaved dashes so every colour shows.
+        for colour, value in limits:
+            same = [c for c, v in limits if np.isclose(v, value, rtol=1e-9)]
+            k, j = len(same), same.index(colour)
+            dash = 5.0
+            ax.axhline(value, color=colour, lw=1.1, zorder=4,
+                       ls=(j * dash, (dash, dash * (2 * k - 1))) if k > 1 else "--")
         if drawn:
             ax.set_yscale("log")
-            # Errors far below every threshold (round-off of an exact fit) would squash
-            # the interesting decades; clip the axis 4 decades below the lowest threshold.
-            if np.isfinite(low) and ax.get_ylim()[0] < low * 1e-4:
-                ax.set_ylim(bottom=low * 1e-4)
+            positive = [v for _, v in limits if v > 0.0]
+            lo, hi = ax.get_ylim()
+            if positive:
+                # Errors far below every threshold (round-off of an exact fit) would
+                # squash the interesting decades: clip 4 decades below the lowest
+                # threshold; and keep every threshold inside the axes.
+                lo = max(lo, min(positive) * 1e-4)
+                lo = min(lo, min(positive) / 2.0)
+                hi = max(hi, max(positive) * 2.0)
+            ax.set_ylim(lo, hi)
         else:
             ax.text(0.5, 0.5, "no wrench data", transform=ax.transAxes, ha="center",
                     va="center", color="grey")
             ax.set_yticks([])
         ax.set_ylabel(label)
         ax.grid(True, which="major", alpha=0.3)
-    axes[-1].set_xlabel(f"time (s) since t0 = {t0 * 1e-9:.3f} s")
+    if t0_ns is None:
+        axes[-1].set_xlabel(f"time since segment start (s); start = {t0 * 1e-9:.3f} s")
+    else:
+        axes[-1].set_xlabel(f"time since recording start (s); start = {t0 * 1e-9:.3f} s")
     axes[-1].set_xlim(float(t[0]), float(t[-1]))
     fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8,
                title="model: eligible samples (dashed lines: its thresholds)",
@@ -254,6 +308,31 @@ def _orthonormal_pair(normal: FloatArray) -> tuple[FloatArray, FloatArray]:
     return u, np.cross(n, u)
 
 
+def _hinge_points(
+    point: FloatArray, direction: FloatArray, radius: float, path: FloatArray, half: float
+) -> dict[str, FloatArray]:
+    """The hinge's centre, axis line, radius segment and arc (see :func:`geometry_points`)."""
+    d = direction
+    s = (path - point) @ d
+    centre = point + float(np.mean(s)) * d
+    span = max(float(np.max(np.ptp(path, axis=0))) if len(path) > 1 else 0.0, radius)
+    length = max(0.5 * float(np.ptp(s)) + 0.6 * span, half)
+    out = {"centre": centre.reshape(1, 3),
+           "line": np.stack([centre - length * d, centre + length * d])}
+    rel = path - centre
+    radial = rel - np.outer(rel @ d, d)
+    u, v = _orthonormal_pair(d)
+    k = len(path) // 2
+    if radius > 0.0 and float(np.linalg.norm(radial[k])) > 0.0:
+        out["radius"] = np.stack(
+            [centre, centre + radius * radial[k] / np.linalg.norm(radial[k])]
+        )
+        angles = np.unwrap(np.arctan2(radial @ v, radial @ u))
+        sweep = np.linspace(float(angles.min()), float(angles.max()), 100)
+        out["arc"] = centre + radius * (np.outer(np.cos(sweep), u) + np.outer(np.sin(sweep), v))
+    return out
+
+
 def geometry_points(
     constraint: str, parameters: Mapping[str, Any], path: FloatArray
 ) -> dict[str, FloatArray]:
@@ -264,6 +343,14 @@ def geometry_points(
     extent), ``{"plane": (4, 3)}`` the corners of a patch of the plane
     ``plane_normal_world . x = plane_offset`` around the path's projection, or
     ``{"point": (1, 3)}``; empty when the parameters are missing.
+
+    For ``axial_rotation`` with a ``radius`` (``path`` is then the body origin's): the
+    ``"centre"`` (1, 3) of the arc, the foot of the body origin's circle on the axis
+    (the axis point at the path's mean axial position); the ``"line"`` through it along
+    the axis, at least as long as the motion's span; the ``"radius"`` (2, 3) segment
+    from the centre to the fitted circle's point nearest the body origin at the middle
+    sample (length ``radius`` exactly); and the fitted ``"arc"`` (m, 3) over the angles
+    the motion swept.
     """
     path = np.asarray(path, dtype=np.float64)
     centre = path.mean(axis=0)
@@ -274,6 +361,8 @@ def geometry_points(
         d /= np.linalg.norm(d)
         p = np.asarray(parameters["axis_point_world"], dtype=np.float64)
         s = (path - p) @ d
+        if "radius" in parameters and constraint == "axial_rotation":
+            return _hinge_points(p, d, float(parameters["radius"]), path, half)
         mid = p + 0.5 * (s.min() + s.max()) * d
         length = max(0.5 * float(np.ptp(s)) + 0.2 * half, half)
         return {"line": np.stack([mid - length * d, mid + length * d])}
@@ -294,20 +383,34 @@ def geometry_points(
     return {}
 
 
-def trajectory_figure(samples: Samples, result: SegmentResult, *, title: str = "") -> Figure:
+def trajectory_figure(
+    samples: Samples, result: SegmentResult, *, t0_ns: int | None = None, title: str = ""
+) -> Figure:
     """The 3-D path of the body origin over one segment with the selected model's geometry.
 
-    ``samples``: the segment's samples. An axis is drawn as a line, a plane as a
-    translucent patch, a fixed point as a star; for ``point_on_plane`` and
+    ``samples``: the segment's samples. The path is a thin line with its samples
+    coloured by time (seconds since ``t0_ns``, the recording's first sample; default the
+    segment's first sample), with a colorbar. An axis is drawn as a line (for a hinge
+    through the arc's centre, with the radius to the body origin and the fitted arc),
+    a plane as a translucent patch, a fixed point as a star; for ``point_on_plane`` and
     ``concentric_cylinder`` the world path of ``point_body`` (the contact point /
     point on the axis) is drawn dashed. Axes are equal in scale.
     """
     fig = _new_figure(7.5, 6.5)
     ax = fig.add_subplot(projection="3d")
     path = np.asarray(samples.position, dtype=np.float64)
-    ax.plot(path[:, 0], path[:, 1], path[:, 2], color="black", lw=1.2, label="body origin")
-    ax.scatter(*path[0], color="green", s=25, label="start", depthshade=False)
-    ax.scatter(*path[-1], color="red", s=25, label="end", depthshade=False)
+    t0 = int(samples.t_ns[0]) if t0_ns is None else int(t0_ns)
+    t = _seconds(samples.t_ns, t0)
+    ax.plot(path[:, 0], path[:, 1], path[:, 2], color="0.35", lw=0.7, label="body origin")
+    dots = ax.scatter(path[:, 0], path[:, 1], path[:, 2], c=t, cmap="viridis", s=7,
+                      depthshade=False, lw=0)
+    since = "segment" if t0_ns is None else "recording"
+    fig.colorbar(dots, ax=ax, shrink=0.6, pad=0.1,
+                 label=f"time since {since} start (s); start = {t0 * 1e-9:.3f} s")
+    ax.scatter(*path[0], color="none", edgecolor="black", marker="o", s=60, lw=1.2,
+               label=f"start ({t[0]:.2f} s)", depthshade=False)
+    ax.scatter(*path[-1], color="black", marker="X", s=60, label=f"end ({t[-1]:.2f} s)",
+               depthshade=False)
     win = result.winner
     params: Mapping[str, Any] = {} if win is None else win.parameters
     colour = type_colour(result.constraint)
@@ -319,9 +422,22 @@ def trajectory_figure(samples: Samples, result: SegmentResult, *, title: str = "
                 label="point_body in world")
         shown.append(contact)
     geom = geometry_points(result.constraint, params, np.concatenate(shown))
+    if "arc" in geom:
+        arc = geom["arc"]
+        ax.plot(arc[:, 0], arc[:, 1], arc[:, 2], color=colour, lw=1.0, ls=":",
+                label="fitted circle", gid="arc")
+        shown.append(arc)
+    if "radius" in geom:
+        seg = geom["radius"]
+        ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color=colour, lw=1.2, ls="--",
+                label=f"radius {float(params['radius']) * 1e3:.1f} mm", gid="radius")
+    if "centre" in geom:
+        ax.scatter(*geom["centre"][0], color=colour, marker="+", s=80, depthshade=False,
+                   label="arc centre")
     if "line" in geom:
         line = geom["line"]
-        ax.plot(line[:, 0], line[:, 1], line[:, 2], color=colour, lw=2.0, label="fitted axis")
+        ax.plot(line[:, 0], line[:, 1], line[:, 2], color=colour, lw=2.0, label="fitted axis",
+                gid="axis")
         shown.append(line)
     elif "plane" in geom:
         from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -428,7 +544,7 @@ def sampling_figure(curve: SamplingCurve, *, threshold: float | None = None,
         ax.axhline(threshold, color="grey", ls="--", lw=1.0, label="position threshold")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("number of samples used in the fit, k")
+    ax.set_xlabel("samples used in the fit, k (count)")
     ax.set_ylabel(f"mean kinematic error over all {curve.n_samples} samples (m)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
@@ -535,22 +651,17 @@ def figure_path(
     return Path(out_dir) / f"{stem}_{figure}{suffix}.{fmt}"
 
 
-def plot_run(
+def draw_figures(
     run: InferenceRun,
-    out_dir: Path,
     *,
-    stem: str,
     figures: Sequence[str] = FIGURES,
-    fmt: str = "png",
-    dpi: int = 120,
     segment: int | None = None,
-    on_written: Callable[[Path], None] | None = None,
     sampling_repeats: int = 3,
-) -> list[Path]:
-    """Draw ``figures`` of ``run`` into ``out_dir``; returns the paths written in order.
+) -> Iterator[tuple[str, int | None, Figure]]:
+    """Draw ``figures`` of ``run`` one at a time: ``(figure, segment index or None, Figure)``.
 
     Per-segment figures are drawn for every segment, or only for ``segment`` (its index
-    in the run). ``on_written`` is called with each path once it is complete.
+    in the run). Times are seconds since the recording's first sample.
     """
     require_matplotlib()
     unknown = [f for f in figures if f not in FIGURES]
@@ -566,21 +677,14 @@ def plot_run(
     config = run.loaded.config
     t0 = int(samples.t_ns[0])
     name = Path(run.report.recording).name
-    written: list[Path] = []
-
-    def emit(fig: Figure, path: Path) -> None:
-        save_figure(fig, path, fmt, dpi)
-        written.append(path)
-        if on_written is not None:
-            on_written(path)
-
     indices = range(n_seg) if segment is None else [segment]
     for figure in figures:
         if figure == "timeline":
             length = config.inference.moment_length_m or 0.1
-            emit(timeline_figure(samples, run.results, moment_length_m=length,
-                                 title=f"{name}: wrench and inferred segments"),
-                 figure_path(out_dir, stem, figure, fmt))
+            yield figure, None, timeline_figure(
+                samples, run.results, moment_length_m=length,
+                title=f"{name}: wrench and inferred segments",
+            )
             continue
         for i in indices:
             seg, res = run.segments[i], run.results[i]
@@ -590,7 +694,7 @@ def plot_run(
                 fig = errors_figure(sub, res, config.thresholds, t0_ns=t0,
                                     title=f"{label}: errors per model; selected {res.constraint}")
             elif figure == "trajectory":
-                fig = trajectory_figure(sub, res,
+                fig = trajectory_figure(sub, res, t0_ns=t0,
                                         title=f"{label}: {res.constraint}")
             else:
                 chosen = _sampling_model(res)
@@ -601,7 +705,35 @@ def plot_run(
                     curve, threshold=None if limit is None else limit.position,
                     title=f"{label}: fit error vs samples ({chosen})",
                 )
-            emit(fig, figure_path(out_dir, stem, figure, fmt, i))
+            yield figure, i, fig
+
+
+def plot_run(
+    run: InferenceRun,
+    out_dir: Path,
+    *,
+    stem: str,
+    figures: Sequence[str] = FIGURES,
+    fmt: str = "png",
+    dpi: int = 120,
+    segment: int | None = None,
+    on_written: Callable[[Path], None] | None = None,
+    sampling_repeats: int = 3,
+) -> list[Path]:
+    """Draw ``figures`` of ``run`` into ``out_dir``; returns the paths written in order.
+
+    Per-segment figures are drawn for every segment, or only for ``segment`` (its index
+    in the run), see :func:`draw_figures`. ``on_written`` is called with each path once
+    it is complete.
+    """
+    written: list[Path] = []
+    for figure, i, fig in draw_figures(run, figures=figures, segment=segment,
+                                       sampling_repeats=sampling_repeats):
+        path = figure_path(out_dir, stem, figure, fmt, i)
+        save_figure(fig, path, fmt, dpi)
+        written.append(path)
+        if on_written is not None:
+            on_written(path)
     return written
 
 
