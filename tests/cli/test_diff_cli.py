@@ -128,3 +128,23 @@ def test_the_readme_ci_job_passes_on_the_sample_data(tmp_path: Path) -> None:
                           env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "0 regression(s)" in proc.stdout
+
+
+def test_eval_fail_under(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The goldens against the truth: every type right, so --fail-under 1 passes; a
+    report whose prismatic became planar drops prismatic to 1/2 (tongs_demo holds the
+    other drawer) and fails both the overall and the per-type bound."""
+    truth = REPO / "sample_data" / "truth.json"
+    reports = tmp_path / "reports"
+    shutil.copytree(GOLDENS, reports)
+    assert main(["eval", str(truth), str(reports), "--fail-under", "1",
+                 "--fail-under-type", "prismatic=1"]) == 0
+    edit(reports, "prismatic", lambda d: d["segments"][0].update(constraint="planar"))
+    capsys.readouterr()
+    assert main(["eval", str(truth), str(reports), "--fail-under", "1"]) == 1
+    assert "below --fail-under: accuracy" in capsys.readouterr().err
+    assert main(["eval", str(truth), str(reports), "--fail-under", "0.9"]) == 0
+    assert main(["eval", str(truth), str(reports), "--fail-under-type", "prismatic=0.9"]) == 1
+    assert "prismatic accuracy" in capsys.readouterr().err
+    assert main(["eval", str(truth), str(reports), "--fail-under-type", "planar=1"]) == 0
+    assert main(["eval", str(truth), str(reports), "--fail-under-type", "planar"]) == 2

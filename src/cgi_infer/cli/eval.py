@@ -47,10 +47,38 @@ def eval_command(
             help="Temporal IoU (0 < x <= 1) a reported segment needs to match a truth segment.",
         ),
     ] = 0.5,
+    fail_under: Annotated[
+        float | None,
+        typer.Option(
+            "--fail-under",
+            min=0.0,
+            max=1.0,
+            help="Exit 1 when the overall accuracy (0-1) is below this (CI).",
+        ),
+    ] = None,
+    fail_under_type: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--fail-under-type",
+            help="TYPE=ACC: exit 1 when that type's accuracy (0-1) is below ACC. Repeatable.",
+            metavar="TYPE=ACC",
+        ),
+    ] = None,
 ) -> None:
     """Score reports against a truth file: accuracy, confusion, segmentation, errors."""
     if not 0.0 < min_iou <= 1.0:
         raise typer.BadParameter(f"{min_iou} is not in (0, 1]", param_hint="--min-iou")
+    per_type: dict[str, float] = {}
+    for item in fail_under_type or []:
+        name, _, value = item.partition("=")
+        try:
+            per_type[name.strip()] = float(value)
+        except ValueError:
+            raise typer.BadParameter(f"{item!r}: expected TYPE=ACC, e.g. planar=0.9",
+                                     param_hint="--fail-under-type") from None
+        if not 0.0 <= per_type[name.strip()] <= 1.0:
+            raise typer.BadParameter(f"{item!r}: ACC must be within [0, 1]",
+                                     param_hint="--fail-under-type")
     outputs = list(out or [])
     for path in outputs:
         out_format(path, EVAL_OUTPUT_SUFFIXES)
@@ -71,3 +99,15 @@ def eval_command(
         typer.echo(f"cgi eval: warning: no report for {file} in {reports_dir}", err=True)
     write_outputs(result, outputs, truth_path=str(truth), reports_dir=str(reports_dir))
     typer.echo(render_text(result, truth_path=str(truth), reports_dir=str(reports_dir)), nl=False)
+    failed = []
+    if fail_under is not None and (result.accuracy or 0.0) < fail_under:
+        failed.append(f"accuracy {100 * (result.accuracy or 0.0):.1f} % < "
+                      f"{100 * fail_under:.1f} %")
+    accuracy = {t.type: t.accuracy for t in result.per_type}
+    for name, limit in per_type.items():
+        if name not in accuracy:
+            failed.append(f"{name}: no truth segment of that type")
+        elif accuracy[name] < limit:
+            failed.append(f"{name} accuracy {100 * accuracy[name]:.1f} % < {100 * limit:.1f} %")
+    if failed:
+        raise CgiError(f"{reports_dir}: below --fail-under: " + "; ".join(failed))
