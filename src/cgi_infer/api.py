@@ -14,13 +14,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, replace
-from decimal import Decimal
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cgi_infer.core.errors import CoreError
+from cgi_infer.core.timebase import seconds_to_ns
 from cgi_infer.errors import CgiError, show
 from cgi_infer.io.config import ToolConfig, resolve_config
 from cgi_infer.io.loading import VALUES_TOO_LARGE, LoadedRecording, load_recording
@@ -60,12 +60,6 @@ class InferenceRun:
     loaded: LoadedRecording
     segments: tuple[Segment, ...]
     results: tuple[SegmentResult, ...]
-
-
-def seconds_to_ns(seconds: float) -> int:
-    """Integer ns of a time in seconds as written (``1700000019.95`` -> ...950000000 ns):
-    through the float's shortest decimal form, so epoch times keep their last digits."""
-    return int((Decimal(repr(float(seconds))) * 1_000_000_000).to_integral_value())
 
 
 def format_seconds(value: float) -> str:

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from cgi_infer.core.choices import SELECTION_MODES
 from cgi_infer.core.select import (
-    SELECTION_MODES,
     Votes,
     select,
     select_by_votes,

@@ -67,11 +67,11 @@ def plot_command(
     """Plot a recording: wrench timeline with segments, per-model errors, 3-D trajectory
     with the fitted geometry, and fit error vs number of samples (files
     OUT/<stem>_<figure>[_<segment>].<format>, each path printed on stderr)."""
+    from cgi_infer.core.evaluate import recording_stem
     from cgi_infer.plot.figures import (
         FORMATS,
         MatplotlibMissingError,
         plot_run,
-        recording_stem,
         require_matplotlib,
         run_for_plot,
     )
@@ -108,7 +108,7 @@ def plot_command(
     plot_run(
         run,
         out,
-        stem=recording_stem(recording),
+        stem=recording_stem(str(recording)),
         figures=figures,
         fmt=fmt,
         dpi=dpi,

@@ -23,8 +23,8 @@ from cgi_infer.core.evaluate import (
     iou_matrix,
     match_segments,
     parse_report,
-    seconds_to_ns,
 )
+from cgi_infer.core.timebase import seconds_to_ns
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ from scipy.optimize import linear_sum_assignment
 from cgi_infer.core.confidence import calibration_table
 from cgi_infer.core.constraint_types import CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
+from cgi_infer.core.timebase import ns_to_seconds, seconds_to_ns
 
 FloatArray = NDArray[np.float64]
 
@@ -75,7 +76,6 @@ METRICS: dict[str, str] = {
     "radius_mm": "mm",
 }
 
-_NS_PER_S = 1_000_000_000
 
 
 class EvaluationDataError(CoreError):
@@ -280,16 +280,6 @@ def recording_stem(file: str) -> str:
     ``take_07``); POSIX or Windows separators, a trailing slash (bag folder) allowed."""
     name = PureWindowsPath(file).name if "\\" in file else PurePosixPath(file).name
     return PurePosixPath(name).stem if name else ""
-
-
-def seconds_to_ns(seconds: float) -> int:
-    """Float seconds -> int nanoseconds (rounded to the nearest)."""
-    return round(seconds * _NS_PER_S)
-
-
-def ns_to_seconds(t_ns: int) -> float:
-    """Int nanoseconds -> float seconds."""
-    return t_ns / _NS_PER_S
 
 
 def _finite_number(value: object, where: str) -> float:

@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares, minimize
 
+from cgi_infer.core.choices import LOSSES, OPTIMIZERS
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.models import ConstraintModel, PoseBatch
 from cgi_infer.core.rotations import check_finite
@@ -49,8 +50,6 @@ from cgi_infer.core.samples import Samples
 
 FloatArray = NDArray[np.float64]
 
-OPTIMIZERS = ("least_squares", "bfgs")
-LOSSES = ("tukey", "linear")
 #: Tukey constant (times the robust scale of the residual norms). Far larger than the
 #: 4.685 of 95 % Gaussian efficiency: samples within several noise levels keep nearly full
 #: weight, so a wrong model cannot make itself fit by discounting the part of a segment

@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.choices import FRICTION_MODES
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.models import ConstraintModel, PoseBatch
 from cgi_infer.core.models._terms import Evaluation
@@ -54,10 +55,6 @@ from cgi_infer.core.rotations import check_finite, skew
 
 FloatArray = NDArray[np.float64]
 
-#: "sequential": the paper — friction projected out of the residual after the reaction
-#: fit. "joint": friction magnitudes fitted together with the multipliers, so friction
-#: the reaction fit would partly absorb is attributed to friction.
-FRICTION_MODES = ("sequential", "joint")
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.choices import SELECTION_MODES
 from cgi_infer.core.confidence import length_margin, segment_confidence, vote_margin
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.fit import (
@@ -38,7 +39,7 @@ from cgi_infer.core.rotations import (
     rotvecs_from_matrices,
 )
 from cgi_infer.core.samples import Samples
-from cgi_infer.core.select import SELECTION_MODES, Votes, all_tied, select, vote_counts
+from cgi_infer.core.select import Votes, all_tied, select, vote_counts
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
 from cgi_infer.core.uncertainty import parameter_errors
 

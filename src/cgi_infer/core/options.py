@@ -6,9 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cgi_infer.core.fit import LOSSES, OPTIMIZERS
-from cgi_infer.core.forces import FRICTION_MODES
-from cgi_infer.core.select import SELECTION_MODES
+from cgi_infer.core.choices import FRICTION_MODES, LOSSES, OPTIMIZERS, SELECTION_MODES
 
 GRAVITY_SOURCES = ("segment", "free_space")
 KINEMATIC_CRITERIA = ("cgi", "paper")

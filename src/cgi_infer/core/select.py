@@ -10,8 +10,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-SELECTION_MODES = ("auto", "force", "kinematics", "kinematics_threshold", "position_votes")
-
 
 @dataclass(frozen=True)
 class Votes:
@@ -25,10 +23,6 @@ class Votes:
     eligible: int
     fit_error_mean: float
     converged: bool = True
-
-
-def _tie_key(v: Votes) -> tuple[int, float]:
-    return (v.dof, v.fit_error_mean)
 
 
 def select_by_votes(votes: Sequence[Votes], n_samples: int, min_fraction: float) -> str:

@@ -13,17 +13,8 @@ from cgi_infer.core.sim.demonstration import SimulatedDemonstration
 from cgi_infer.io import writers
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.errors import OutputError
+from cgi_infer.io.formats import RECORDING_FORMATS
 from cgi_infer.io.streams import PoseStream, WrenchStream
-
-#: ``cgi simulate --format`` name -> file suffix ("" = a directory).
-RECORDING_FORMATS: dict[str, str] = {
-    "mcap": ".mcap",
-    "mcap-ros1": ".mcap",
-    "ros1bag": ".bag",
-    "ros2bag": "",
-    "csv": ".csv",
-    "csv-topics": "",
-}
 
 
 def demonstration_streams(

@@ -33,9 +33,10 @@ from cgi_infer.core.evaluate import (
 from cgi_infer.errors import describe
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.errors import IoError, OutputError
+from cgi_infer.io.formats import EVAL_OUTPUT_SUFFIXES
 
 #: Output formats by file suffix.
-OUTPUT_SUFFIXES: dict[str, str] = {".json": "json", ".md": "markdown"}
+OUTPUT_SUFFIXES = EVAL_OUTPUT_SUFFIXES
 
 #: Version of the JSON output's structure.
 EVAL_SCHEMA_VERSION = 1

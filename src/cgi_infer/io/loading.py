@@ -26,6 +26,7 @@ from cgi_infer.errors import show
 from cgi_infer.io.config import ToolConfig
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.frames import SensorOnMocap, sensor_object_wrench_on_mocap
+from cgi_infer.io.readers._decode import normalize_msgtype
 from cgi_infer.io.streams import (
     PoseSource,
     PoseStream,
@@ -135,11 +136,6 @@ class LoadedRecording:
     config: ToolConfig
     samples: Samples
     summary: StreamSummary
-
-
-def normalize_msgtype(msgtype: str) -> str:
-    """``pkg/msg/Type`` (ROS 2) -> ``pkg/Type`` (ROS 1 spelling)."""
-    return msgtype.replace("/msg/", "/")
 
 
 def requested_sources(config: ToolConfig) -> tuple[list[PoseSource], list[str]]:

@@ -9,9 +9,8 @@ from typing import Any
 from cgi_infer.errors import show
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.errors import OutputError, RecordingError
+from cgi_infer.io.formats import REPORT_FORMATS
 from cgi_infer.report import Report
-
-REPORT_FORMATS = {".json": "json", ".yaml": "yaml", ".yml": "yaml"}
 
 
 def report_format(path: Path, explicit: str | None = None) -> str:

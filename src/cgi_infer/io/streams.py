@@ -7,7 +7,6 @@ receive time only where the header stamp is zero) and float64 arrays.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,7 +14,6 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-StreamKind = Literal["pose", "wrench"]
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,6 @@ from cgi_infer.io.readers.csv_wide import POSE_COLUMNS, WRENCH_COLUMNS
 from cgi_infer.io.streams import PoseStream, WrenchStream
 
 PS2, WS2 = "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/WrenchStamped"
-PS1, WS1 = "geometry_msgs/PoseStamped", "geometry_msgs/WrenchStamped"
 Stream = PoseStream | WrenchStream
 
 __all__ = [

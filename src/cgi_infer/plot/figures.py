@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.evaluate import recording_stem
 from cgi_infer.core.fit import batch_from_samples, fit_model
 from cgi_infer.core.infer import CandidateResult, SegmentResult
 from cgi_infer.core.models import MODELS
@@ -596,12 +597,6 @@ def read_report(path: Path) -> Report:
         ) from err
 
 
-def recording_stem(path: str | Path) -> str:
-    """The stem of a recording path (a ROS 2 bag folder: its name)."""
-    p = Path(str(path).rstrip("/\\") or ".")
-    return p.stem
-
-
 def check_report_matches(
     report: Report,
     report_path: Path,
@@ -617,7 +612,7 @@ def check_report_matches(
     (default: 10 ms or two sample periods, whichever is larger).
     """
     names = f"report {report_path} does not belong to recording {recording_path}"
-    mine, theirs = recording_stem(recording_path), recording_stem(report.recording)
+    mine, theirs = recording_stem(str(recording_path)), recording_stem(report.recording)
     if mine != theirs:
         raise ReportMismatchError(f"{names}: it was made from {theirs!r}, not {mine!r}")
     t_ns = np.asarray(t_ns, dtype=np.int64)
