@@ -604,9 +604,8 @@ def infer_segment(
                 fit = polish_on_criterion(c.model, fit_batch, fit, _criterion_length(options))
             trial = list(candidates)
             trial[chosen] = score_candidate(c.model, samples, fit,
-                                            limits(c.constraint, fit.alpha),
-                                       options, use_wrench=use_wrench,
-                                       gravity_prior=gravity_prior)
+                                            limits(c.constraint, fit.alpha), options,
+                                            use_wrench=use_wrench, gravity_prior=gravity_prior)
             decided = _decide(trial, samples, mode, options)
             if decided[0] == winner:
                 winner, final, extra = decided
@@ -615,7 +614,7 @@ def infer_segment(
     win = next((c for c in final if c.constraint == winner), None)
     if win is not None:
         se, unobservable = parameter_errors(win.model, fit_batch, win.fit.alpha, angle_weight)
-        reason = win.model.identifiable(batch_from_samples(samples), win.fit.alpha)
+        reason = win.model.identifiable(whole, win.fit.alpha)
         if reason is not None:
             unobservable["geometry"] = reason
         extra["parameters_se"] = se
