@@ -204,8 +204,8 @@ def configured(loaded: LoadedRecording, config: str) -> LoadedRecording:
     return replace(loaded, config=tool)
 
 
-def options_override(options: InferenceOptions) -> dict[str, object]:
-    """Every field of ``options``, for :func:`cgi_infer.api.infer`'s ``options_override``."""
+def options_fields(options: InferenceOptions) -> dict[str, object]:
+    """Every field of ``options`` (the configuration as the results file records it)."""
     return {f.name: getattr(options, f.name) for f in fields(options)}
 
 
@@ -736,7 +736,7 @@ def run_all(out_dir: Path, *, trials: int = 10, seed: int = 0, jobs: int = 1,
     }
     doc = {
         "summary": summary,
-        "configs": {c: {**options_override(CONFIGS[c]), "note": CONFIG_NOTES[c],
+        "configs": {c: {**options_fields(CONFIGS[c]), "note": CONFIG_NOTES[c],
                         "thresholds": CONFIG_THRESHOLDS[c],
                         "studies": list(study_configs_of(c, studies))}
                     for c in configs},

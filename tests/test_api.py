@@ -16,6 +16,7 @@ import yaml
 import cgi_infer
 from cgi_infer import api
 from cgi_infer.api import InferenceRun, PipelineError, load, run_inference
+from cgi_infer.core.options import InferenceOptions
 from cgi_infer.errors import CgiError
 from cgi_infer.report import Report
 from tests.contract import CONTRACT_PARAMETERS
@@ -106,7 +107,7 @@ def test_report_round_trips(tongs_report: Report) -> None:
 
 def test_selection_override_kinematics() -> None:
     forced = api.infer(PRISMATIC).to_dict()
-    kin = api.infer(PRISMATIC, options_override={"selection": "kinematics"}).to_dict()
+    kin = api.infer(PRISMATIC, options=InferenceOptions(selection="kinematics")).to_dict()
     assert forced["selection"] == "force"
     assert kin["selection"] == "kinematics"
     assert all(s["selection"] == "kinematics" for s in kin["segments"])

@@ -57,7 +57,7 @@ def test_configs_match_the_brief(rp: ModuleType) -> None:
     assert rp.CONFIGS["position_votes"].selection == "position_votes"
     assert rp.CONFIGS["kinematics"].selection == "kinematics"
     assert set(rp.CONFIG_NOTES) == set(rp.CONFIGS)
-    override = rp.options_override(rp.CONFIGS["paper"])
+    override = rp.options_fields(rp.CONFIGS["paper"])
     assert override["gravity"] is False and override["selection"] == "auto"
     # cgi_justified: the cgi defaults with the noise-justified thresholds; every other
     # configuration keeps the paper's Table 3

@@ -8,7 +8,9 @@ from pathlib import Path
 import pytest
 
 import cgi_infer
-from cgi_infer.api import PipelineError, free_space_gravity, load
+from cgi_infer.api import free_space_gravity, load
+from cgi_infer.core.errors import InvalidOptionError
+from cgi_infer.core.options import InferenceOptions
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_data"
 # sample_data/generate.py, seed 22: the sabre demonstration's tool weighs 0.1226 kg.
@@ -23,7 +25,7 @@ def test_free_space_weight_is_the_tool_weight() -> None:
 
 def test_free_space_source_classifies_and_reports_that_weight() -> None:
     report = cgi_infer.infer(SAMPLES / "sabre_demo.mcap",
-                             options_override={"gravity_source": "free_space"})
+                             options=InferenceOptions(gravity_source="free_space"))
     truth = {e["file"]: e for e in json.loads((SAMPLES / "truth.json").read_text())}
     assert [s.constraint for s in report.segments] == [
         s["type"] for s in truth["sabre_demo.mcap"]["segments"]]
@@ -33,5 +35,5 @@ def test_free_space_source_classifies_and_reports_that_weight() -> None:
 
 
 def test_unknown_gravity_source_is_a_clear_error() -> None:
-    with pytest.raises(PipelineError, match="gravity_source: 'moon' is not one of"):
-        cgi_infer.infer(SAMPLES / "planar.mcap", options_override={"gravity_source": "moon"})
+    with pytest.raises(InvalidOptionError, match="gravity_source: 'moon' is not one of"):
+        InferenceOptions(gravity_source="moon")

@@ -351,7 +351,8 @@ def infer(
     windows: Sequence[Window] | None = None,
     relative_windows: bool = False,
     format: str | None = None,
-    options_override: dict[str, Any] | None = None,
+    options: InferenceOptions | None = None,
+    jobs: int = 1,
 ) -> Report:
     """Infer the constraints of one recording and return its :class:`Report`.
 
@@ -359,18 +360,16 @@ def infer(
     recording, else the built-in tongs config (``tool=`` picks a built-in by name).
     ``whole``: one segment, no segmentation. ``windows``: ``[(start_s, end_s), ...]``
     on the recording's clock (from its first sample with ``relative_windows``).
-    ``options_override``: fields of :class:`~cgi_infer.core.options.InferenceOptions`
-    to change, e.g. ``{"gravity": False}``.
+    ``options``: the :class:`~cgi_infer.core.options.InferenceOptions` to use instead of
+    the config's, e.g. ``InferenceOptions(gravity=False)`` or ``InferenceOptions.paper()``.
+    ``jobs``: cores (sensors in threads, segments in processes).
     """
-    loaded = load(recording, config, tool=tool, format=format)
-    if options_override:
-        try:
-            options = replace(loaded.config.inference, **options_override)
-        except (TypeError, ValueError) as err:
-            raise PipelineError(f"options_override: {err}") from err
+    loaded = load(recording, config, tool=tool, format=format, jobs=jobs)
+    if options is not None:
         loaded = replace(loaded, config=replace(loaded.config, inference=options))
     return run_inference(
         loaded,
+        jobs=jobs,
         whole=whole,
         windows=windows,
         relative_windows=relative_windows,

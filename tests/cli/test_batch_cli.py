@@ -274,3 +274,21 @@ def test_scheduler_without_dask_says_how_to_install_it(
     assert line.startswith("cgi: error: ")
     assert "pip install 'cgi-infer[dask]'" in line
     assert not (out / "fixed_point.json").exists()
+
+
+def test_progress_states_a_rate_and_an_eta() -> None:
+    """Each progress line (plain, not a terminal) ends with elapsed time, rate and ETA."""
+    import re
+    import time
+
+    from cgi_infer.batch import TaskResult
+    from cgi_infer.cli.batch import Progress
+
+    progress = Progress(4, quiet=False)
+    progress.start = time.perf_counter() - 2.0  # two recordings in 2 s: 1 rec/s, 2 s left
+    progress.done = 2
+    text = progress.rate_and_eta()
+    assert re.fullmatch(r"2\.\d s, 1\.00 rec/s, ETA 2\.0 s", text), text
+    fresh = Progress(3, quiet=False)
+    assert fresh.rate_and_eta().endswith("ETA -")
+    assert TaskResult is not None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
@@ -31,6 +32,14 @@ class Progress:
         self.tty = sys.stderr.isatty()
         self.start = time.perf_counter()
 
+    def rate_and_eta(self) -> str:
+        """``12.3 s, 0.81 rec/s, ETA 4.9 s`` from the recordings done so far."""
+        elapsed = time.perf_counter() - self.start
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("inf")
+        eta_text = "-" if not math.isfinite(eta) else f"{eta:.1f} s"
+        return f"{elapsed:.1f} s, {rate:.2f} rec/s, ETA {eta_text}"
+
     def __call__(self, result: TaskResult) -> None:
         self.done += 1
         self.failed += result.status == "failed"
@@ -43,16 +52,15 @@ class Progress:
             width = 30
             filled = int(width * self.done / max(self.total, 1))
             bar = "#" * filled + "-" * (width - filled)
-            elapsed = time.perf_counter() - self.start
-            sys.stderr.write(
-                f"\r[{bar}] {self.done}/{self.total} ({self.failed} failed) {elapsed:5.1f}s"
-            )
+            sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} ({self.failed} failed) "
+                             f"{self.rate_and_eta()}")
             if result.status == "failed":
                 sys.stderr.write(f"\n{name}: {status}\n")
             if self.done == self.total:
                 sys.stderr.write("\n")
         else:
-            sys.stderr.write(f"cgi: [{self.done}/{self.total}] {name}: {status}\n")
+            sys.stderr.write(f"cgi: [{self.done}/{self.total}] {name}: {status} "
+                             f"({self.rate_and_eta()})\n")
         sys.stderr.flush()
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cgi_infer.core.choices import FRICTION_MODES, LOSSES, OPTIMIZERS, SELECTION_MODES
+from cgi_infer.core.errors import InvalidOptionError
 
 GRAVITY_SOURCES = ("segment", "free_space")
 KINEMATIC_CRITERIA = ("cgi", "paper")
@@ -118,7 +119,7 @@ class InferenceOptions:
         }
         for name, (value, allowed) in choices.items():
             if value not in allowed:
-                raise ValueError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
+                raise InvalidOptionError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
         positive = {"velocity_weight_s": self.velocity_weight_s}
         if self.angle_weight_m is not None:
             positive["angle_weight_m"] = self.angle_weight_m
@@ -126,20 +127,22 @@ class InferenceOptions:
             positive["moment_length_m"] = self.moment_length_m
         for name, number in positive.items():
             if not number > 0:
-                raise ValueError(f"{name}: must be positive (got {number})")
+                raise InvalidOptionError(f"{name}: must be positive (got {number})")
         if self.fit_max_nfev < 1:
-            raise ValueError(f"fit_max_nfev: must be at least 1 (got {self.fit_max_nfev})")
+            raise InvalidOptionError(f"fit_max_nfev: must be at least 1 (got {self.fit_max_nfev})")
         for name, count in (("fit_samples", self.fit_samples), ("restarts", self.restarts)):
             if count < 0:
-                raise ValueError(f"{name}: must be zero or positive (got {count})")
+                raise InvalidOptionError(f"{name}: must be zero or positive (got {count})")
         for name, fraction in (("min_eligible_fraction", self.min_eligible_fraction),
                                ("kinematic_fraction", self.kinematic_fraction)):
             if not 0.0 <= fraction <= 1.0:
-                raise ValueError(f"{name}: must be within [0, 1] (got {fraction})")
+                raise InvalidOptionError(f"{name}: must be within [0, 1] (got {fraction})")
         if not (np.isfinite(self.min_motion_m) and self.min_motion_m >= 0.0):
-            raise ValueError(f"min_motion_m: must be zero or positive (got {self.min_motion_m})")
+            raise InvalidOptionError(
+                f"min_motion_m: must be zero or positive (got {self.min_motion_m})")
         if not self.rest_speed >= 0.0:
-            raise ValueError(f"rest_speed: must be zero or positive (got {self.rest_speed})")
+            raise InvalidOptionError(
+                f"rest_speed: must be zero or positive (got {self.rest_speed})")
 
 
 #: The paper's method exactly: every departure off (no weight model, unweighted moments,

@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from cgi_infer.core.errors import InvalidOptionError
+
 
 @dataclass(frozen=True)
 class Votes:
@@ -89,4 +91,4 @@ def select(
             for v in votes
         ]
         return select_by_votes(as_eligible, n_samples, min_fraction)
-    raise ValueError(f"unknown selection mode {mode!r}")
+    raise InvalidOptionError(f"unknown selection mode {mode!r}")

@@ -14,6 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from cgi_infer.core.errors import InvalidParametersError
 from cgi_infer.core.models._terms import (
     Evaluation,
     Frame,
@@ -194,7 +195,7 @@ class AxialRotation(DirectionalModel):
         self, params: ReportParams, reference_pose: tuple[FloatArray, FloatArray] | None = None
     ) -> FloatArray:
         if reference_pose is None:
-            raise ValueError("axial_rotation parameters need a reference pose")
+            raise InvalidParametersError("axial_rotation parameters need a reference pose")
         a = unit(np.asarray(params["axis_direction_world"], float))
         point = np.asarray(params["axis_point_world"], float)
         r0 = np.asarray(reference_pose[0], float)

@@ -10,6 +10,7 @@ from typing import Any, ClassVar, Self
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.errors import InvalidParametersError
 from cgi_infer.core.models._terms import Evaluation, Frame, PoseBatch, unit
 from cgi_infer.core.rotations import rotvecs_from_matrices
 
@@ -39,12 +40,13 @@ class ReportParameters:
         kwargs: dict[str, Any] = {}
         for f in fields(cls):
             if f.name not in values:
-                raise ValueError(f"{cls.__name__}: missing parameter {f.name!r}")
+                raise InvalidParametersError(f"{cls.__name__}: missing parameter {f.name!r}")
             value = values[f.name]
             if f.type in ("Vec3", Vec3):
                 vec = np.asarray(value, dtype=np.float64).reshape(-1)
                 if vec.shape != (3,) or not np.all(np.isfinite(vec)):
-                    raise ValueError(f"{cls.__name__}: {f.name} must be 3 finite numbers")
+                    raise InvalidParametersError(
+                        f"{cls.__name__}: {f.name} must be 3 finite numbers")
                 kwargs[f.name] = (float(vec[0]), float(vec[1]), float(vec[2]))
             else:
                 kwargs[f.name] = float(value)

@@ -16,6 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from cgi_infer.core.errors import InvalidParametersError
 from cgi_infer.core.models._terms import (
     Evaluation,
     Frame,
@@ -163,7 +164,7 @@ class ConcentricCylinder(DirectionalModel):
         point = np.asarray(params["axis_point_world"], float)
         s_bar = np.asarray(params["point_body"], float)
         if reference_pose is None:
-            raise ValueError("concentric_cylinder parameters need a reference pose")
+            raise InvalidParametersError("concentric_cylinder parameters need a reference pose")
         body_axis = matrices_from_quats_xyzw(reference_pose[1]).T @ a
         t_bar = unit_normal_to(body_axis, s_bar)
         return np.concatenate([t_bar, s_bar, [point @ rot[:, 0], point @ rot[:, 1]], w])

@@ -13,6 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from cgi_infer.core.errors import InvalidParametersError
 from cgi_infer.core.models._terms import (
     Evaluation,
     Frame,
@@ -142,7 +143,8 @@ class Planar(DirectionalModel):
         elif reference_pose is not None:
             t_bar = matrices_from_quats_xyzw(reference_pose[1]).T @ (n / norm)
         else:
-            raise ValueError("planar parameters need normal_body or a reference orientation")
+            raise InvalidParametersError(
+                "planar parameters need normal_body or a reference orientation")
         return np.concatenate(
             [t_bar, [float(params["plane_offset"]) / norm], exp_coords_from_axis(n)]
         )

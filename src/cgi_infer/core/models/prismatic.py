@@ -16,6 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from cgi_infer.core.errors import InvalidParametersError
 from cgi_infer.core.models._terms import (
     Evaluation,
     Frame,
@@ -124,7 +125,7 @@ class Prismatic(DirectionalModel):
         self, params: ReportParams, reference_pose: tuple[FloatArray, FloatArray] | None = None
     ) -> FloatArray:
         if reference_pose is None:
-            raise ValueError("prismatic parameters need a reference pose")
+            raise InvalidParametersError("prismatic parameters need a reference pose")
         a = np.asarray(params["axis_direction_world"], float)
         point = np.asarray(params["axis_point_world"], float)
         return _alpha(a, point, matrices_from_quats_xyzw(reference_pose[1]).T)
