@@ -212,3 +212,23 @@ def test_a_window_in_which_nothing_moves_is_static(tongs_run: InferenceRun) -> N
     assert typed.constraint not in ("static", "unknown")
     top = max(typed.votes.values())
     assert sum(v == top for v in typed.votes.values()) >= 3  # a tie-break, not evidence
+
+
+def test_typed_records_of_a_report() -> None:
+    """A segment's parameters as the model's frozen record and its candidates as typed
+    records; both convert back to the report's JSON exactly."""
+    from cgi_infer.core.models.axial_rotation import AxialRotationParameters
+    from cgi_infer.report import CandidateRecord
+
+    report = cgi_infer.infer(SAMPLE_DATA / "tongs_demo.mcap")
+    hinge = report.segments[0]
+    assert hinge.constraint == "axial_rotation"
+    record = hinge.record
+    assert isinstance(record, AxialRotationParameters)
+    assert record.to_report() == hinge.parameters and record.radius > 0.0
+    records = hinge.candidate_records
+    assert [c.constraint for c in records] == [c["constraint"] for c in hinge.candidates]
+    winner = next(c for c in records if c.constraint == "axial_rotation")
+    assert isinstance(winner, CandidateRecord) and winner.fit.success and winner.excluded is None
+    assert isinstance(winner.fit.message, str) and winner.fit.nfev > 0
+    assert all(c.to_dict() == d for c, d in zip(records, hinge.candidates, strict=True))

@@ -35,6 +35,74 @@ _SEGMENT_KEYS = frozenset({"start", "end", "n_samples", "constraint", "dof", "pa
 
 
 @dataclass(frozen=True)
+class FitRecord:
+    """A candidate's fit record (scipy.optimize-style): ``cost`` is the sum of squares of
+    the fit's rows at the solution (velocity rows with their weight), ``scale`` the
+    robust scale of the pose residuals (m)."""
+
+    success: bool
+    message: str
+    cost: float
+    nfev: int
+    n_fit_samples: int
+    loss: str
+    scale: float
+
+    @staticmethod
+    def from_dict(data: dict[str, Any]) -> FitRecord:
+        return FitRecord(success=bool(data["success"]), message=str(data["message"]),
+                         cost=float(data["cost"]), nfev=int(data["nfev"]),
+                         n_fit_samples=int(data["n_fit_samples"]), loss=str(data["loss"]),
+                         scale=float(data["scale"]))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"success": self.success, "message": self.message, "cost": self.cost,
+                "nfev": self.nfev, "n_fit_samples": self.n_fit_samples, "loss": self.loss,
+                "scale": self.scale}
+
+
+_CANDIDATE_KEYS = frozenset({"constraint", "dof", "eligible", "position_ok", "force_ok",
+                             "moment_ok", "fit", "excluded"})
+
+
+@dataclass(frozen=True)
+class CandidateRecord:
+    """One candidate model of a segment, typed: its votes (samples passing each
+    criterion, ``force_ok`` / ``moment_ok`` None without wrenches), its fit record,
+    why it cannot win (``excluded``, None when it can), and every other entry
+    (``parameters``, ``fit_error``, ``outliers``, ``gravity``, ...) in ``details``."""
+
+    constraint: str
+    dof: int
+    eligible: int
+    position_ok: int
+    force_ok: int | None
+    moment_ok: int | None
+    fit: FitRecord
+    excluded: str | None = None
+    details: dict[str, Any] = field(default_factory=dict)
+
+    @staticmethod
+    def from_dict(data: dict[str, Any]) -> CandidateRecord:
+        return CandidateRecord(
+            constraint=str(data["constraint"]), dof=int(data["dof"]),
+            eligible=int(data["eligible"]), position_ok=int(data["position_ok"]),
+            force_ok=None if data.get("force_ok") is None else int(data["force_ok"]),
+            moment_ok=None if data.get("moment_ok") is None else int(data["moment_ok"]),
+            fit=FitRecord.from_dict(data["fit"]), excluded=data.get("excluded"),
+            details={k: v for k, v in data.items() if k not in _CANDIDATE_KEYS})
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"constraint": self.constraint, "dof": self.dof,
+                               "eligible": self.eligible, "position_ok": self.position_ok,
+                               "force_ok": self.force_ok, "moment_ok": self.moment_ok,
+                               **self.details, "fit": self.fit.to_dict()}
+        if self.excluded is not None:
+            out["excluded"] = self.excluded
+        return out
+
+
+@dataclass(frozen=True)
 class SegmentReport:
     """One constrained segment: its times (float s on the recording's clock), the
     selected constraint with its parameters, and every candidate's votes."""
@@ -51,6 +119,22 @@ class SegmentReport:
     candidates: list[dict[str, Any]]
     #: Further per-segment entries (e.g. ``kinematic_selection``, ``motion_extent_m``).
     details: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def record(self) -> Any:
+        """The selected model's frozen parameter record
+        (:class:`~cgi_infer.core.models.base.ReportParameters` subclass, e.g.
+        ``AxialRotationParameters``; ``to_report()`` gives ``parameters`` back); None
+        for an ``unknown`` or ``static`` segment."""
+        from cgi_infer.core.models import MODELS
+
+        model = MODELS.get(self.constraint)
+        return None if model is None else model.parameters_type.from_report(self.parameters)
+
+    @property
+    def candidate_records(self) -> tuple[CandidateRecord, ...]:
+        """``candidates`` as typed records."""
+        return tuple(CandidateRecord.from_dict(c) for c in self.candidates)
 
     def to_dict(self) -> dict[str, Any]:
         return _document(

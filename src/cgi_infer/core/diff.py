@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from cgi_infer.core.evaluate import (
-    Segment,
+    EvalSegment,
     geometric_errors,
     iou_matrix,
     match_segments,
@@ -75,7 +75,7 @@ class DiffResult:
                 "changes": [c.to_dict() for c in self.changes]}
 
 
-def _intervals(segments: Sequence[Segment]) -> np.ndarray:
+def _intervals(segments: Sequence[EvalSegment]) -> np.ndarray:
     return np.array([[s.start_ns, s.end_ns] for s in segments], dtype=np.int64).reshape(-1, 2)
 
 

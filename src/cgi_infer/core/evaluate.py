@@ -90,7 +90,7 @@ class EvaluationDataError(CoreError):
 
 
 @dataclass(frozen=True)
-class Segment:
+class EvalSegment:
     """One constrained segment, of the truth or of a report.
 
     Attributes:
@@ -117,7 +117,7 @@ class TruthEntry:
     """One recording of the truth file: its ``file`` (as written) and segments."""
 
     file: str
-    segments: tuple[Segment, ...]
+    segments: tuple[EvalSegment, ...]
 
     @property
     def stem(self) -> str:
@@ -324,7 +324,7 @@ def _parse_params(value: object, where: str) -> dict[str, FloatArray | float]:
     return params
 
 
-def _parse_segment(value: object, where: str, type_key: str, params_key: str) -> Segment:
+def _parse_segment(value: object, where: str, type_key: str, params_key: str) -> EvalSegment:
     data = _mapping(value, where)
     start = _finite_number(_key(data, "start", where), f"{where}.start")
     end = _finite_number(_key(data, "end", where), f"{where}.end")
@@ -344,7 +344,7 @@ def _parse_segment(value: object, where: str, type_key: str, params_key: str) ->
         conf = _mapping(data["confidence"], f"{where}.confidence")
         if conf.get("probability") is not None:
             confidence = _finite_number(conf["probability"], f"{where}.confidence.probability")
-    return Segment(seconds_to_ns(start), seconds_to_ns(end), kind, params, fit_error_mean,
+    return EvalSegment(seconds_to_ns(start), seconds_to_ns(end), kind, params, fit_error_mean,
                    confidence)
 
 
@@ -387,7 +387,7 @@ def parse_truth(data: object) -> list[TruthEntry]:
     return entries
 
 
-def parse_report(data: object) -> list[Segment]:
+def parse_report(data: object) -> list[EvalSegment]:
     """Parse a report document (docs/format.md, Report) into its segments; only ``start``,
     ``end``, ``constraint``, ``parameters`` and ``fit_error.mean`` are read.
 
@@ -572,7 +572,7 @@ def _ordered(types: set[str]) -> tuple[str, ...]:
     return (*known, *others)
 
 
-def _intervals(segments: Sequence[Segment]) -> NDArray[np.int64]:
+def _intervals(segments: Sequence[EvalSegment]) -> NDArray[np.int64]:
     return np.array([[s.start_ns, s.end_ns] for s in segments], dtype=np.int64).reshape(-1, 2)
 
 
@@ -582,7 +582,7 @@ def _ratio(num: int, den: int) -> float | None:
 
 def evaluate(
     truth: Sequence[TruthEntry],
-    reports: Mapping[str, Sequence[Segment] | None],
+    reports: Mapping[str, Sequence[EvalSegment] | None],
     min_iou: float = 0.5,
 ) -> EvaluationResult:
     """Score reports against truth.

@@ -22,9 +22,9 @@ from typing import Any
 from cgi_infer import __version__
 from cgi_infer.core.evaluate import (
     METRICS,
+    EvalSegment,
     EvaluationDataError,
     EvaluationResult,
-    Segment,
     Statistics,
     TruthEntry,
     parse_report,
@@ -95,7 +95,8 @@ def report_path(reports_dir: Path, entry: TruthEntry) -> Path:
     return reports_dir / f"{entry.stem}.json"
 
 
-def load_reports(reports_dir: Path, truth: Sequence[TruthEntry]) -> dict[str, list[Segment] | None]:
+def load_reports(reports_dir: Path, truth: Sequence[TruthEntry]
+                 ) -> dict[str, list[EvalSegment] | None]:
     """Reported segments by recording stem, None where the report file is absent.
 
     Only the reports of truth entries are read; other files in the folder are ignored.
@@ -108,7 +109,7 @@ def load_reports(reports_dir: Path, truth: Sequence[TruthEntry]) -> dict[str, li
         raise EvaluationInputError(f"{reports_dir}: no such directory")
     if not reports_dir.is_dir():
         raise EvaluationInputError(f"{reports_dir}: not a directory")
-    reports: dict[str, list[Segment] | None] = {}
+    reports: dict[str, list[EvalSegment] | None] = {}
     for entry in truth:
         path = report_path(reports_dir, entry)
         if not path.exists():

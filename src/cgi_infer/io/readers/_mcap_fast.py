@@ -73,7 +73,7 @@ class ChunkIndex:
 
 
 @dataclass
-class Segment:
+class ChannelRecords:
     """Message records of one channel inside one buffer (a chunk or the file)."""
 
     buf: bytes
@@ -91,7 +91,7 @@ class McapIndex:
     has_summary: bool = False
     warnings: list[str] = field(default_factory=list)
     # filled by a linear scan: segments per channel id
-    segments: dict[int, list[Segment]] = field(default_factory=dict)
+    segments: dict[int, list[ChannelRecords]] = field(default_factory=dict)
 
 
 def _fits(off: int, size: int, end: int) -> bool:
@@ -353,7 +353,7 @@ class Walker:
     @staticmethod
     def _add_segments(idx: McapIndex, buf: bytes, starts: dict[int, list[int]]) -> None:
         for cid, st in starts.items():
-            idx.segments.setdefault(cid, []).append(Segment(buf, np.asarray(st, np.int64)))
+            idx.segments.setdefault(cid, []).append(ChannelRecords(buf, np.asarray(st, np.int64)))
 
     def scan(self, wanted: set[int] | None) -> McapIndex:
         """Linear scan of the whole file (collects ``wanted`` channels, None = all)."""
@@ -382,10 +382,11 @@ class Walker:
         return idx
 
     # ------------------------------------------------------------------ collection
-    def segments_from_summary(self, idx: McapIndex, wanted: set[int]) -> dict[int, list[Segment]]:
+    def segments_from_summary(self, idx: McapIndex, wanted: set[int]
+                              ) -> dict[int, list[ChannelRecords]]:
         """Segments of the wanted channels, using chunk and message indexes."""
         d = self.data
-        out: dict[int, list[Segment]] = {c: [] for c in wanted}
+        out: dict[int, list[ChannelRecords]] = {c: [] for c in wanted}
         for ci in idx.chunks:
             cids = [c for c in wanted if c in ci.msg_index]
             if not cids:
@@ -395,7 +396,7 @@ class Walker:
                     inner: dict[int, list[int]] = {}
                     self._walk(recs, 0, len(recs), McapIndex(), wanted, inner, top=False)
                     for cid, st in inner.items():
-                        out[cid].append(Segment(recs, np.asarray(st, np.int64)))
+                        out[cid].append(ChannelRecords(recs, np.asarray(st, np.int64)))
                 continue
             recs = self.chunk_records(ci.start)
             for cid in cids:
@@ -406,11 +407,11 @@ class Walker:
                     raise self.damaged(
                         f"the message index at byte {ci.msg_index[cid]} points at byte "
                         f"{int(offsets.max())} of a chunk of {len(recs)} bytes")
-                out[cid].append(Segment(recs, offsets.astype(np.int64)))
+                out[cid].append(ChannelRecords(recs, offsets.astype(np.int64)))
         return out
 
 
-def _log_times(seg: Segment) -> IntArray:
+def _log_times(seg: ChannelRecords) -> IntArray:
     u = np.frombuffer(seg.buf, dtype=np.uint8)
     return _gather(u, seg.starts + 15, 8).view("<u8")[:, 0].astype(np.int64)
 
@@ -436,7 +437,7 @@ def _gather(u: np.ndarray[Any, np.dtype[np.uint8]], starts: IntArray, size: int
 
 
 def payloads(
-    segments: list[Segment], path: str, topic: str
+    segments: list[ChannelRecords], path: str, topic: str
 ) -> tuple[bytes | bytearray, IntArray, IntArray]:
     """Concatenate the payloads of a channel's segments: (data, offsets (n+1,), log_ns (n,)).
 
