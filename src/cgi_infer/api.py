@@ -317,6 +317,7 @@ def _run_inference(
         streams=streams,
         segmentation={**how, "n_segments": len(segs)},
         warnings=tuple(warnings),
+        recording_start=int(samples.t_ns[0]) * 1e-9 if len(samples) else None,
     )
     return InferenceRun(report=report, loaded=loaded, segments=tuple(segs), results=tuple(results))
 

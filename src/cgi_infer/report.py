@@ -190,6 +190,9 @@ class Report:
     warnings: tuple[str, ...] = ()
     generated_by: str = field(default=f"cgi {__version__}")
     schema_version: int = SCHEMA_VERSION
+    #: Stamp (float s, the recording's clock) of its first valid sample: tables show
+    #: segment times relative to it; the JSON keeps the absolute stamps.
+    recording_start: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return _document(
@@ -199,6 +202,7 @@ class Report:
                 "recording": self.recording,
                 "config": self.config,
                 "tool": self.tool,
+                "recording_start": self.recording_start,
                 "selection": self.selection,
                 "segments": [s.to_dict() for s in self.segments],
                 "thresholds": self.thresholds,
@@ -230,4 +234,6 @@ class Report:
             warnings=tuple(data.get("warnings") or ()),
             generated_by=str(data.get("generated_by", "")),
             schema_version=int(data.get("schema_version", SCHEMA_VERSION)),
+            recording_start=(None if data.get("recording_start") is None
+                             else float(data["recording_start"])),
         )

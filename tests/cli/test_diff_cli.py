@@ -148,3 +148,31 @@ def test_eval_fail_under(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert "prismatic accuracy" in capsys.readouterr().err
     assert main(["eval", str(truth), str(reports), "--fail-under-type", "planar=1"]) == 0
     assert main(["eval", str(truth), str(reports), "--fail-under-type", "planar"]) == 2
+
+
+def test_tables_show_seconds_from_the_recordings_start(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    """cgi eval's table and cgi infer's summary give times from the recording's start
+    (the JSON keeps the absolute stamps and states the start)."""
+    truth = REPO / "sample_data" / "truth.json"
+    reports = tmp_path / "reports"
+    shutil.copytree(GOLDENS, reports)
+    edit(reports, "prismatic", lambda d: d["segments"][0].update(constraint="planar"))
+    golden = json.loads((GOLDENS / "prismatic.json").read_text())
+    start = golden["recording_start"]
+    assert start > 1e9  # an epoch clock
+    capsys.readouterr()
+    main(["eval", str(truth), str(reports)])
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith("prismatic.mcap"))
+    shown = float(row.split()[2])  # the truth segment's start
+    entry = next(e for e in json.loads(truth.read_text()) if e["file"] == "prismatic.mcap")
+    assert shown == pytest.approx(entry["segments"][0]["start"] - start, abs=1e-3)
+    assert "from each recording's start" in out
+    assert main(["infer", str(REPO / "sample_data" / "prismatic.mcap")]) == 0
+    err = capsys.readouterr().err
+    assert f"times in s from its start, {start:.3f} s" in err
+    line = next(x for x in err.splitlines() if x.strip().startswith("0 "))
+    assert float(line.split()[1]) == pytest.approx(golden["segments"][0]["start"] - start,
+                                                   abs=1e-3)

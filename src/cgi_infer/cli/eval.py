@@ -84,7 +84,13 @@ def eval_command(
         out_format(path, EVAL_OUTPUT_SUFFIXES)
 
     from cgi_infer.core.evaluate import evaluate
-    from cgi_infer.io.evaluation import load_reports, load_truth, render_text, write_outputs
+    from cgi_infer.io.evaluation import (
+        load_reports,
+        load_truth,
+        render_text,
+        report_starts,
+        write_outputs,
+    )
     from cgi_infer.io.files import check_output_file
 
     for path in outputs:
@@ -97,8 +103,11 @@ def eval_command(
     result = evaluate(entries, reports, min_iou=min_iou)
     for file in result.missing_reports:
         typer.echo(f"cgi eval: warning: no report for {file} in {reports_dir}", err=True)
-    write_outputs(result, outputs, truth_path=str(truth), reports_dir=str(reports_dir))
-    typer.echo(render_text(result, truth_path=str(truth), reports_dir=str(reports_dir)), nl=False)
+    starts = report_starts(reports_dir, entries)
+    write_outputs(result, outputs, truth_path=str(truth), reports_dir=str(reports_dir),
+                  starts=starts)
+    typer.echo(render_text(result, truth_path=str(truth), reports_dir=str(reports_dir),
+                           starts=starts), nl=False)
     failed = []
     if fail_under is not None and (result.accuracy or 0.0) < fail_under:
         failed.append(f"accuracy {100 * (result.accuracy or 0.0):.1f} % < "

@@ -32,12 +32,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.confidence import calibration_table
 from cgi_infer.core.constraint_types import CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.timebase import ns_to_seconds, seconds_to_ns
-
-FloatArray = NDArray[np.float64]
 
 #: The constraint types (docs/format.md), in the order tables list them.
 KNOWN_TYPES: tuple[str, ...] = CONSTRAINT_TYPES

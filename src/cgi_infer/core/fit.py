@@ -42,13 +42,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares, minimize
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.choices import LOSSES, OPTIMIZERS
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.models import ConstraintModel, PoseBatch
 from cgi_infer.core.rotations import check_finite
 from cgi_infer.core.samples import Samples
-
-FloatArray = NDArray[np.float64]
 
 #: Tukey constant (times the robust scale of the residual norms). Far larger than the
 #: 4.685 of 95 % Gaussian efficiency: samples within several noise levels keep nearly full

@@ -45,16 +45,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.choices import FRICTION_MODES
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.models import ConstraintModel, PoseBatch
 from cgi_infer.core.models._terms import Evaluation
 from cgi_infer.core.rotations import check_finite, skew
-
-FloatArray = NDArray[np.float64]
-
 
 
 @dataclass(frozen=True)

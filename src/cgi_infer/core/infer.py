@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import BoolArray, FloatArray
 from cgi_infer.core.choices import SELECTION_MODES
 from cgi_infer.core.confidence import length_margin, segment_confidence, vote_margin
 from cgi_infer.core.errors import CoreError
@@ -42,9 +43,6 @@ from cgi_infer.core.samples import Samples
 from cgi_infer.core.select import Votes, all_tied, select, vote_counts
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
 from cgi_infer.core.uncertainty import parameter_errors
-
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import BoolArray
 from cgi_infer.core.forces import GravityEstimate
 from cgi_infer.core.infer import STATIC, CandidateResult, SegmentResult, score_candidate
 from cgi_infer.core.options import InferenceOptions
@@ -32,7 +33,6 @@ from cgi_infer.core.samples import Samples
 from cgi_infer.core.segment import Segment, SegmentationParams
 from cgi_infer.core.thresholds import Thresholds
 
-BoolArray = NDArray[np.bool_]
 InferFn = Callable[[Samples], SegmentResult]
 
 _UNDECIDED = ("unknown", STATIC)

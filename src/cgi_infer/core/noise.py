@@ -30,15 +30,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.stats import chi2
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.models import ConstraintModel
 from cgi_infer.core.rotations import rotvecs_from_matrices
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.thresholds import Thresholds
-
-FloatArray = NDArray[np.float64]
 
 #: Stated false rejection rate per sample of the derived position thresholds.
 AUTO_FALSE_REJECTION = 1e-4

@@ -17,11 +17,9 @@ docstring says ``(n, ...)``.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.errors import CoreError, NonFiniteInputError
-
-FloatArray = NDArray[np.float64]
 
 # Below this angle (rad) Rodrigues coefficients use their Taylor series.
 _SMALL_ANGLE = 1e-4

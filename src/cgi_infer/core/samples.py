@@ -7,11 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import FloatArray, IntArray
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.rotations import check_finite, matrices_from_quats_xyzw
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 @dataclass(frozen=True)

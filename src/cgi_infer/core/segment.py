@@ -11,8 +11,8 @@ from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.rotations import (
     conjugate_quats_xyzw,
@@ -27,10 +27,6 @@ from cgi_infer.core.sensor_bias import (
     remove_sensor_bias,
     white_noise_sigma,
 )
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)

@@ -27,14 +27,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
 from cgi_infer.core.rotations import cross3
 from cgi_infer.core.samples import Samples, SensorReadings
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)

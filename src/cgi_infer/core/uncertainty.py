@@ -25,12 +25,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.fit import GEOMETRY_TUKEY_C, _row_scale, _tukey_sqrt_weights
 from cgi_infer.core.models import ConstraintModel, PoseBatch
-
-FloatArray = NDArray[np.float64]
 
 #: A direction of alpha whose information is below this fraction of the largest is free.
 _FREE_RCOND = 1e-10

@@ -28,8 +28,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
-from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
 from cgi_infer.errors import CgiError, describe
@@ -41,7 +41,6 @@ from cgi_infer.io.sync import SyncOptions
 if TYPE_CHECKING:
     from cgi_infer.core.segment import SegmentationParams
 
-FloatArray = NDArray[np.float64]
 
 #: Built-in tool configs: name (or alias) -> packaged YAML file in ``cgi_infer/configs``.
 BUILTIN_CONFIGS: Mapping[str, str] = types.MappingProxyType({

@@ -15,6 +15,7 @@ Every failure raises :class:`EvaluationInputError` / :class:`EvaluationOutputErr
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -93,6 +94,20 @@ def load_truth(path: Path) -> list[TruthEntry]:
 def report_path(reports_dir: Path, entry: TruthEntry) -> Path:
     """Where the report of a truth entry is expected: ``reports_dir/<stem>.json``."""
     return reports_dir / f"{entry.stem}.json"
+
+
+def report_starts(reports_dir: Path, truth: Sequence[TruthEntry]) -> dict[str, float]:
+    """Truth file -> the ``recording_start`` (s) its report states (reports without one,
+    or absent, are left out): the tables show times from each recording's start."""
+    out: dict[str, float] = {}
+    for entry in truth:
+        path = report_path(reports_dir, entry)
+        if path.is_file():
+            data = read_json(path)
+            start = data.get("recording_start") if isinstance(data, dict) else None
+            if isinstance(start, int | float) and math.isfinite(start):
+                out[entry.file] = float(start)
+    return out
 
 
 def load_reports(reports_dir: Path, truth: Sequence[TruthEntry]
@@ -277,8 +292,12 @@ def _md_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str
     return out
 
 
-def _sections(result: EvaluationResult) -> list[tuple[str, list[str], list[list[str]]]]:
-    """(title, headers, rows) of every table, shared by the text and Markdown output."""
+def _sections(result: EvaluationResult, starts: Mapping[str, float] | None = None
+              ) -> list[tuple[str, list[str], list[list[str]]]]:
+    """(title, headers, rows) of every table, shared by the text and Markdown output;
+    times in s from each recording's start where ``starts`` (truth file -> stamp of its
+    first sample, s) knows it."""
+    t0 = dict(starts or {})
     sections: list[tuple[str, list[str], list[list[str]]]] = []
     seg = result.segmentation
 
@@ -362,14 +381,14 @@ def _sections(result: EvaluationResult) -> list[tuple[str, list[str], list[list[
         )
 
     problems = [
-        [r.file, str(r.truth_index), f"{r.truth_start:.3f}", f"{r.truth_end:.3f}", r.truth_type,
-         r.reported_type]
+        [r.file, str(r.truth_index), f"{r.truth_start - t0.get(r.file, 0.0):.3f}",
+         f"{r.truth_end - t0.get(r.file, 0.0):.3f}", r.truth_type, r.reported_type]
         for r in result.segments
         if not r.correct
     ]  # fmt: skip
     problems += [
-        [s.file, f"report {s.report_index}", f"{s.start:.3f}", f"{s.end:.3f}", "invented",
-         s.reported_type]
+        [s.file, f"report {s.report_index}", f"{s.start - t0.get(s.file, 0.0):.3f}",
+         f"{s.end - t0.get(s.file, 0.0):.3f}", "invented", s.reported_type]
         for s in result.invented
     ]  # fmt: skip
     if result.calibration:
@@ -384,7 +403,8 @@ def _sections(result: EvaluationResult) -> list[tuple[str, list[str], list[list[
     if problems:
         sections.append(
             (
-                "Missed, misclassified and invented segments",
+                "Missed, misclassified and invented segments" + (
+                    " (times in s from each recording's start)" if t0 else ""),
                 ["file", "segment", "start (s)", "end (s)", "truth", "reported"],
                 problems,
             )
@@ -407,11 +427,13 @@ def _header_lines(
 
 
 def render_text(
-    result: EvaluationResult, truth_path: str | None = None, reports_dir: str | None = None
+    result: EvaluationResult, truth_path: str | None = None, reports_dir: str | None = None,
+    starts: Mapping[str, float] | None = None,
 ) -> str:
-    """A readable plain-text summary (the stdout of ``cgi eval``)."""
+    """A readable plain-text summary (the stdout of ``cgi eval``; ``starts``: see
+    :func:`report_starts`)."""
     lines = _header_lines(result, truth_path, reports_dir)
-    for title, headers, rows in _sections(result):
+    for title, headers, rows in _sections(result, starts):
         lines += ["", title]
         if any(headers):
             lines += _plain_table(headers, rows)
@@ -421,12 +443,13 @@ def render_text(
 
 
 def render_markdown(
-    result: EvaluationResult, truth_path: str | None = None, reports_dir: str | None = None
+    result: EvaluationResult, truth_path: str | None = None, reports_dir: str | None = None,
+    starts: Mapping[str, float] | None = None,
 ) -> str:
     """The summary as a Markdown document (GitHub tables)."""
     lines = ["# cgi eval", ""]
     lines += [f"- {line}" for line in _header_lines(result, truth_path, reports_dir)]
-    for title, headers, rows in _sections(result):
+    for title, headers, rows in _sections(result, starts):
         lines += ["", f"## {title}", ""]
         if any(headers):
             lines += _md_table(headers, rows)
@@ -461,6 +484,7 @@ def write_outputs(
     paths: Sequence[Path],
     truth_path: str | None = None,
     reports_dir: str | None = None,
+    starts: Mapping[str, float] | None = None,
 ) -> None:
     """Write the result to each path, JSON or Markdown by suffix, each atomically.
 
@@ -475,7 +499,7 @@ def write_outputs(
             json.dumps(result_to_dict(result, truth_path, reports_dir), indent=2, allow_nan=False)
             + "\n"
         ),
-        "markdown": lambda: render_markdown(result, truth_path, reports_dir),
+        "markdown": lambda: render_markdown(result, truth_path, reports_dir, starts),
     }
     documents = [(path, renderers[output_format(path)]()) for path in paths]
     for path, text in documents:

@@ -17,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
 from cgi_infer.core.rotations import cross3, matrices_from_quats_xyzw
 from cgi_infer.io.config import SensorConfig
 from cgi_infer.io.streams import PoseStream, WrenchStream
@@ -30,10 +30,6 @@ from cgi_infer.io.sync import (
     lowpass_runs,
     steps_within,
 )
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 
 
 def sensor_wrench_to_object(

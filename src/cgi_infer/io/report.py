@@ -74,14 +74,18 @@ def _fmt_vec(values: object) -> str:
 
 
 def summary_table(report: Report) -> str:
-    """A few lines a person reads on stderr: one line per segment, then its geometry."""
+    """A few lines a person reads on stderr: one line per segment, then its geometry.
+    Times are seconds from the recording's first sample (``recording_start``, stated in
+    the header; the JSON keeps the absolute stamps)."""
+    t0 = report.recording_start or 0.0
     lines = [
         f"{report.recording}: {len(report.segments)} segment(s), "
         f"selection {report.selection}, config {report.config}"
+        + (f"; times in s from its start, {t0:.3f} s" if report.recording_start else "")
     ]
     if report.segments:
         lines.append(
-            f"  {'#':>2}  {'start':>14}  {'end':>14}  {'samples':>7}  "
+            f"  {'#':>2}  {'start (s)':>10}  {'end (s)':>10}  {'samples':>7}  "
             f"{'constraint':<20} {'votes':>6}  {'conf.':>5}  fit error mean (mm)"
         )
     for i, seg in enumerate(report.segments):
@@ -90,7 +94,7 @@ def summary_table(report: Report) -> str:
         conf = seg.details.get("confidence")
         stated = "-" if not conf else f"{conf['probability']:.2f}"
         lines.append(
-            f"  {i:>2}  {seg.start:>14.3f}  {seg.end:>14.3f}  {seg.n_samples:>7}  "
+            f"  {i:>2}  {seg.start - t0:>10.3f}  {seg.end - t0:>10.3f}  {seg.n_samples:>7}  "
             f"{seg.constraint:<20} {votes:>6}  {stated:>5}  {fit}"
         )
         if conf and conf.get("ambiguous"):

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
 from cgi_infer.core.rotations import (
     angular_velocities_from_quat_derivatives_xyzw,
     continuous_quats_xyzw,
@@ -33,9 +34,6 @@ from cgi_infer.errors import show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.streams import PoseStream, WrenchStream
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 IndexArray = NDArray[np.intp]
 
 STAMP_MODES = ("repair", "reject")

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.evaluate import recording_stem
 from cgi_infer.core.fit import batch_from_samples, fit_model
 from cgi_infer.core.infer import CandidateResult, SegmentResult
@@ -42,7 +43,6 @@ if TYPE_CHECKING:
     from cgi_infer.api import InferenceRun
     from cgi_infer.io.loading import LoadedRecording
 
-FloatArray = NDArray[np.float64]
 
 #: The figure kinds, in the order ``all`` draws them.
 FIGURES = ("timeline", "errors", "trajectory", "sampling")

@@ -27,10 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.rotations import cross3 as cross
 from cgi_infer.core.rotations import skew
-
-FloatArray = NDArray[np.float64]
 
 AXES = {"x": 0, "y": 1, "z": 2}
 

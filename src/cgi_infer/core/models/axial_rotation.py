@@ -14,6 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.errors import InvalidParametersError
 from cgi_infer.core.models._terms import (
     Evaluation,
@@ -27,7 +28,6 @@ from cgi_infer.core.models._terms import (
 )
 from cgi_infer.core.models.base import (
     DirectionalModel,
-    FloatArray,
     ReportParameters,
     ReportParams,
     Vec3,

@@ -8,13 +8,12 @@ from dataclasses import dataclass, fields
 from typing import Any, ClassVar, Self
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.errors import InvalidParametersError
 from cgi_infer.core.models._terms import Evaluation, Frame, PoseBatch, unit
 from cgi_infer.core.rotations import rotvecs_from_matrices
 
-FloatArray = NDArray[np.float64]
 ReportParams = dict[str, Any]
 
 

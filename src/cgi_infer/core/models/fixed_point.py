@@ -11,10 +11,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.models._terms import Evaluation, PoseBatch, TermStack
 from cgi_infer.core.models.base import (
     ConstraintModel,
-    FloatArray,
     ReportParameters,
     ReportParams,
     Vec3,

@@ -12,10 +12,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.models._terms import Evaluation, Frame, PoseBatch, TermStack
 from cgi_infer.core.models.base import (
     DirectionalModel,
-    FloatArray,
     ReportParameters,
     ReportParams,
     Vec3,

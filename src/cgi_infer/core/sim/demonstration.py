@@ -52,8 +52,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.rotations import (
     conjugate_quats_xyzw,
@@ -73,10 +73,6 @@ from cgi_infer.core.sim.segments import (
     simulate_segment,
 )
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 
 __all__ = [
     "OBJECT_POSE_TOPICS",

@@ -33,6 +33,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.constraint_types import CONSTRAINT_TYPES as CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.rotations import (
@@ -44,10 +45,6 @@ from cgi_infer.core.rotations import (
     right_jacobians_so3,
 )
 from cgi_infer.core.samples import Samples
-
-FloatArray = NDArray[np.float64]
-
-
 
 DOF: dict[str, int] = {
     "fixed_point": 3,

@@ -30,9 +30,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+from cgi_infer.core.arrays import FloatArray, IntArray
 from cgi_infer.errors import show
 from cgi_infer.io.errors import RecordingError
-from cgi_infer.io.streams import FloatArray, IntArray, PoseStream, WrenchStream
+from cgi_infer.io.streams import PoseStream, WrenchStream
 
 Encoding = Literal["cdr", "ros1"]
 

@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from cgi_infer.core.arrays import IntArray
 from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import RecordingError
-from cgi_infer.io.streams import IntArray
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6

@@ -19,6 +19,7 @@ from collections import deque
 
 import numpy as np
 
+from cgi_infer.core.arrays import FloatArray, IntArray
 from cgi_infer.core.rotations import (
     conjugate_quats_xyzw,
     matrices_from_quats_xyzw,
@@ -27,7 +28,7 @@ from cgi_infer.core.rotations import (
 )
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.readers._decode import TfEdge, strip_frame
-from cgi_infer.io.streams import FloatArray, IntArray, PoseStream
+from cgi_infer.io.streams import PoseStream
 
 
 def _path(edges: dict[tuple[str, str], TfEdge], start: str, goal: str

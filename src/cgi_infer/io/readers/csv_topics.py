@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from cgi_infer.core.arrays import IntArray
 from cgi_infer.errors import show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.readers._base import check_path, missing_topic
@@ -38,14 +39,7 @@ from cgi_infer.io.readers.csv_wide import (
     stamp_column,
     text_column,
 )
-from cgi_infer.io.streams import (
-    IntArray,
-    PoseSource,
-    PoseStream,
-    RecordingStreams,
-    TopicInfo,
-    WrenchStream,
-)
+from cgi_infer.io.streams import PoseSource, PoseStream, RecordingStreams, TopicInfo, WrenchStream
 
 POSE_FIELDS = tuple(f"pose.position.{a}" for a in "xyz") + tuple(
     f"pose.orientation.{a}" for a in "xyzw")

@@ -17,10 +17,11 @@ from typing import Any
 
 import numpy as np
 
+from cgi_infer.core.arrays import IntArray
 from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.readers._base import check_path
-from cgi_infer.io.streams import IntArray, PoseSource, PoseStream, RecordingStreams, TopicInfo
+from cgi_infer.io.streams import PoseSource, PoseStream, RecordingStreams, TopicInfo
 from cgi_infer.io.streams import WrenchStream as _Wrench
 
 POSE_COLUMNS = ("px", "py", "pz", "qx", "qy", "qz", "qw")
