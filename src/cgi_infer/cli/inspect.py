@@ -21,8 +21,8 @@ from cgi_infer.cli.app import app
 from cgi_infer.errors import CgiError
 
 if TYPE_CHECKING:  # the readers (numpy) are imported when a command runs
+    from cgi_infer.core.arrays import IntArray
     from cgi_infer.io.streams import TopicInfo
-from cgi_infer.core.arrays import IntArray
 
 
 def stamp_stats(t_ns: IntArray) -> dict[str, Any]:
