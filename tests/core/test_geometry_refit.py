@@ -10,9 +10,10 @@ import pytest
 
 import cgi_infer.core.infer as infer_module
 from cgi_infer.core.fit import GEOMETRY_TUKEY_C, TUKEY_C, batch_from_samples, fit_model, tighten_fit
-from cgi_infer.core.infer import infer_segment, position_noise_m
+from cgi_infer.core.infer import infer_segment
 from cgi_infer.core.models import MODELS
 from cgi_infer.core.models.base import turn_about
+from cgi_infer.core.noise import position_noise_m
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment

@@ -22,9 +22,9 @@ from cgi_infer.core.infer import (
     SegmentResult,
     infer_segment,
     motion_extent,
-    rotation_noise_rad,
 )
 from cgi_infer.core.models import MODELS, ConstraintModel, PoseBatch
+from cgi_infer.core.noise import rotation_noise_rad
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.sim import (

@@ -31,13 +31,14 @@ from cgi_infer.core.noise import (
     NoiseLevels,
     auto_position_threshold,
     estimate_noise,
+    position_noise_m,
+    rotation_noise_rad,
     with_auto_position,
 )
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.rotations import (
     continuous_quats_xyzw,
     normalize_quats_xyzw,
-    rotvecs_from_matrices,
 )
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.select import Votes, all_tied, select, vote_counts
@@ -280,31 +281,6 @@ class KinematicSelection:
                       "orientation_m": self.noise_orientation_m},
             "threshold_rule": self.threshold_rule,
         }
-
-
-def rotation_noise_rad(samples: Samples) -> float:
-    """White orientation noise (rad per axis): the robust s.d. (MAD) of the third
-    differences of the rotation vectors relative to the mean orientation, over sqrt(20)
-    (the third difference of white noise has 20 times its variance)."""
-    if len(samples) < 8:
-        return 0.0
-    mats = samples.rotation
-    u, _, vt = np.linalg.svd(mats.mean(axis=0))
-    ref = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-    rv = rotvecs_from_matrices(mats @ ref.T)
-    d3 = np.diff(rv, 3, axis=0)
-    mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
-    return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
-
-
-def position_noise_m(samples: Samples) -> float:
-    """White position noise (m per axis): the robust s.d. (MAD) of the third differences
-    of the positions over sqrt(20) (see :func:`rotation_noise_rad`)."""
-    if len(samples) < 8:
-        return 0.0
-    d3 = np.diff(samples.position, 3, axis=0)
-    mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
-    return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
 
 
 def kinematic_description_lengths(

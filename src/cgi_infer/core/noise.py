@@ -28,15 +28,18 @@ config's (or Table 3's) force and moment thresholds; the noise estimate is repor
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import chi2
 
 from cgi_infer.core.arrays import FloatArray
-from cgi_infer.core.models import ConstraintModel
 from cgi_infer.core.rotations import rotvecs_from_matrices
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.thresholds import Thresholds
+
+if TYPE_CHECKING:  # the models import this module's white-noise estimate
+    from cgi_infer.core.models import ConstraintModel
 
 #: Stated false rejection rate per sample of the derived position thresholds.
 AUTO_FALSE_REJECTION = 1e-4
@@ -54,6 +57,22 @@ def white_noise_d3(values: FloatArray) -> float:
     d3 = np.diff(values, 3, axis=0)
     mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
     return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
+
+
+def position_noise_m(samples: Samples) -> float:
+    """White position noise of the body origin (m per axis, :func:`white_noise_d3`)."""
+    return white_noise_d3(samples.position)
+
+
+def rotation_noise_rad(samples: Samples) -> float:
+    """White orientation noise (rad per axis): :func:`white_noise_d3` of the rotation
+    vectors relative to the chordal mean orientation."""
+    if len(samples) < MIN_SAMPLES:
+        return 0.0
+    mats = samples.rotation
+    u, _, vt = np.linalg.svd(mats.mean(axis=0))
+    ref = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    return white_noise_d3(rotvecs_from_matrices(mats @ ref.T))
 
 
 @dataclass(frozen=True)
@@ -79,14 +98,11 @@ def estimate_noise(samples: Samples) -> NoiseLevels | None:
     n = len(samples)
     if n < MIN_SAMPLES:
         return None
-    mats = samples.rotation
-    u, _, vt = np.linalg.svd(mats.mean(axis=0))
-    ref = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-    rv = rotvecs_from_matrices(mats @ ref.T)
     force = None if samples.force is None else white_noise_d3(samples.force)
     moment = None if samples.moment is None else white_noise_d3(samples.moment)
-    return NoiseLevels(position_m=max(white_noise_d3(samples.position), _POSITION_FLOOR_M),
-                       orientation_rad=white_noise_d3(rv), force_n=force, moment_nm=moment,
+    return NoiseLevels(position_m=max(position_noise_m(samples), _POSITION_FLOOR_M),
+                       orientation_rad=rotation_noise_rad(samples), force_n=force,
+                       moment_nm=moment,
                        n_samples=n)
 
 

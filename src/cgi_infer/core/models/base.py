@@ -12,6 +12,7 @@ import numpy as np
 from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.errors import InvalidParametersError
 from cgi_infer.core.models._terms import Evaluation, Frame, PoseBatch, unit
+from cgi_infer.core.noise import white_noise_d3
 from cgi_infer.core.rotations import rotvecs_from_matrices
 
 ReportParams = dict[str, Any]
@@ -352,11 +353,7 @@ def path_in_plane(points: FloatArray, normal: FloatArray) -> tuple[float, float,
     flat = rel - np.outer(rel @ normal, normal)
     _, _, vt = np.linalg.svd(flat, full_matrices=False)
     lo, hi = np.percentile(flat @ vt[:2].T, [5.0, 95.0], axis=0)
-    noise = 0.0
-    if len(points) >= 8:
-        d3 = np.diff(points, 3, axis=0)
-        mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
-        noise = float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
+    noise = white_noise_d3(points)
     return float(hi[0] - lo[0]), float(hi[1] - lo[1]), max(noise, _PATH_NOISE_FLOOR_M)
 
 
