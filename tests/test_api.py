@@ -204,7 +204,8 @@ def test_a_window_in_which_nothing_moves_is_static(tongs_run: InferenceRun) -> N
     run = run_inference(tongs_run.loaded, windows=[(0.05, 0.8)], relative_windows=True)
     (seg,) = run.report.segments
     assert seg.constraint == "static"
-    assert seg.dof is None and seg.votes == {} and seg.candidates == [] and seg.parameters == {}
+    assert seg.dof is None and seg.votes == {} and seg.candidates == () and seg.parameters is None
+    assert seg.to_dict()["parameters"] == {} and seg.to_dict()["candidates"] == []
     paper = replace(tongs_run.loaded.config.inference, min_motion_m=0.0, undecided_ties=False)
     loaded = replace(tongs_run.loaded,
                      config=replace(tongs_run.loaded.config, inference=paper))
@@ -223,12 +224,14 @@ def test_typed_records_of_a_report() -> None:
     report = cgi_infer.infer(SAMPLE_DATA / "tongs_demo.mcap")
     hinge = report.segments[0]
     assert hinge.constraint == "axial_rotation"
-    record = hinge.record
-    assert isinstance(record, AxialRotationParameters)
-    assert record.to_report() == hinge.parameters and record.radius > 0.0
-    records = hinge.candidate_records
-    assert [c.constraint for c in records] == [c["constraint"] for c in hinge.candidates]
-    winner = next(c for c in records if c.constraint == "axial_rotation")
+    record = hinge.parameters
+    assert isinstance(record, AxialRotationParameters) and record.radius > 0.0
+    entry = hinge.to_dict()
+    assert record.to_report() == entry["parameters"]
+    winner = hinge.candidate("axial_rotation")
     assert isinstance(winner, CandidateRecord) and winner.fit.success and winner.excluded is None
     assert isinstance(winner.fit.message, str) and winner.fit.nfev > 0
-    assert all(c.to_dict() == d for c, d in zip(records, hinge.candidates, strict=True))
+    assert [c.to_dict() for c in hinge.candidates] == entry["candidates"]
+    # the JSON of the file, read back, gives the same records and the same document
+    again = type(hinge).from_dict(json.loads(json.dumps(entry)))
+    assert again == hinge and again.to_dict() == entry

@@ -30,8 +30,9 @@ def test_free_space_source_classifies_and_reports_that_weight() -> None:
     assert [s.constraint for s in report.segments] == [
         s["type"] for s in truth["sabre_demo.mcap"]["segments"]]
     for seg in report.segments:
-        winner = next(c for c in seg.candidates if c["constraint"] == seg.constraint)
-        assert winner["gravity"]["mass_kg"] == pytest.approx(SABRE_MASS_KG, rel=0.02)
+        winner = seg.candidate(seg.constraint)
+        assert winner is not None
+        assert winner.details["gravity"]["mass_kg"] == pytest.approx(SABRE_MASS_KG, rel=0.02)
 
 
 def test_unknown_gravity_source_is_a_clear_error() -> None:

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cgi_infer import __version__
+
+if TYPE_CHECKING:
+    from cgi_infer.core.models.base import ReportParameters
 
 SCHEMA_VERSION = 1
 
@@ -105,36 +108,29 @@ class CandidateRecord:
 @dataclass(frozen=True)
 class SegmentReport:
     """One constrained segment: its times (float s on the recording's clock), the
-    selected constraint with its parameters, and every candidate's votes."""
+    selected constraint with its parameters as the model's frozen record, and every
+    candidate as a typed record. ``to_dict`` gives the report's JSON entry."""
 
     start: float
     end: float
     n_samples: int
     constraint: str
     dof: int | None
-    parameters: dict[str, Any]
+    #: The selected model's frozen parameter record
+    #: (:class:`~cgi_infer.core.models.base.ReportParameters` subclass, e.g.
+    #: ``AxialRotationParameters`` with ``.radius``); None for an ``unknown`` or
+    #: ``static`` segment (``{}`` in the JSON).
+    parameters: ReportParameters | None
     fit_error: dict[str, float] | None
     votes: dict[str, int]
     selection: str
-    candidates: list[dict[str, Any]]
+    candidates: tuple[CandidateRecord, ...]
     #: Further per-segment entries (e.g. ``kinematic_selection``, ``motion_extent_m``).
     details: dict[str, Any] = field(default_factory=dict)
 
-    @property
-    def record(self) -> Any:
-        """The selected model's frozen parameter record
-        (:class:`~cgi_infer.core.models.base.ReportParameters` subclass, e.g.
-        ``AxialRotationParameters``; ``to_report()`` gives ``parameters`` back); None
-        for an ``unknown`` or ``static`` segment."""
-        from cgi_infer.core.models import MODELS
-
-        model = MODELS.get(self.constraint)
-        return None if model is None else model.parameters_type.from_report(self.parameters)
-
-    @property
-    def candidate_records(self) -> tuple[CandidateRecord, ...]:
-        """``candidates`` as typed records."""
-        return tuple(CandidateRecord.from_dict(c) for c in self.candidates)
+    def candidate(self, constraint: str) -> CandidateRecord | None:
+        """The candidate record of model ``constraint``; None when it was not fitted."""
+        return next((c for c in self.candidates if c.constraint == constraint), None)
 
     def to_dict(self) -> dict[str, Any]:
         return _document(
@@ -145,27 +141,33 @@ class SegmentReport:
                 "n_samples": self.n_samples,
                 "constraint": self.constraint,
                 "dof": self.dof,
-                "parameters": self.parameters,
+                "parameters": {} if self.parameters is None else self.parameters.to_report(),
                 "fit_error": self.fit_error,
                 "votes": self.votes,
                 "selection": self.selection,
-                "candidates": self.candidates,
+                "candidates": [c.to_dict() for c in self.candidates],
             }
         )
 
     @staticmethod
     def from_dict(data: dict[str, Any]) -> SegmentReport:
+        from cgi_infer.core.models import MODELS  # numpy: not at import (start-up)
+
+        constraint = str(data["constraint"])
+        values = data.get("parameters") or {}
+        model = MODELS.get(constraint)
         return SegmentReport(
             start=float(data["start"]),
             end=float(data["end"]),
             n_samples=int(data["n_samples"]),
-            constraint=str(data["constraint"]),
+            constraint=constraint,
             dof=data.get("dof"),
-            parameters=dict(data.get("parameters") or {}),
+            parameters=None if model is None or not values
+            else model.parameters_type.from_report(values),
             fit_error=data.get("fit_error"),
             votes=dict(data.get("votes") or {}),
             selection=str(data.get("selection", "")),
-            candidates=list(data.get("candidates") or []),
+            candidates=tuple(CandidateRecord.from_dict(c) for c in data.get("candidates") or []),
             details={k: v for k, v in data.items() if k not in _SEGMENT_KEYS},
         )
 

@@ -178,7 +178,7 @@ def test_hinge_radius_matches_the_report_file() -> None:
     win = res.winner
     assert win is not None
     assert float(win.parameters["radius"]) == pytest.approx(
-        float(seg.parameters["radius"]), rel=1e-3)
+        seg.parameters.radius, rel=1e-3)
 
 
 # ------------------------------------------------------------------ time colour

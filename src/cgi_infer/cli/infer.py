@@ -140,8 +140,8 @@ def infer_command(
     if verbose and not quiet:
         for i, seg in enumerate(report.segments):
             counts = ", ".join(
-                f"{c['constraint']} {c['eligible']} (p {c['position_ok']}, f {c['force_ok']}, "
-                f"n {c['moment_ok']})"
+                f"{c.constraint} {c.eligible} (p {c.position_ok}, f {c.force_ok}, "
+                f"n {c.moment_ok})"
                 for c in seg.candidates
             )
             note(f"  segment {i} votes: {counts}", quiet)

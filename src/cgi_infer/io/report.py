@@ -99,7 +99,8 @@ def summary_table(report: Report) -> str:
         )
         if conf and conf.get("ambiguous"):
             lines.append(f"        ambiguous: the runner-up {conf['runner_up']} is close")
-        for key, value in seg.parameters.items():
+        params = {} if seg.parameters is None else seg.parameters.to_report()
+        for key, value in params.items():
             lines.append(f"        {key}: {_fmt_vec(value)}")
     for warning in report.warnings:
         lines.append(f"  warning: {warning}")
