@@ -48,7 +48,9 @@ on ``k`` contiguous samples (from the segment's start) vs ``k`` random samples o
 segment, the fit error (position criterion, m) measured over the whole segment.
 
 Outputs in ``--out`` (default ``experiments/out/``): ``results.md``, ``results.json``,
-``sampling.csv`` and, when matplotlib is installed, ``accuracy.png`` and ``sampling.png``.
+``outcomes.json`` (every trial's answer per configuration, from which the headline tables
+are computed; ``docs/results_outcomes.json`` is the copy the results page's tables come
+from), ``sampling.csv`` and, when matplotlib is installed, ``accuracy.png`` and ``sampling.png``.
 Each file is written atomically. Run::
 
     python experiments/reproduce_paper.py --trials 10 --seed 0 --jobs 2
@@ -78,6 +80,7 @@ import numpy as np
 import cgi_infer
 from cgi_infer import api
 from cgi_infer.core.evaluate import (
+    KNOWN_TYPES,
     EvaluationResult,
     evaluate,
     geometric_errors,
@@ -494,25 +497,67 @@ def table1(result: EvaluationResult, paper: Mapping[str, tuple[float, ...]] | No
     return _table(header, rows)
 
 
-def accuracy_table(results: Mapping[str, EvaluationResult],
+#: One study's per-trial answers: ``truth`` maps each truth segment (``"file#index"``) to
+#: its type, ``reported[config]`` to the type the configuration reported for it
+#: (``"missed"`` when no reported segment matched). The headline tables are computed from
+#: these alone, so the page's tables can be checked against them and them against a
+#: re-run of a few trials (``tests/test_results_page.py``).
+StudyOutcomes = dict[str, dict[str, Any]]
+
+
+def study_outcomes(by_config: Mapping[str, EvaluationResult]) -> StudyOutcomes:
+    """The per-truth-segment answers of one study's configurations."""
+    first = next(iter(by_config.values()))
+    return {
+        "truth": {f"{s.file}#{s.truth_index}": s.truth_type for s in first.segments},
+        "reported": {cfg: {f"{s.file}#{s.truth_index}": s.reported_type for s in r.segments}
+                     for cfg, r in by_config.items()},
+    }
+
+
+def _accuracies(outcomes: StudyOutcomes) -> dict[str, tuple[dict[str, float], float]]:
+    """Per configuration: accuracy per truth type (in the evaluation's type order) and
+    overall, from :func:`study_outcomes`."""
+    truth: Mapping[str, str] = outcomes["truth"]
+    types = [t for t in KNOWN_TYPES if t in set(truth.values())]
+    types += sorted(set(truth.values()) - set(types))
+    out: dict[str, tuple[dict[str, float], float]] = {}
+    for cfg, reported in outcomes["reported"].items():
+        right = {k: reported.get(k) == t for k, t in truth.items()}
+        per_type = {t: sum(right[k] for k, tt in truth.items() if tt == t)
+                    / sum(tt == t for tt in truth.values()) for t in types}
+        out[cfg] = (per_type, sum(right.values()) / len(right))
+    return out
+
+
+def accuracy_table(outcomes: StudyOutcomes,
                    paper: Mapping[str, float] | None = None,
                    paper_overall: Mapping[str, float] | None = None) -> str:
-    """Per-type and overall accuracy of one study, one column per configuration."""
-    configs = list(results)
+    """Per-type and overall accuracy of one study (:func:`study_outcomes`), one column per
+    configuration: the page's headline tables."""
+    acc = _accuracies(outcomes)
+    configs = list(acc)
     header = ["Constraint", *configs] + (["paper (reported)"] if paper else [])
-    first = results[configs[0]]
     rows = []
-    for i, t in enumerate(first.per_type):
-        row = [t.type] + [_pct(results[c].per_type[i].accuracy) for c in configs]
+    for t in acc[configs[0]][0]:
+        row = [t] + [_pct(acc[c][0][t]) for c in configs]
         if paper:
-            row.append(_pct(paper.get(t.type)))
+            row.append(_pct(paper.get(t)))
         rows.append(row)
-    overall = ["**overall**"] + [f"**{_pct(results[c].accuracy)}**" for c in configs]
+    overall = ["**overall**"] + [f"**{_pct(acc[c][1])}**" for c in configs]
     if paper:
         overall.append("; ".join(f"{k}: {_pct(v)}" for k, v in (paper_overall or {}).items())
                        or "–")
     rows.append(overall)
     return _table(header, rows)
+
+
+def headline_table(study: str, outcomes: StudyOutcomes) -> str:
+    """The accuracy-by-configuration table of ``study`` with the paper's figures beside."""
+    if study == "sabre":
+        return accuracy_table(outcomes, PAPER_SABRE_ACCURACY)
+    paper_overall = {"with F/M (Table 1 mean)": 0.95, "without F/M": PAPER_TONGS_WITHOUT_FM}
+    return accuracy_table(outcomes, {k: v[0] for k, v in PAPER_TABLE1.items()}, paper_overall)
 
 
 def confusion_table(result: EvaluationResult) -> str:
@@ -562,13 +607,9 @@ def render_markdown(summary: Mapping[str, Any],
         add(f"## {titles.get(study, study)}\n")
         add(f"Run time {summary['seconds'][study]:.0f} s.\n")
         add("### Accuracy by configuration\n")
-        if study == "sabre":
-            add(accuracy_table(by_config, PAPER_SABRE_ACCURACY))
-        else:
-            paper_overall = {"with F/M (Table 1 mean)": 0.95,
-                             "without F/M": PAPER_TONGS_WITHOUT_FM}
-            add(accuracy_table(by_config, {k: v[0] for k, v in PAPER_TABLE1.items()},
-                               paper_overall))
+        add(f"<!-- headline: {study} -->")
+        add(headline_table(study, study_outcomes(by_config)))
+        add("<!-- /headline -->")
         add("")
         if study == "sabre":
             seg = next(iter(by_config.values())).segmentation
@@ -750,11 +791,16 @@ def run_all(out_dir: Path, *, trials: int = 10, seed: int = 0, jobs: int = 1,
         "studies": {s: {c: result_to_dict(r) for c, r in by.items()}
                     for s, by in results.items()},
         "trials": trial_records,
+        "outcomes": {s: study_outcomes(by) for s, by in results.items()},
         "sampling": {"segment": info, "points": [p.__dict__ for p in points]},
     }
     text = json.dumps(doc, indent=1, allow_nan=False, default=_json_default)
     write_text_atomic(out_dir / "results.json", text)
     write_text_atomic(out_dir / "results.md", render_markdown(summary, results, points, info))
+    write_text_atomic(out_dir / "outcomes.json", json.dumps(
+        {"summary": {k: summary[k] for k in ("command", "cgi_version", "seed", "trials",
+                                             "noise_scale", "gentle")},
+         "outcomes": doc["outcomes"]}, indent=1) + "\n")
     if points:
         write_text_atomic(out_dir / "sampling.csv", sampling_csv(points))
     if figures:
