@@ -221,9 +221,15 @@ def test_run_all_writes_markdown_and_json(rp: ModuleType, tmp_path: Path) -> Non
                      configs=["kinematics", "cgi_free_space"], sampling=True,
                      sampling_repeats=1, sampling_sizes=(8, 10_000), figures=False)
     names = sorted(p.name for p in out_dir.iterdir())
-    assert names == ["results.json", "results.md", "sampling.csv"]
+    assert names == ["outcomes.json", "results.json", "results.md", "sampling.csv"]
     data = json.loads((out_dir / "results.json").read_text())
     assert data["summary"]["trials"] == 1
+    outcomes = json.loads((out_dir / "outcomes.json").read_text())
+    assert outcomes["outcomes"] == data["outcomes"]
+    answers = outcomes["outcomes"]["tongs"]["reported"]["kinematics"]
+    assert sorted(answers) == sorted(f"tongs_{t}_000.segment#0" for t in rp.TONGS_TYPES)
+    assert answers == {f"{tr['name']}.segment#0": tr["reports"]["kinematics"]["segments"][0]
+                       ["constraint"] for tr in data["trials"]["tongs"]}
     trials = data["trials"]["tongs"]
     assert len(trials) == len(rp.TONGS_TYPES)
     assert set(data["studies"]["tongs"]) == {"kinematics"}  # cgi_free_space: sabre only
