@@ -66,6 +66,15 @@ def test_ambiguous_below_the_bound_and_names_the_runner_up() -> None:
     assert alone.probability == 1.0 and alone.margin is None
 
 
+def test_a_tie_broken_by_the_dof_rule_alone_is_ambiguous() -> None:
+    """Votes equal (margin 0) and every sample passes both: the curve still states a
+    high probability (the share is 1), but the answer rests on the tie-break alone."""
+    tie = segment_confidence("votes", "fixed_point", 0.0, 1.0)
+    assert tie.probability >= AMBIGUOUS_BELOW and tie.ambiguous
+    lead = segment_confidence("votes", "fixed_point", 0.05, 1.0)
+    assert lead.probability > tie.probability and not lead.ambiguous
+
+
 def test_calibration_table_by_hand() -> None:
     p = np.array([0.3, 0.6, 0.92, 0.93, 0.97, 0.995])
     ok = np.array([False, True, True, False, True, True])

@@ -20,7 +20,12 @@ held-out answers at >= 0.9, 96.7 % right). Kinematics only, the description leng
 answers were right in 359 of 360 such segments, too few errors to fit a curve: a fixed
 one (0 nats per sample: 0.5; 1 nat per sample: 0.99) stands in, conservative on that
 suite. ``cgi eval`` prints the same table for any reports against their truth.
-``ambiguous`` is true below :data:`AMBIGUOUS_BELOW`; the runner-up is named either way.
+``ambiguous`` is true below :data:`AMBIGUOUS_BELOW`, and whenever the winner's votes only
+equal the runner-up's (margin 0): the answer then rests on the paper's fewest-DOF
+tie-break alone, which is no evidence. (A ball joint turned about one axis only is the
+case in point: a hinge on that axis explains the same poses, and its reaction, which
+includes the ball joint's, the same wrenches; the curve, fitted on simulated ball joints
+that turn about every axis, would state 0.87.) The runner-up is named either way.
 """
 
 from __future__ import annotations
@@ -109,7 +114,7 @@ def segment_confidence(kind: str, runner_up: str | None, margin: float,
                           ambiguous=p < AMBIGUOUS_BELOW)
     p = probability_from_margin(kind, margin, share)
     return Confidence(probability=p, margin=margin, kind=kind, runner_up=runner_up,
-                      ambiguous=p < AMBIGUOUS_BELOW)
+                      ambiguous=p < AMBIGUOUS_BELOW or margin <= 0.0)
 
 
 #: Stated-probability bins of :func:`calibration_table` (lower edges; the last is 1.0).
