@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from cgi_infer.cli import annotate as _annotate  # noqa: F401
 from cgi_infer.cli import batch as _batch  # noqa: F401
 from cgi_infer.cli import calibrate as _calibrate  # noqa: F401
 from cgi_infer.cli import diff as _diff  # noqa: F401
