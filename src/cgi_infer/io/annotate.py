@@ -75,6 +75,8 @@ _MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD = 1 + 8 + 20  # opcode, length, summary_start, summary_offset_start, crc
 _DATA_END_RECORD = 1 + 8 + 4
 _CHUNK_BYTES = 1 << 20  # uncompressed bytes per new chunk
+#: The largest record read from the input (the readers' bound on a chunk).
+_RECORD_LIMIT = 256 << 20
 #: Report times are float seconds (about 0.2 us resolution at epoch stamps): a sample
 #: within this much of a segment's end is in the segment.
 _SLACK_NS = 1_000
@@ -100,8 +102,8 @@ def require_foxglove() -> None:
         import mcap_protobuf.schema  # noqa: F401
     except ImportError as err:
         raise FoxgloveMissingError(
-            f"cgi annotate needs the Foxglove schemas ({describe(err)}): {INSTALL_HINT}"
-        ) from err
+            f"cgi annotate needs the optional Foxglove schemas: {INSTALL_HINT} "
+            f"({describe(err)})") from err
 
 
 @dataclass(frozen=True)
@@ -629,7 +631,7 @@ def splice_mcap(src: IO[bytes], dst: IO[bytes], channels: Sequence[NewChannel],
         return False
     _summary_start, data_end = found
     src.seek(0)
-    summary = SeekingReader(src).get_summary()
+    summary = SeekingReader(src, record_size_limit=_RECORD_LIMIT).get_summary()
     stats = summary.statistics if summary is not None else None
     if (summary is None or stats is None or not summary.chunk_indexes
             or stats.chunk_count != len(summary.chunk_indexes)
@@ -754,7 +756,7 @@ def rewrite_mcap(src: IO[bytes], dst: IO[bytes], channels: Sequence[NewChannel],
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
     started = False
-    for rec in StreamReader(src, skip_magic=False).records:
+    for rec in StreamReader(src, skip_magic=False, record_size_limit=_RECORD_LIMIT).records:
         if isinstance(rec, Header):
             writer.start(profile=rec.profile, library=rec.library)
             started = True
