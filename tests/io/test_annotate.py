@@ -442,3 +442,23 @@ def test_an_annotated_file_is_not_annotated_again(tmp_path: Path) -> None:
     annotate_recording(recording, report, first)
     with pytest.raises(AnnotateError, match="already has /cgi/"):
         annotate_recording(first, report, tmp_path / "again.mcap")
+
+
+def test_segments_without_geometry_get_a_label(tmp_path: Path) -> None:
+    """``unknown`` and ``static`` segments: a text label only, and their Event."""
+    recording, report = sample(tmp_path, "tongs_demo")
+    data = json.loads(report.read_text())
+    for seg, kind in zip(data["segments"][:2], ("unknown", "static"), strict=True):
+        seg.update(constraint=kind, parameters={}, fit_error=None, dof=None)
+        seg.pop("confidence", None)
+    report.write_text(json.dumps(data))
+    out = tmp_path / "out.mcap"
+    annotate_recording(recording, report, out)
+    updates = decoded(out, SCENE_TOPIC)
+    for i, kind in enumerate(("unknown", "static")):
+        (entity,) = updates[i][1].entities
+        assert not (entity.arrows or entity.cylinders or entity.spheres or entity.lines)
+        assert entity.texts[0].text == f"#{i} {kind}"
+    meta = {kv.key: kv.value for kv in decoded(out, SEGMENTS_TOPIC)[0][1].metadata}
+    assert (meta["constraint"], meta["confidence"], meta["fit_error_mean_m"]) == (
+        "unknown", "null", "null")
