@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from cgi_infer import __version__
+from cgi_infer.errors import describe
 
 if TYPE_CHECKING:
     from cgi_infer.core.models.base import ReportParameters
@@ -172,6 +173,17 @@ class SegmentReport:
         )
 
 
+def _segments(entries: list[dict[str, Any]]) -> list[SegmentReport]:
+    """The typed segments; a bad entry raises ``ValueError`` naming its index."""
+    out = []
+    for i, entry in enumerate(entries):
+        try:
+            out.append(SegmentReport.from_dict(entry))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"segments[{i}]: {describe(err)}") from err
+    return out
+
+
 @dataclass(frozen=True)
 class Report:
     """The report of one recording. ``to_dict`` is the JSON document of ``docs/format.md``.
@@ -228,7 +240,7 @@ class Report:
             recording=str(data["recording"]),
             config=str(data["config"]),
             tool=str(data.get("tool", "")),
-            segments=tuple(SegmentReport.from_dict(s) for s in data.get("segments", [])),
+            segments=tuple(_segments(data.get("segments", []))),
             selection=str(data.get("selection", "")),
             thresholds=dict(data.get("thresholds") or {}),
             streams=dict(data.get("streams") or {}),

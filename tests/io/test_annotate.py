@@ -31,6 +31,7 @@ from cgi_infer.io.annotate import (
     annotate_recording,
 )
 from cgi_infer.io.files import same_file
+from cgi_infer.io.report import ReportFileError
 
 SAMPLE_DATA = Path(__file__).resolve().parents[2] / "sample_data"
 #: Between them the six constraint types.
@@ -422,15 +423,16 @@ def test_damaged_inputs(tmp_path: Path) -> None:
     _no_output(tmp_path, out)
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    with pytest.raises(AnnotateError, match=r"bad\.json: not a valid report"):
+    with pytest.raises(ReportFileError, match=r"bad\.json: not a valid report"):
         annotate_recording(recording, bad, out)
     bad.write_text("[1, 2]")
-    with pytest.raises(AnnotateError, match=r"bad\.json: not a cgi report"):
+    with pytest.raises(ReportFileError, match=r"bad\.json: not a cgi report"):
         annotate_recording(recording, bad, out)
     data = json.loads(report.read_text())
     data["segments"][0]["parameters"]["axis_direction_world"] = [0, 0]
     bad.write_text(json.dumps(data | {"recording": "tongs_demo.mcap"}))
-    with pytest.raises(AnnotateError, match=r"segment 0 .*axis_direction_world"):
+    with pytest.raises(ReportFileError,
+                       match=r"bad\.json: not a cgi report .*segments\[0\]: .*axis_direction"):
         annotate_recording(recording, bad, out)
     _no_output(tmp_path, out)
 

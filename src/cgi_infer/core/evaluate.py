@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment
 
 from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.confidence import calibration_table
@@ -438,6 +437,8 @@ def match_segments(iou: FloatArray, min_iou: float = 0.5) -> list[tuple[int, int
     if iou.size == 0:
         return []
     gain = np.where(iou >= min_iou, iou, 0.0)
+    from scipy.optimize import linear_sum_assignment  # here: scipy costs a second to import
+
     rows, cols = linear_sum_assignment(gain, maximize=True)
     return sorted((int(i), int(j)) for i, j in zip(rows, cols, strict=True) if iou[i, j] >= min_iou)
 

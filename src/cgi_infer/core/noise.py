@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.stats import chi2
 
 from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.rotations import rotvecs_from_matrices
@@ -121,7 +120,10 @@ def auto_position_threshold(
     weights = np.array([var_p] * kp + [var_o] * ko) if kp + ko else np.array([var_p])
     scale = float(np.sum(weights**2) / np.sum(weights))
     dof = float(np.sum(weights) ** 2 / np.sum(weights**2))
-    return float(np.sqrt(scale * chi2.ppf(1.0 - rate, dof)))
+    from scipy.special import gammaincinv  # here: scipy.stats costs a second to import
+
+    # chi2.ppf(1 - rate, dof) = 2 P^-1(dof / 2, 1 - rate), P the regularised lower gamma
+    return float(np.sqrt(scale * 2.0 * gammaincinv(0.5 * dof, 1.0 - rate)))
 
 
 def with_auto_position(thresholds: Thresholds, position_m: float) -> Thresholds:

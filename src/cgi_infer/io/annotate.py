@@ -35,14 +35,16 @@ import struct
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path, PurePosixPath, PureWindowsPath
+from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
 from cgi_infer import __version__
+from cgi_infer.core.evaluate import recording_stem
 from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import IoError
+from cgi_infer.io.report import read_report
 
 if TYPE_CHECKING:
     from cgi_infer.io.config import ToolConfig
@@ -122,38 +124,6 @@ class AnnotateResult:
 # --- inputs ----------------------------------------------------------------------------
 
 
-def _stem(file: str) -> str:
-    name = PureWindowsPath(file).name if "\\" in file else PurePosixPath(file).name
-    return PurePosixPath(name).stem if name else ""
-
-
-def read_report_file(path: Path) -> Report:
-    """The report at ``path`` (JSON, or YAML for ``.yaml``/``.yml``)."""
-    from cgi_infer.report import Report
-
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise AnnotateError(f"{show(path)}: cannot read report ({describe(err)})") from err
-    try:
-        if path.suffix.lower() in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
-    except Exception as err:  # json's ValueError, yaml.YAMLError
-        raise AnnotateError(f"{show(path)}: not a valid report file ({describe(err)})") from err
-    if not isinstance(data, dict):
-        raise AnnotateError(f"{show(path)}: not a cgi report (expected a mapping)")
-    try:
-        return Report.from_dict(data)
-    except (KeyError, TypeError, ValueError, AttributeError) as err:
-        raise AnnotateError(
-            f"{show(path)}: not a cgi report (bad or missing key {describe(err)})") from err
-
-
 def check_recording(recording: Path) -> None:
     """Raise :class:`AnnotateError` unless ``recording`` is an MCAP file."""
     from cgi_infer.io.readers import detect_format
@@ -198,7 +168,7 @@ def segment_spans(report: Report, report_path: Path, recording: Path,
     """Each segment's (first, last) pose stamp in ns; :class:`AnnotateError` when the
     report is of another recording (another stem, a segment outside its poses' span)."""
     names = f"report {show(report_path)} does not belong to recording {show(recording)}"
-    mine, theirs = _stem(str(recording)), _stem(report.recording)
+    mine, theirs = recording_stem(str(recording)), recording_stem(report.recording)
     if mine != theirs:
         raise AnnotateError(f"{names}: it was made from {theirs!r}, not {mine!r}")
     period = float(np.median(np.diff(t_ns))) if len(t_ns) > 1 else 0.0
@@ -294,7 +264,7 @@ def segment_shapes(seg: SegmentReport, where: str, r: np.ndarray, q: np.ndarray
                    ) -> tuple[list[Shape], np.ndarray]:
     """The primitives drawing ``seg``'s constraint, and where its label goes; ``r``,
     ``q`` the object's poses over the segment (at least one)."""
-    p = seg.parameters
+    p = {} if seg.parameters is None else seg.parameters.to_report()
     kind = seg.constraint
     shapes: list[Shape] = []
     centre = r.mean(axis=0)
@@ -828,7 +798,7 @@ def annotate_recording(recording: Path, report_path: Path, out: Path, *,
     refuse_overwrite(out, inputs)
     check_output_file(out)
     check_recording(recording)
-    report = read_report_file(report_path)
+    report = read_report(report_path)
     taken = [t for t in _existing_topics(recording) if t.startswith(TOPIC_PREFIX)]
     if taken:
         raise AnnotateError(f"{show(recording)}: {_ANNOTATED.format(show(taken[0]))}")

@@ -1,4 +1,5 @@
-"""Writing reports: JSON or YAML by suffix, atomically, and the human summary table."""
+"""Reading and writing reports: JSON or YAML by suffix (written atomically), and the human
+summary table."""
 
 from __future__ import annotations
 
@@ -6,11 +7,43 @@ import math
 from pathlib import Path
 from typing import Any
 
-from cgi_infer.errors import show
+from cgi_infer.errors import describe, show
 from cgi_infer.io.atomic import write_text_atomic
-from cgi_infer.io.errors import OutputError, RecordingError
+from cgi_infer.io.errors import IoError, OutputError, RecordingError
 from cgi_infer.io.formats import REPORT_FORMATS
 from cgi_infer.report import Report
+
+
+class ReportFileError(IoError):
+    """A report file cannot be read or is not a cgi report."""
+
+
+def read_report(path: Path) -> Report:
+    """The report at ``path`` (JSON, or YAML for ``.yaml``/``.yml``);
+    :class:`ReportFileError`, naming the file, if it cannot be read or is not a report."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ReportFileError(f"{show(path)}: cannot read report ({describe(err)})") from err
+    try:
+        if path.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text)
+        else:
+            import json
+
+            data = json.loads(text)
+    except Exception as err:  # json's ValueError; yaml.YAMLError is not a ValueError
+        raise ReportFileError(f"{show(path)}: not a valid report file ({describe(err)})") from err
+    if not isinstance(data, dict):
+        raise ReportFileError(f"{show(path)}: not a cgi report (expected a mapping)")
+    try:
+        return Report.from_dict(data)
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise ReportFileError(
+            f"{show(path)}: not a cgi report (bad or missing key {describe(err)})") from err
 
 
 def report_format(path: Path, explicit: str | None = None) -> str:

@@ -5,12 +5,12 @@ Importing this package does not import matplotlib; the figure functions do, lazi
 
 from __future__ import annotations
 
+from cgi_infer.io.report import ReportFileError, read_report
 from cgi_infer.plot.figures import (
     FIGURES,
     FORMATS,
     MatplotlibMissingError,
     PlotError,
-    ReportFileError,
     ReportMismatchError,
     SamplingCurve,
     check_report_matches,
@@ -18,7 +18,6 @@ from cgi_infer.plot.figures import (
     errors_figure,
     figure_path,
     plot_run,
-    read_report,
     require_matplotlib,
     run_for_plot,
     sampling_curve,

@@ -16,7 +16,6 @@ seconds on the recording's clock, is given in the title).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,8 +31,9 @@ from cgi_infer.core.infer import CandidateResult, SegmentResult
 from cgi_infer.core.models import MODELS
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.thresholds import Thresholds
-from cgi_infer.errors import CgiError, describe
+from cgi_infer.errors import CgiError
 from cgi_infer.io.atomic import atomic_output
+from cgi_infer.io.report import read_report
 from cgi_infer.report import Report
 
 if TYPE_CHECKING:
@@ -75,10 +75,6 @@ class MatplotlibMissingError(PlotError):
 
 class ReportMismatchError(PlotError):
     """The report given does not belong to the recording."""
-
-
-class ReportFileError(PlotError):
-    """The report file cannot be read or is not a cgi report."""
 
 
 def require_matplotlib() -> None:
@@ -567,34 +563,6 @@ def save_figure(fig: Figure, path: Path, fmt: str, dpi: int = 120) -> Path:
     with atomic_output(path, "wb") as handle:
         fig.savefig(handle, format=fmt, dpi=dpi)
     return path
-
-
-def read_report(path: Path) -> Report:
-    """Read a report (JSON, or YAML for ``.yaml``/``.yml``); :class:`ReportFileError` if bad."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ReportFileError(f"{path}: cannot read report ({err.strerror or err})") from err
-    try:
-        if path.suffix.lower() in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text)
-        else:
-            data = json.loads(text)
-    except ValueError as err:  # json.JSONDecodeError and yaml.YAMLError's parse errors
-        raise ReportFileError(f"{path}: not a valid report file ({describe(err)})") from err
-    except Exception as err:  # yaml.YAMLError does not derive from ValueError
-        raise ReportFileError(f"{path}: not a valid report file ({describe(err)})") from err
-    if not isinstance(data, dict):
-        raise ReportFileError(f"{path}: not a cgi report (expected a mapping)")
-    try:
-        return Report.from_dict(data)
-    except (KeyError, TypeError, ValueError) as err:
-        raise ReportFileError(
-            f"{path}: not a cgi report (bad or missing key {describe(err)})"
-        ) from err
 
 
 def check_report_matches(
