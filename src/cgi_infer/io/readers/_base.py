@@ -1,15 +1,23 @@
 """Shared read logic of the message-based readers (MCAP, ROS 1 bag, ROS 2 bag).
 
-A subclass provides :meth:`topics` and :meth:`raw_topics` (raw payloads of the named
-topics only); :meth:`read` checks the request against the index, then decodes.
+A subclass provides :meth:`~MessageReader.topics` and :meth:`~MessageReader.raw_batches`
+(raw payloads of the named topics only, a batch at a time: one MCAP chunk, or up to
+:data:`BATCH_MESSAGES` messages of a bag); :meth:`~MessageReader.read` checks the request
+against the index, then decodes each batch into columnar pieces as it comes and joins
+each topic's pieces once at the end, so memory holds the decoded arrays plus one batch of
+raw bytes, never all payloads of a recording.
 """
 
 from __future__ import annotations
 
 import stat
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any, TypeAlias
 
+import numpy as np
+
+from cgi_infer.core.arrays import IntArray
 from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.files import check_regular, stat_input
@@ -17,12 +25,30 @@ from cgi_infer.io.readers._decode import (
     RawTopic,
     TfEdge,
     check_kind,
+    concat_raw,
     decode_pose,
     decode_tf,
     decode_wrench,
+    header_stamps,
+    merge_tf_edges,
 )
 from cgi_infer.io.readers._tf import compose_tf
-from cgi_infer.io.streams import PoseSource, RecordingStreams, TopicInfo
+from cgi_infer.io.streams import (
+    PoseSource,
+    PoseStream,
+    RecordingStreams,
+    TopicInfo,
+    WrenchStream,
+)
+
+#: Messages per topic in one batch of the readers that iterate messages (bags, the
+#: ``mcap`` library reader): small enough that a batch's payloads stay a few MiB.
+BATCH_MESSAGES = 65_536
+
+#: One batch of a reader: (topic, part, payloads). A topic's parts (its channels) are
+#: joined in part order, each part's batches in the order they came. ``None`` says that
+#: everything handed on so far comes again (the MCAP walk gave way to the library reader).
+Batch: TypeAlias = tuple[str, int, RawTopic] | None
 
 
 def missing_topic(path: Path, topic: str, topics: dict[str, TopicInfo]) -> RecordingError:
@@ -54,6 +80,43 @@ def static_topics_for(topic: str, topics: dict[str, TopicInfo]) -> list[str]:
     return out
 
 
+class _Columns:
+    """Decoded pieces of one topic, per part, joined once: ``t_ns`` and two value arrays
+    (position and quaternion, or force and torque), one column at a time so that the
+    pieces of a column are freed as soon as it is joined."""
+
+    def __init__(self) -> None:
+        self.parts: dict[int, list[list[Any]]] = {}
+
+    def add(self, part: int, t_ns: IntArray, a: Any, b: Any, frame: str, child: str) -> None:
+        self.parts.setdefault(part, []).append([t_ns, a, b, frame, child])
+
+    def join(self) -> tuple[IntArray, Any, Any, str, str] | None:
+        """(t_ns, a, b, frame of the first message, child frame of the last), or None when
+        nothing was added; pieces without messages count only when all are empty."""
+        pieces = [p for k in sorted(self.parts) for p in self.parts[k]]
+        self.parts.clear()
+        if not pieces:
+            return None
+        full = [p for p in pieces if p[0].shape[0]] or pieces[:1]
+        del pieces
+        if len(full) == 1:
+            t_ns, a, b, frame, child = full[0]
+            return t_ns, a, b, frame, child
+        cols: list[Any] = []
+        for k in range(3):
+            column = [p[k] for p in full]
+            for p in full:
+                p[k] = None  # the piece's column is freed once joined
+            cols.append(np.concatenate(column))
+            del column
+        return cols[0], cols[1], cols[2], full[0][3], full[-1][4]
+
+
+def _empty_raw(topic: str, msgtype: str) -> RawTopic:
+    return RawTopic(topic, msgtype, "cdr", b"", np.zeros(1, np.int64), np.zeros(0, np.int64))
+
+
 class MessageReader:
     """Base of the readers of message-based recordings."""
 
@@ -65,15 +128,64 @@ class MessageReader:
     def topics(self) -> dict[str, TopicInfo]:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def raw_batches(self, topics: Sequence[str], warnings: list[str]
+                    ) -> Iterator[Batch]:  # pragma: no cover - abstract
+        """Raw payloads of ``topics`` (only those) a batch at a time; warnings are added
+        to ``warnings`` by the end of the iteration."""
+        raise NotImplementedError
+
+    def _batches(self, topics: Sequence[str], warnings: list[str]
+                 ) -> Iterator[tuple[str, int, RawTopic] | None]:
+        """:meth:`raw_batches`, closed (its file too) when the caller stops early."""
+        batches = self.raw_batches(topics, warnings)
+        try:
+            yield from batches
+        finally:
+            close = getattr(batches, "close", None)
+            if close is not None:
+                close()
+
     def raw_topics(self, topics: Sequence[str]) -> tuple[dict[str, RawTopic], list[str]]:
-        """Raw payloads of ``topics`` (only those), plus warnings."""
-        raise NotImplementedError  # pragma: no cover - abstract
+        """All raw payloads of ``topics`` (only those) at once, plus warnings (holds every
+        payload: :meth:`read` and :meth:`stamps` decode batch by batch instead)."""
+        warnings: list[str] = []
+        pieces: dict[str, dict[int, list[RawTopic]]] = {t: {} for t in topics}
+        for item in self._batches(topics, warnings):
+            if item is None:
+                pieces = {t: {} for t in topics}
+                continue
+            topic, part, raw = item
+            pieces[topic].setdefault(part, []).append(raw)
+        index = self.topics()
+        out = {}
+        for t in topics:
+            got = [r for k in sorted(pieces[t]) for r in pieces[t][k]]
+            out[t] = concat_raw(got) if got else _empty_raw(t, index[t].msgtype)
+        return out, warnings
+
+    def stamps(self, topics: Sequence[str]) -> tuple[dict[str, IntArray], list[str]]:
+        """Header stamps of every message of ``topics`` (:func:`header_stamps`, batch by
+        batch), plus warnings."""
+        warnings: list[str] = []
+        pieces: dict[str, dict[int, list[IntArray]]] = {t: {} for t in topics}
+        for item in self._batches(topics, warnings):
+            if item is None:
+                pieces = {t: {} for t in topics}
+                continue
+            topic, part, raw = item
+            pieces[topic].setdefault(part, []).append(header_stamps(raw))
+        out = {}
+        for t in topics:
+            got = [s for k in sorted(pieces[t]) for s in pieces[t][k]]
+            out[t] = np.concatenate(got) if got else np.zeros(0, np.int64)
+        return out, warnings
 
     def read(self, poses: Sequence[PoseSource], wrenches: Sequence[str]) -> RecordingStreams:
         """Decode the pose sources and wrench topics asked for (and nothing else)."""
         index = self.topics()
         wanted: list[str] = []
         static_of: dict[str, list[str]] = {}
+        kinds: dict[str, str] = {}
         for src in poses:
             if src.topic not in index:
                 raise missing_topic(self.path, src.topic, index)
@@ -81,36 +193,83 @@ class MessageReader:
                 check_kind(index[src.topic].msgtype, "tf", str(self.path), src.topic)
                 static_of[src.topic] = static_topics_for(src.topic, index)
                 wanted += [src.topic, *static_of[src.topic]]
+                for t in (src.topic, *static_of[src.topic]):
+                    kinds[t] = "tf"
             else:
                 check_kind(index[src.topic].msgtype, "pose", str(self.path), src.topic)
                 wanted.append(src.topic)
+                kinds[src.topic] = "pose"
         for topic in wrenches:
             if topic not in index:
                 raise missing_topic(self.path, topic, index)
             check_kind(index[topic].msgtype, "wrench", str(self.path), topic)
             wanted.append(topic)
+            kinds[topic] = "wrench"
         wanted = list(dict.fromkeys(wanted))
-        raw, warnings = self.raw_topics(wanted)
+        warnings: list[str] = []
+        columns = {t: _Columns() for t in wanted if kinds[t] != "tf"}
+        tf_pieces: dict[str, dict[int, list[dict[tuple[str, str], TfEdge]]]] = {
+            t: {} for t in wanted if kinds[t] == "tf"}
+        for item in self._batches(wanted, warnings):
+            if item is None:
+                columns = {t: _Columns() for t in columns}
+                tf_pieces = {t: {} for t in tf_pieces}
+                continue
+            topic, part, raw = item
+            self._decode_batch(topic, part, raw, kinds[topic], columns, tf_pieces)
+            del raw, item
         out = RecordingStreams(str(self.path), self.format, index, warnings=list(warnings))
-        tf_cache: dict[str, dict[tuple[str, str], TfEdge]] = {}
+        streams: dict[str, PoseStream | WrenchStream] = {}
+        for topic, cols in columns.items():
+            joined = cols.join()
+            if joined is None:  # no message at all: decode an empty batch as before
+                self._decode_batch(topic, 0, _empty_raw(topic, index[topic].msgtype),
+                                   kinds[topic], columns, tf_pieces)
+                joined = cols.join()
+                assert joined is not None
+            t_ns, a, b, frame, child = joined
+            if kinds[topic] == "pose":
+                streams[topic] = PoseStream(topic, t_ns, a, b, frame_id=frame,
+                                            child_frame_id=child)
+            else:
+                streams[topic] = WrenchStream(topic, t_ns, a, b, frame_id=frame)
+        tf_edges = {t: merge_tf_edges([e for k in sorted(parts) for e in parts[k]])
+                    for t, parts in tf_pieces.items()}
+        for src in poses:
+            if src.child is None:
+                stream = streams[src.topic]
+                assert isinstance(stream, PoseStream)
+                out.poses[src.key] = stream
+                continue
+            edges: dict[tuple[str, str], TfEdge] = {}
+            for st in static_of[src.topic]:
+                edges.update(tf_edges[st])
+            edges.update(tf_edges[src.topic])
+            out.poses[src.key] = compose_tf(edges, src.parent or "", src.child,
+                                            src.topic, str(self.path))
+        for topic in wrenches:
+            stream = streams[topic]
+            assert isinstance(stream, WrenchStream)
+            out.wrenches[topic] = stream
+        return out
+
+    def _decode_batch(self, topic: str, part: int, raw: RawTopic, kind: str,
+                      columns: dict[str, _Columns],
+                      tf_pieces: dict[str, dict[int, list[dict[tuple[str, str], TfEdge]]]]
+                      ) -> None:
+        """Decode one batch into its topic's pieces."""
         try:
-            for src in poses:
-                if src.child is None:
-                    out.poses[src.key] = decode_pose(raw[src.topic])
-                    continue
-                edges = tf_cache.get(src.topic)
-                if edges is None:
-                    edges = {}
-                    for st in static_of[src.topic]:
-                        edges.update(decode_tf(raw[st], static=True))
-                    edges.update(decode_tf(raw[src.topic], static=src.topic.endswith("_static")))
-                    tf_cache[src.topic] = edges
-                out.poses[src.key] = compose_tf(edges, src.parent or "", src.child,
-                                                src.topic, str(self.path))
-            for topic in wrenches:
-                out.wrenches[topic] = decode_wrench(raw[topic])
+            if kind == "tf":
+                edges = decode_tf(raw, static=topic.endswith("_static"))
+                tf_pieces[topic].setdefault(part, []).append(edges)
+            elif kind == "pose":
+                p = decode_pose(raw)
+                columns[topic].add(part, p.t_ns, p.position, p.quat_xyzw, p.frame_id,
+                                   p.child_frame_id)
+            else:
+                w = decode_wrench(raw)
+                columns[topic].add(part, w.t_ns, w.force, w.torque, w.frame_id, "")
         except RecordingError:
             raise
         except Exception as err:  # a payload the library cannot deserialise
             raise RecordingError(f"{self.path}: cannot decode messages: {describe(err)}") from err
-        return out

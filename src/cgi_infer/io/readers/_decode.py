@@ -108,6 +108,20 @@ def raw_from_payloads(
                     np.asarray(log_ns, dtype=np.int64).reshape(-1), msgdef, store)
 
 
+def concat_raw(pieces: list[RawTopic]) -> RawTopic:
+    """One :class:`RawTopic` of the batches of a topic, in order (type, encoding,
+    definition and store of the first)."""
+    first = pieces[0]
+    if len(pieces) == 1:
+        return first
+    sizes = np.concatenate([p.sizes for p in pieces])
+    offsets = np.zeros(sizes.shape[0] + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    data = b"".join(bytes(p.data[int(p.offsets[0]) : int(p.offsets[-1])]) for p in pieces)
+    return RawTopic(first.topic, first.msgtype, first.encoding, data, offsets,
+                    np.concatenate([p.log_ns for p in pieces]), first.msgdef, first.store)
+
+
 @functools.cache
 def _typestore(encoding: Encoding) -> Any:
     from rosbags.typesys import Stores, get_typestore
@@ -357,6 +371,31 @@ def decode_tf(raw: RawTopic, static: bool) -> dict[tuple[str, str], TfEdge]:
         edges[key] = TfEdge(key[0], key[1], t_ns[order], vals[order, :3], vals[order, 3:],
                             static)
     return edges
+
+
+def merge_tf_edges(pieces: list[dict[tuple[str, str], TfEdge]]
+                   ) -> dict[tuple[str, str], TfEdge]:
+    """The edges of a TF topic decoded batch by batch (:func:`decode_tf` of each), joined:
+    per edge, the batches in order, stably sorted by stamp (as one :func:`decode_tf` of
+    all the messages)."""
+    if len(pieces) == 1:
+        return pieces[0]
+    groups: dict[tuple[str, str], list[TfEdge]] = {}
+    for edges in pieces:
+        for key, edge in edges.items():
+            groups.setdefault(key, []).append(edge)
+    out: dict[tuple[str, str], TfEdge] = {}
+    for key, group in groups.items():
+        if len(group) == 1:
+            out[key] = group[0]
+            continue
+        t_ns = np.concatenate([e.t_ns for e in group])
+        pos = np.concatenate([e.position for e in group])
+        quat = np.concatenate([e.quat_xyzw for e in group])
+        order = np.argsort(t_ns, kind="stable")
+        out[key] = TfEdge(key[0], key[1], t_ns[order], pos[order], quat[order],
+                          group[-1].static)
+    return out
 
 
 def check_kind(raw_type: str, want: str, path: str, topic: str) -> str:

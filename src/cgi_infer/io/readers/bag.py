@@ -2,21 +2,22 @@
 
 Both go through :class:`rosbags.highlevel.AnyReader`, which yields raw payload bytes
 (ROS 1 serialisation for ``.bag``, CDR for ROS 2 bags); only the connections of the
-requested topics are iterated and the payloads go to the structured views of
-:mod:`._decode` (library deserialisation for the other types).
+requested topics are iterated, message by message, and the payloads go in batches to the
+structured views of :mod:`._decode` (library deserialisation for the other types), so
+that no more than a batch of raw payloads is held at once.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from cgi_infer.errors import describe
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.files import check_regular
-from cgi_infer.io.readers._base import MessageReader, check_path
-from cgi_infer.io.readers._decode import RawTopic, raw_from_payloads
+from cgi_infer.io.readers._base import BATCH_MESSAGES, Batch, MessageReader, check_path
+from cgi_infer.io.readers._decode import raw_from_payloads
 from cgi_infer.io.streams import TopicInfo
 
 
@@ -60,30 +61,39 @@ class _AnyBagReader(MessageReader):
                 reader.close()
         return self._topics
 
-    def raw_topics(self, topics: Sequence[str]) -> tuple[dict[str, RawTopic], list[str]]:
-        """Raw payloads of ``topics`` (only their connections are read)."""
+    def raw_batches(self, topics: Sequence[str], warnings: list[str]) -> Iterator[Batch]:
+        """Payloads of ``topics`` (only their connections are read), message by message
+        into batches of at most :data:`BATCH_MESSAGES` messages per topic."""
         reader = self._open()
         payloads: dict[str, list[bytes]] = {t: [] for t in topics}
         logs: dict[str, list[int]] = {t: [] for t in topics}
         types: dict[str, str] = {}
         store = reader.typestore
+
+        def batch(t: str) -> Batch:
+            raw = raw_from_payloads(t, types.get(t, ""), self._encoding, payloads[t], logs[t],
+                                    store=store)
+            payloads[t], logs[t] = [], []
+            return t, 0, raw
+
         try:
-            conns = [c for c in reader.connections if c.topic in payloads]
-            for c in conns:
-                types[c.topic] = c.msgtype
-            for conn, t, data in reader.messages(connections=conns):
-                payloads[conn.topic].append(bytes(data))
-                logs[conn.topic].append(t)
-        except Exception as err:
-            raise RecordingError(f"{self.path}: damaged {self.format}: {describe(err)}") from err
+            try:
+                conns = [c for c in reader.connections if c.topic in payloads]
+                for c in conns:
+                    types[c.topic] = c.msgtype
+                for conn, t, data in reader.messages(connections=conns):
+                    topic = conn.topic
+                    payloads[topic].append(bytes(data))
+                    logs[topic].append(t)
+                    if len(logs[topic]) >= BATCH_MESSAGES:
+                        yield batch(topic)
+            except Exception as err:
+                raise RecordingError(
+                    f"{self.path}: damaged {self.format}: {describe(err)}") from err
         finally:
             reader.close()
-        out = {
-            t: raw_from_payloads(t, types.get(t, ""), self._encoding, payloads[t], logs[t],
-                                 store=store)
-            for t in topics
-        }
-        return out, []
+        for t in topics:
+            yield batch(t)
 
 
 class Ros1BagReader(_AnyBagReader):
