@@ -50,18 +50,13 @@ def stamp_stats(t_ns: IntArray) -> dict[str, Any]:
 def _topic_stamps(reader: Any, topics: dict[str, TopicInfo], warnings: list[str]
                   ) -> dict[str, IntArray]:
     from cgi_infer.io.readers._base import MessageReader
-    from cgi_infer.io.readers._decode import (
-        POSE_TYPES,
-        WRENCH_TYPES,
-        header_stamps,
-        normalize_msgtype,
-    )
+    from cgi_infer.io.readers._decode import POSE_TYPES, WRENCH_TYPES, normalize_msgtype
     from cgi_infer.io.streams import PoseSource
 
-    if isinstance(reader, MessageReader):
-        raw, warn = reader.raw_topics(list(topics))
+    if isinstance(reader, MessageReader):  # header stamps batch by batch, no payloads kept
+        stamps, warn = reader.stamps(list(topics))
         warnings += warn
-        return {t: header_stamps(r) for t, r in raw.items()}
+        return stamps
     out: dict[str, IntArray] = {}
     for topic, info in topics.items():
         kind = normalize_msgtype(info.msgtype)

@@ -80,37 +80,80 @@ def static_topics_for(topic: str, topics: dict[str, TopicInfo]) -> list[str]:
     return out
 
 
-class _Columns:
-    """Decoded pieces of one topic, per part, joined once: ``t_ns`` and two value arrays
-    (position and quaternion, or force and torque), one column at a time so that the
-    pieces of a column are freed as soon as it is joined."""
+#: The most messages per topic preallocated from the index's count (a count read from
+#: the file is only a hint: past it the arrays grow, below it they are cut to size).
+MAX_HINT = 1 << 26
 
-    def __init__(self) -> None:
-        self.parts: dict[int, list[list[Any]]] = {}
+
+class _Part:
+    """The decoded messages of one part (channel) of a topic, copied batch by batch into
+    arrays allocated once from the count hint (untouched capacity costs no memory)."""
+
+    def __init__(self, hint: int) -> None:
+        self.hint = hint
+        self.n = 0
+        self.cols: list[Any] = []
+        self.frame = self.child = ""
+        self.empty: tuple[IntArray, Any, Any, str, str] | None = None
+
+    def add(self, t_ns: IntArray, a: Any, b: Any, frame: str, child: str) -> None:
+        k = int(t_ns.shape[0])
+        if k == 0:
+            if self.empty is None:
+                self.empty = (t_ns, a, b, frame, child)
+            return
+        if not self.cols:
+            cap = max(self.hint, k)
+            self.cols = [np.empty((cap, *x.shape[1:]), dtype=x.dtype) for x in (t_ns, a, b)]
+            self.frame = frame
+        elif self.n + k > self.cols[0].shape[0]:  # more than the hint said: grow
+            cap = max(2 * self.cols[0].shape[0], self.n + k)
+            grown = []
+            for col in self.cols:
+                new = np.empty((cap, *col.shape[1:]), dtype=col.dtype)
+                new[: self.n] = col[: self.n]
+                grown.append(new)
+            self.cols = grown
+        for col, x in zip(self.cols, (t_ns, a, b), strict=True):
+            col[self.n : self.n + k] = x
+        self.n += k
+        self.child = child
+
+    def result(self) -> tuple[IntArray, Any, Any, str, str] | None:
+        if not self.cols:
+            return self.empty
+        n = self.n
+        cols = [c if c.shape[0] == n else c[:n].copy() for c in self.cols]
+        self.cols = []
+        return cols[0], cols[1], cols[2], self.frame, self.child
+
+
+class _Columns:
+    """Decoded messages of one topic, per part: ``t_ns`` and two value arrays (position
+    and quaternion, or force and torque), filled in place batch by batch, so memory holds
+    the final arrays plus one batch."""
+
+    def __init__(self, hint: int) -> None:
+        self.hint = hint
+        self.parts: dict[int, _Part] = {}
 
     def add(self, part: int, t_ns: IntArray, a: Any, b: Any, frame: str, child: str) -> None:
-        self.parts.setdefault(part, []).append([t_ns, a, b, frame, child])
+        if part not in self.parts:
+            self.parts[part] = _Part(self.hint)
+        self.parts[part].add(t_ns, a, b, frame, child)
 
     def join(self) -> tuple[IntArray, Any, Any, str, str] | None:
         """(t_ns, a, b, frame of the first message, child frame of the last), or None when
-        nothing was added; pieces without messages count only when all are empty."""
-        pieces = [p for k in sorted(self.parts) for p in self.parts[k]]
+        nothing was added; parts without messages count only when all are empty."""
+        results = [r for k in sorted(self.parts) if (r := self.parts[k].result()) is not None]
         self.parts.clear()
-        if not pieces:
+        if not results:
             return None
-        full = [p for p in pieces if p[0].shape[0]] or pieces[:1]
-        del pieces
+        full = [r for r in results if r[0].shape[0]] or results[:1]
         if len(full) == 1:
-            t_ns, a, b, frame, child = full[0]
-            return t_ns, a, b, frame, child
-        cols: list[Any] = []
-        for k in range(3):
-            column = [p[k] for p in full]
-            for p in full:
-                p[k] = None  # the piece's column is freed once joined
-            cols.append(np.concatenate(column))
-            del column
-        return cols[0], cols[1], cols[2], full[0][3], full[-1][4]
+            return full[0]
+        t_ns, a, b = (np.concatenate([r[k] for r in full]) for k in range(3))
+        return t_ns, a, b, full[0][3], full[-1][4]
 
 
 def _empty_raw(topic: str, msgtype: str) -> RawTopic:
@@ -207,12 +250,15 @@ class MessageReader:
             kinds[topic] = "wrench"
         wanted = list(dict.fromkeys(wanted))
         warnings: list[str] = []
-        columns = {t: _Columns() for t in wanted if kinds[t] != "tf"}
+        def hint(t: str) -> int:
+            return max(0, min(int(index[t].count), MAX_HINT))
+
+        columns = {t: _Columns(hint(t)) for t in wanted if kinds[t] != "tf"}
         tf_pieces: dict[str, dict[int, list[dict[tuple[str, str], TfEdge]]]] = {
             t: {} for t in wanted if kinds[t] == "tf"}
         for item in self._batches(wanted, warnings):
             if item is None:
-                columns = {t: _Columns() for t in columns}
+                columns = {t: _Columns(hint(t)) for t in columns}
                 tf_pieces = {t: {} for t in tf_pieces}
                 continue
             topic, part, raw = item
