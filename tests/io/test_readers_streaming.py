@@ -274,3 +274,27 @@ def test_chunk_records_longer_than_any_compression_makes(tmp_path: Path) -> None
     path.write_bytes(fast.MAGIC + chunk + fast.MAGIC)
     with path.open("rb") as f, pytest.raises(RecordingError, match="more than zstd makes"):
         fast.Walker(f, str(path)).chunk_records(len(fast.MAGIC))
+
+
+@pytest.mark.parametrize("case", ["grown", "cut"])
+def test_count_hint_is_only_a_hint(tmp_path: Path, case: str,
+                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """Arrays preallocated from the index's count grow past it (a count too small) and
+    are cut to the messages read (a count too large): the same arrays either way."""
+    from dataclasses import replace
+
+    from cgi_infer.io.readers import _base
+
+    path = tmp_path / "s.mcap"
+    writers.write_mcap_ros2(path, POSES, WRENCHES, chunk_size=4096, encoder="numpy")
+    reader = open_recording(path)
+    assert isinstance(reader, MessageReader)
+    if case == "grown":
+        monkeypatch.setattr(_base, "MAX_HINT", 10)
+    else:
+        inflated = {t: replace(i, count=i.count * 3 + 5) for t, i in reader.topics().items()}
+        monkeypatch.setattr(reader, "topics", lambda: inflated)
+    got = reader.read(SOURCES, TOPICS)
+    assert_streams(got, POSES, WRENCHES)
+    for s in (*got.poses.values(), *got.wrenches.values()):
+        assert s.t_ns.base is None or s.t_ns.base.shape[0] == len(s)
