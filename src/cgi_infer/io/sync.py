@@ -111,20 +111,34 @@ class SyncOptions:
             raise ValueError(f"stamps: must be 'repair' or 'reject' (got {self.stamps!r})")
 
 
-def gap_ns(t_ns: IntArray, options: SyncOptions) -> int:
+def median_step_ns(t_ns: IntArray) -> float | None:
+    """The median of the positive steps (ns) of stamps ``t_ns``; None without one."""
+    steps = np.diff(np.asarray(t_ns, dtype=np.int64))
+    steps = steps[steps > 0]
+    return float(np.median(steps)) if steps.size else None
+
+
+def gap_ns(t_ns: IntArray, options: SyncOptions, median_step: float | None = None) -> int:
     """The gap threshold (ns) of the stream with stamps ``t_ns``: longer steps are gaps.
 
     ``options.max_gap_s`` when set; otherwise ``max(MIN_GAP_S, GAP_FACTOR x the median
     step)`` of the stream's positive steps (``MIN_GAP_S`` with fewer than two stamps).
+    ``median_step``: that median when known (:func:`median_step_ns`).
     """
     if options.max_gap_s is not None:
         return round(options.max_gap_s * 1e9)
-    steps = np.diff(np.asarray(t_ns, dtype=np.int64))
-    steps = steps[steps > 0]
+    step = median_step_ns(t_ns) if median_step is None else median_step
     floor = round(MIN_GAP_S * 1e9)
-    if steps.size == 0:
+    if step is None:
         return floor
-    return max(floor, round(GAP_FACTOR * float(np.median(steps))))
+    return max(floor, round(GAP_FACTOR * step))
+
+
+def _timing(t_ns: IntArray, options: SyncOptions) -> dict[str, Any]:
+    """The :class:`Cleaning` fields ``gap_ns`` and ``rate_hz`` of cleaned stamps."""
+    step = median_step_ns(t_ns)
+    return {"gap_ns": gap_ns(t_ns, options, step),
+            "rate_hz": None if step is None else 1.0 / (step * _NS)}
 
 
 @dataclass(frozen=True)
@@ -196,13 +210,15 @@ class Cleaning:
     zero-length quaternion; ``invalid_kinds`` counts them per kind (a message may have
     several); ``first_invalid`` / ``first_invalid_ns``: message index and stamp of the
     first. ``outlier_ns``: stamps of the samples dropped as pose outliers. ``gap_ns``: the
-    gap threshold (:func:`gap_ns`) of the cleaned stream.
+    gap threshold (:func:`gap_ns`) of the cleaned stream; ``rate_hz`` its median rate
+    (:func:`median_rate_hz`, None with fewer than two stamps).
     """
 
     kept: IndexArray
     reordered: int
     duplicates: int
     gap_ns: int
+    rate_hz: float | None = None
     invalid: int = 0
     invalid_kinds: dict[str, int] = field(default_factory=dict)
     first_invalid: int | None = None
@@ -319,7 +335,7 @@ def clean_pose_stream(
         child_frame_id=stream.child_frame_id,
     )
     cleaning = Cleaning(kept=kept, reordered=rep.reordered, duplicates=rep.duplicates,
-                        gap_ns=gap_ns(t_kept, opts), outlier_ns=outlier_ns, **info)
+                        outlier_ns=outlier_ns, **_timing(t_kept, opts), **info)
     return cleaned, cleaning
 
 
@@ -342,21 +358,32 @@ def clean_wrench_stream(
     good, info = _drop_invalid(t, finite_f & finite_t, kinds, file, stream.topic, "wrench")
     rep = repair_stamps(t[good], mode, file, stream.topic, message_index=good)
     kept = good[rep.order]
-    cleaned = WrenchStream(
-        topic=stream.topic,
-        t_ns=t[kept],
-        force=force[kept],
-        torque=torque[kept],
-        frame_id=stream.frame_id,
-    )
+    if kept.size == t.size and (t.size < 2 or bool(np.all(np.diff(kept) == 1))):
+        cleaned = WrenchStream(stream.topic, t, force, torque, stream.frame_id)  # no copies
+    else:
+        cleaned = WrenchStream(stream.topic, t[kept], force[kept], torque[kept], stream.frame_id)
     return cleaned, Cleaning(kept=kept, reordered=rep.reordered, duplicates=rep.duplicates,
-                             gap_ns=gap_ns(t[kept], opts), **info)
+                             **_timing(cleaned.t_ns, opts), **info)
 
 
 # ------------------------------------------------------------------------ pose outliers
 
+# Compare-exchange pairs sorting five values (Knuth's 9-comparator network).
+_SORT5 = ((0, 1), (3, 4), (2, 4), (2, 3), (1, 4), (0, 3), (0, 2), (1, 3), (1, 2))
+
+
 def _window_medians(values: FloatArray, window: int) -> FloatArray:
-    """``(n - window + 1, k)`` per-column medians of the ``window``-sample sliding windows."""
+    """``(n - window + 1, k)`` per-column medians of the ``window``-sample sliding windows.
+
+    Five samples (``OUTLIER_WINDOW``): a sorting network of elementwise minima and maxima
+    over whole arrays, exactly ``np.median``'s value (the middle one) for finite values.
+    """
+    m = values.shape[0] - window + 1
+    if window == 5 and m > 0:
+        lanes = [values[i:i + m] for i in range(5)]
+        for a, b in _SORT5:
+            lanes[a], lanes[b] = np.minimum(lanes[a], lanes[b]), np.maximum(lanes[a], lanes[b])
+        return lanes[2]
     views = sliding_window_view(values, window, axis=0)  # (n - w + 1, k, w), no copy
     out = np.empty(views.shape[:2])
     for c0 in range(0, views.shape[0], _CHUNK):  # blocks bound the median's temporaries
@@ -424,10 +451,10 @@ def _noise_sd(t_s: FloatArray, values: FloatArray, run: IndexArray) -> float:
     dt = np.diff(t_s)
     slope = np.diff(values, axis=0) / dt[:, None]
     second = (slope[1:] - slope[:-1]) * (0.5 * (t_s[2:] - t_s[:-2]))[:, None]
-    second = second[run[:-2] == run[2:]]
-    if second.shape[0] == 0:
+    rows = np.ascontiguousarray(second[run[:-2] == run[2:]].T)  # (k, m): medians per row
+    if rows.shape[1] == 0:
         return 0.0
-    mad = np.median(np.abs(second - np.median(second, axis=0)), axis=0)
+    mad = np.median(np.abs(rows - np.median(rows, axis=1)[:, None]), axis=1)
     return float(np.max(mad) * _MAD_TO_SD / np.sqrt(6.0))
 
 
@@ -564,11 +591,8 @@ def run_bounds(step_ok: BoolArray) -> tuple[IndexArray, IndexArray]:
 
 def median_rate_hz(t_ns: IntArray) -> float | None:
     """The median sample rate (Hz) of a stream, None with fewer than two samples."""
-    steps = np.diff(np.asarray(t_ns, dtype=np.int64))
-    steps = steps[steps > 0]
-    if steps.size == 0:
-        return None
-    return 1.0 / (float(np.median(steps)) * _NS)
+    step = median_step_ns(t_ns)
+    return None if step is None else 1.0 / (step * _NS)
 
 
 @dataclass(frozen=True)
@@ -723,16 +747,23 @@ def savgol_derivatives(
     first = np.clip(idx - half, starts[ids[idx]], stops[ids[idx]] - window)
     offsets = np.arange(window)
     scale = float(np.median(np.diff(t))) * half * _NS
-    powers = np.arange(polyorder + 1)
+    p = polyorder
+    hankel = np.arange(p + 1)[:, None] + np.arange(p + 1)  # gram[i, j] = sum tau^(i + j)
     for c0 in range(0, idx.size, chunk):
         centre = idx[c0:c0 + chunk]
         win = first[c0:c0 + chunk, None] + offsets  # (m, w)
         tau = (t[win] - t[centre, None]).astype(np.float64) * _NS / scale
-        vander = tau[..., None] ** powers  # (m, w, p+1)
-        gram = np.einsum("mwi,mwj->mij", vander, vander)
-        # Row 1 of (V^T V)^-1 V^T: the weights giving the slope at tau = 0.
-        coeffs = np.linalg.solve(gram, np.swapaxes(vander, 1, 2))  # (m, p+1, w)
-        deriv[centre] = np.einsum("mw,mwk->mk", coeffs[:, 1, :], values[win]) / scale
+        powers = [np.ones_like(tau), tau]
+        for _ in range(2 * p - 1):
+            powers.append(powers[-1] * tau)
+        vander = np.stack(powers[:p + 1], axis=-1)  # (m, w, p+1)
+        gram = np.stack([q.sum(axis=1) for q in powers], axis=-1)[:, hankel]  # (m, p+1, p+1)
+        # The slope weights, row 1 of (V^T V)^-1 V^T, are (V c)^T with (V^T V) c = e_1 (the
+        # Gram matrix is symmetric): one right-hand side per sample.
+        unit = np.zeros((centre.size, p + 1, 1))
+        unit[:, 1] = 1.0
+        weights = vander @ np.linalg.solve(gram, unit)  # (m, w, 1)
+        deriv[centre] = (np.swapaxes(weights, 1, 2) @ values[win])[:, 0] / scale
     return deriv, valid
 
 
