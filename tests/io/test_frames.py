@@ -15,10 +15,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cgi_infer.io.config import SensorConfig, ToolConfig, builtin_config
-from cgi_infer.io.frames import sensor_object_wrench_on_mocap, sensor_wrench_to_object
-from cgi_infer.io.loading import samples_from_streams
+from cgi_infer.io.frames import (
+    SensorWrenches,
+    group_sensors,
+    object_wrench_rows,
+    sensor_wrench_to_object,
+    sensors_on_mocap,
+)
+from cgi_infer.io.loading import clean_streams, samples_from_streams
 from cgi_infer.io.streams import PoseSource, PoseStream, RecordingStreams, TopicInfo, WrenchStream
-from cgi_infer.io.sync import SyncOptions, clean_pose_stream
 from tests.io.test_sync import NS, T0, motion_position, motion_rotation, uniform_stamps
 
 PS, WS = "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/WrenchStamped"
@@ -49,6 +54,100 @@ def test_moment_transfer_hand_computed() -> None:
     args["object_position"] = np.array([[0.9, 0.5, 0.0]])
     f, n = sensor_wrench_to_object(**args, wrench_sign=1)
     np.testing.assert_allclose(n, [[0.0, 0.0, -1.0]], atol=1e-15)
+
+
+def test_object_wrench_rows_moment_is_the_lever_cross_the_force() -> None:
+    # A pure force at a known offset from the object origin gives the moment r x f; and
+    # the wrench's power is the same about the sensor and about the object for any rigid
+    # motion (v, omega): f_s . v_s + tau_s . omega with v_s = v + omega x (o_s - r_obj).
+    rng = np.random.default_rng(8)
+    n = 50
+    q_body, q_mount = Rotation.random(n, rng), Rotation.random(random_state=rng)
+    r_body, r_obj = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    t_mount = np.array([0.01, -0.02, 0.15])
+    f_s, tau_s = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    rot_s = q_body * q_mount
+    o_s = r_body + q_body.apply(t_mount)
+    for sign in (1, -1):
+        force, moment = object_wrench_rows(
+            f_s.T, np.zeros((3, n)), r_body.T, q_body.as_quat().T, t_mount, q_mount.as_quat(),
+            r_obj.T, sign)
+        np.testing.assert_allclose(force.T, sign * rot_s.apply(f_s), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(moment.T, np.cross(o_s - r_obj, force.T), rtol=0, atol=1e-14)
+        force, moment = object_wrench_rows(
+            f_s.T, tau_s.T, r_body.T, q_body.as_quat().T, t_mount, q_mount.as_quat(), r_obj.T,
+            sign)
+        v, omega = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+        v_s = v + np.cross(omega, o_s - r_obj)
+        power_sensor = sign * (np.sum(rot_s.apply(f_s) * v_s, 1)
+                               + np.sum(rot_s.apply(tau_s) * omega, 1))
+        power_object = np.sum(force.T * v, 1) + np.sum(moment.T * omega, 1)
+        np.testing.assert_allclose(power_object, power_sensor, rtol=0, atol=1e-12)
+
+
+def _two_clock_tongs(offset_ns: int) -> tuple[ToolConfig, RecordingStreams]:
+    """:func:`tongs_demo` with the right sensor's stamps shifted by ``offset_ns`` (its
+    readings re-evaluated there): two F/T clocks."""
+    config, streams = tongs_demo(pinch_n=20.0, duration_s=1.0)
+    right = config.sensors[1]
+    t_ft = streams.wrenches[right.wrench_topic].t_ns + offset_ns
+    s_ft = (t_ft - T0) / NS
+    f_true, n_true = true_object_wrench(s_ft)
+    r_obj, rot_obj = motion_position(s_ft), motion_rotation(s_ft)
+    c_left = r_obj + rot_obj.apply([0.0, 0.03, 0.02])
+    c_right = r_obj + rot_obj.apply([0.0, -0.03, 0.02])
+    d = (c_right - c_left) / np.linalg.norm(c_right - c_left, axis=1, keepdims=True)
+    share = (0.5 * f_true - 20.0 * d, 0.5 * n_true - np.cross(c_right - r_obj, 20.0 * d))
+    force, torque = readings(s_ft, right, *share, arm_pose(s_ft, -1.0))
+    streams.wrenches[right.wrench_topic] = WrenchStream(right.wrench_topic, t_ft, force, torque)
+    return config, streams
+
+
+def test_group_sensors_shares_brackets_and_sums_only_sensors_alike() -> None:
+    config, streams = tongs_demo(pinch_n=20.0, duration_s=1.0)
+    clean = clean_streams(streams, config)
+    (both,) = group_sensors(clean.wrenches, clean.bodies, clean.object)
+    assert both.members == (0, 1)
+    # Both arms are tracked in the same frames (3 ms after the object's): one bracket.
+    assert both.body_at[0] is both.body_at[1]
+    # A second F/T clock: two groups, each with its own stamps.
+    config, streams = _two_clock_tongs(300_000)
+    clean = clean_streams(streams, config)
+    groups = group_sensors(clean.wrenches, clean.bodies, clean.object)
+    assert [g.members for g in groups] == [(0,), (1,)]
+    # Sensors on the object share the object's bracket.
+    solo = group_sensors(clean.wrenches[:1], [None], clean.object)
+    assert solo[0].body_at[0] is solo[0].object_at
+
+
+def test_two_f_t_clocks_give_the_object_wrench() -> None:
+    config, streams = _two_clock_tongs(300_000)
+    samples, summary = samples_from_streams(streams, config)
+    assert samples.force is not None and samples.moment is not None
+    s = (samples.t_ns - T0) / NS
+    f_true, n_true = true_object_wrench(s)
+    inner = (s > 0.2) & (s < 0.8)
+    np.testing.assert_allclose(samples.force[inner], f_true[inner], rtol=0, atol=5e-4)
+    np.testing.assert_allclose(samples.moment[inner], n_true[inner], rtol=0, atol=2e-4)
+    # The shifted clock's last samples lie past the arms' last frame: not usable.
+    usable = {t: summary.topics[t]["usable"] for t in ("/ft/left/wrench", "/ft/right/wrench")}
+    assert usable["/ft/right/wrench"] < usable["/ft/left/wrench"]
+
+
+def test_sensor_frames_on_the_mocap_stamps_are_the_body_frames_times_the_mount() -> None:
+    config, streams = tongs_demo(pinch_n=20.0, duration_s=1.0)
+    samples, _ = samples_from_streams(streams, config)
+    assert samples.sensors is not None
+    s = (samples.t_ns - T0) / NS
+    for k, (sensor, side) in enumerate(zip(config.sensors, (1.0, -1.0), strict=True)):
+        r_b, rot_b = arm_pose(s, side)  # interpolated 3 ms from 120 Hz frames: ~1e-4
+        rot_s = rot_b * Rotation.from_quat(sensor.mount_quat_xyzw)
+        np.testing.assert_allclose(samples.sensors.rotation[k], rot_s.as_matrix(), atol=2e-4)
+        np.testing.assert_allclose(samples.sensors.origin[k],
+                                   r_b + rot_b.apply(sensor.mount_translation), atol=2e-4)
+        # A mount error (here the other arm's) would be off by far more.
+        wrong = rot_b * Rotation.from_quat(config.sensors[1 - k].mount_quat_xyzw)
+        assert np.max(np.abs(samples.sensors.rotation[k] - wrong.as_matrix())) > 0.5
 
 
 # ------------------------------------------------------------------ tongs demonstration
@@ -146,29 +245,28 @@ def test_two_arm_tongs_sum_to_the_object_wrench_despite_a_large_pinch() -> None:
 
 def test_each_sensor_alone_carries_the_pinch_and_a_sign_error_breaks_the_sum() -> None:
     config, streams = tongs_demo(pinch_n=20.0, duration_s=1.0)
-    opts = SyncOptions()
-    obj, _ = clean_pose_stream(streams.poses["/mocap/object/pose"], "repair", "x")
+    clean = clean_streams(streams, config)
+    obj, t = clean.object, clean.object.stream.t_ns
+
+    def alone(i: int, sensor: SensorConfig) -> SensorWrenches:
+        return sensors_on_mocap([sensor], [clean.wrenches[i]], [clean.bodies[i]], obj, t, 48.0)
+
     left, right = config.sensors
-    parts = []
-    for sensor in (left, right):
-        assert sensor.body_pose is not None
-        body, _ = clean_pose_stream(streams.poses[sensor.body_pose.topic], "repair", "x")
-        parts.append(sensor_object_wrench_on_mocap(
-            sensor, streams.wrenches[sensor.wrench_topic], body, obj, obj.t_ns, opts, 48.0))
-    s = (obj.t_ns - T0) / NS
-    inner = (s > 0.2) & (s < 0.8) & parts[0].valid & parts[1].valid
+    parts = [alone(0, left), alone(1, right)]
+    s = (t - T0) / NS
+    inner = (s > 0.2) & (s < 0.8) & parts[0].valid[0] & parts[1].valid[0]
     f_true, _ = true_object_wrench(s)
     # Each arm's force differs from half the object force by the 20 N squeeze.
     np.testing.assert_allclose(
         np.linalg.norm(parts[0].force[inner] - 0.5 * f_true[inner], axis=1), 20.0, atol=2e-3)
     # Reading the right sensor with the wrong sign leaves ~40 N of error.
-    wrong = replace(right, wrench_sign=1)
-    assert right.body_pose is not None
-    body, _ = clean_pose_stream(streams.poses[right.body_pose.topic], "repair", "x")
-    bad = sensor_object_wrench_on_mocap(
-        wrong, streams.wrenches[wrong.wrench_topic], body, obj, obj.t_ns, opts, 48.0)
+    bad = alone(1, replace(right, wrench_sign=1))
     err = np.linalg.norm(parts[0].force + bad.force - f_true, axis=1)[inner]
     assert err.min() > 10.0
+    # Both at once: the stage sums them (filtered once, as they share stamps) to the same.
+    both = sensors_on_mocap(config.sensors, clean.wrenches, clean.bodies, obj, t, 48.0)
+    np.testing.assert_allclose(both.force, parts[0].force + parts[1].force, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(both.reading[1], parts[1].reading[0], rtol=0, atol=0)
 
 
 def test_sensor_on_the_object_uses_the_object_pose() -> None:

@@ -14,7 +14,13 @@ from cgi_infer.core.samples import Samples
 from cgi_infer.io import writers
 from cgi_infer.io.config import ToolConfig, builtin_config
 from cgi_infer.io.errors import RecordingError
-from cgi_infer.io.loading import load_recording, samples_from_streams, validate_topics
+from cgi_infer.io.loading import (
+    clean_streams,
+    load_recording,
+    samples_from_streams,
+    validate_topics,
+    wrench_cutoff_hz,
+)
 from cgi_infer.io.streams import PoseStream, RecordingStreams, TopicInfo, WrenchStream
 from cgi_infer.io.sync import SyncOptions
 from tests.io.test_frames import tongs_demo
@@ -57,6 +63,38 @@ def test_wrong_topic_type_is_rejected() -> None:
     topics["/ft/left/wrench"] = TopicInfo("/ft/left/wrench", "geometry_msgs/PoseStamped", 10)
     with pytest.raises(RecordingError, match="not usable as a wrench source"):
         validate_topics(topics, config, "take.mcap")
+
+
+# ------------------------------------------------------------------ the first stage
+
+def test_clean_streams_cleans_each_stream_once_in_config_order() -> None:
+    config, streams = tongs_demo(duration_s=1.0)
+    clean = clean_streams(streams, config)
+    assert list(clean.topics) == ["/mocap/object/pose", "/ft/left/wrench",
+                                  "/mocap/tongs_left/pose", "/ft/right/wrench",
+                                  "/mocap/tongs_right/pose"]
+    assert [v["role"] for v in clean.topics.values()] == [
+        "object_pose", "wrench", "body_pose", "wrench", "body_pose"]
+    assert clean.object.stream.t_ns.size == streams.poses["/mocap/object/pose"].t_ns.size
+    assert clean.object.gap_ns == clean.object_cleaning.gap_ns == 50_000_000
+    assert clean.wrenches[0].rate_hz == pytest.approx(1000.0)
+    # Two sensors on one wrench topic and one body: each stream is cleaned once.
+    left, right = config.sensors
+    twin = replace(config, sensors=(left, replace(right, wrench_topic=left.wrench_topic,
+                                                  body_pose=left.body_pose)))
+    clean = clean_streams(streams, twin)
+    assert clean.wrenches[0] is clean.wrenches[1] and clean.bodies[0] is clean.bodies[1]
+    assert list(clean.topics) == ["/mocap/object/pose", "/ft/left/wrench",
+                                  "/mocap/tongs_left/pose"]
+    del streams.wrenches["/ft/right/wrench"]
+    with pytest.raises(RecordingError, match=r"tongs\.mcap: wrench topic /ft/right/wrench was"):
+        clean_streams(streams, config)
+
+
+def test_wrench_cutoff_is_configured_or_0_4_of_the_mocap_rate() -> None:
+    assert wrench_cutoff_hz(SyncOptions(), 120.0) == pytest.approx(48.0)
+    assert wrench_cutoff_hz(SyncOptions(wrench_lowpass_hz=20.0), 120.0) == 20.0
+    assert wrench_cutoff_hz(SyncOptions(), None) == np.inf
 
 
 # ------------------------------------------------------------------ samples and gaps

@@ -14,12 +14,16 @@ from scipy.spatial.transform import Rotation
 from cgi_infer.io.errors import RecordingError
 from cgi_infer.io.streams import PoseStream, WrenchStream
 from cgi_infer.io.sync import (
+    PoseTrack,
     SyncOptions,
+    _window_medians,
     bracket,
     clean_pose_stream,
     clean_wrench_stream,
+    filtfilt_rows,
     interpolate_poses,
     lowpass_runs,
+    lowpass_sos,
     pose_velocities,
     repair_stamps,
     run_bounds,
@@ -202,6 +206,57 @@ def test_slerp_interpolation_is_exact_for_constant_rate_rotation() -> None:
     assert np.max(err) < 1e-9
 
 
+def test_pose_track_slerp_matches_scipy_across_sign_flips_and_standstills() -> None:
+    # An independent slerp (scipy's Slerp per step) at queries inside every step; the
+    # stream holds a sign flip (the same rotation) and a standstill (equal quaternions).
+    from scipy.spatial.transform import Slerp
+
+    rng = np.random.default_rng(4)
+    rot = Rotation.from_rotvec(rng.normal(0.0, 0.6, (40, 3)))
+    quat = rot.as_quat()
+    quat[7] *= -1.0
+    quat[20] = quat[19]
+    t_src = uniform_stamps(30, 39 / 30)
+    track = PoseTrack(PoseStream("/p", t_src, np.zeros((40, 3)), quat), 10 * NS)
+    t_q = np.sort(rng.integers(t_src[0], t_src[-1], 500))
+    got = track.quat_rows_at(track.bracket(t_q)).T
+    want = Slerp((t_src - T0) / NS, Rotation.from_quat(quat))((t_q - T0) / NS)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-15)
+    assert np.max((Rotation.from_quat(got).inv() * want).magnitude()) < 1e-12
+    # At the stamps themselves: the stream's own quaternion.
+    np.testing.assert_array_equal(track.quat_rows_at(track.bracket(t_src[:-1])).T, quat[:-1])
+
+
+def test_linear_rows_resample_an_affine_signal_exactly_and_zero_invalid_queries() -> None:
+    # Resampling onto other stamps: exact for affine signals, within h^2 max|x''| / 8 for
+    # a smooth one, exact at the source stamps; invalid queries (a gap) hold zeros.
+    t_src = np.concatenate([uniform_stamps(1000, 1.0), uniform_stamps(1000, 1.0, 1_200_000_000)])
+    s = (t_src - T0) / NS
+    rows = np.stack([3.0 - 2.0 * s, np.sin(2 * np.pi * 5.0 * s)])
+    t_q = uniform_stamps(120, 2.2, 100_000)
+    br = bracket(t_src, t_q, steps_within(t_src, 50_000_000))
+    out = br.linear_rows(rows)
+    q = (t_q - T0) / NS
+    gap = ~br.valid
+    assert gap.any() and np.all((q[gap] > 1.0) & (q[gap] < 1.2) | (q[gap] > s[-1]))
+    np.testing.assert_allclose(out[0, ~gap], 3.0 - 2.0 * q[~gap], rtol=0, atol=1e-14)
+    bound = (1e-3) ** 2 * (2 * np.pi * 5.0) ** 2 / 8
+    assert np.max(np.abs(out[1, ~gap] - np.sin(2 * np.pi * 5.0 * q[~gap]))) <= bound
+    np.testing.assert_array_equal(out[:, gap], 0.0)
+    np.testing.assert_array_equal(bracket(t_src, t_src, np.ones(t_src.size - 1, bool))
+                                  .linear_rows(rows), rows)
+
+
+def test_running_median_of_five_is_the_middle_value() -> None:
+    from itertools import permutations
+
+    for order in permutations(range(5)):
+        assert _window_medians(np.array(order, dtype=float)[:, None], 5)[0, 0] == 2.0
+    x = np.random.default_rng(2).normal(size=(400, 4)).round(1)  # with ties
+    want = np.median(np.lib.stride_tricks.sliding_window_view(x, 5, axis=0), axis=-1)
+    np.testing.assert_array_equal(_window_medians(x, 5), want)
+
+
 def test_no_interpolation_across_a_long_gap_or_outside_the_stream() -> None:
     t_src = np.concatenate([uniform_stamps(100, 1.0), uniform_stamps(100, 1.0, 1_300_000_000)])
     stream = pose_stream(t_src)
@@ -311,6 +366,23 @@ def test_lowpass_keeps_slow_signal_and_removes_fast_one_per_run() -> None:
     out, applied = lowpass_runs(t, slow[:, None], ok, 480.0)
     assert not applied
     np.testing.assert_array_equal(out[:, 0], slow)
+
+
+def test_filtfilt_rows_is_sosfiltfilt_of_each_run_and_each_row_alone() -> None:
+    sos = lowpass_sos(1000.0, 48.0)
+    assert sos is not None and lowpass_sos(1000.0, 450.0) is None and lowpass_sos(None, 5.0) is None
+    x = np.random.default_rng(5).normal(size=(4, 900))
+    ok = np.ones(899, dtype=bool)
+    ok[[99, 100, 600]] = False  # runs [0, 100), [100], [101, 601), [601, 900): one of 1 sample
+    got = filtfilt_rows(sos, x, ok)
+    want = x.copy()
+    for a, b in ((0, 100), (101, 601), (601, 900)):
+        want[:, a:b] = signal.sosfiltfilt(sos, x[:, a:b], axis=-1, padlen=min(15, b - a - 1))
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(filtfilt_rows(sos, x[2:3], ok), want[2:3])  # rows apart
+    y = x.copy()
+    assert filtfilt_rows(sos, y, ok, in_place=True) is y
+    np.testing.assert_array_equal(y, want)
 
 
 def test_sync_options_validate_fields() -> None:

@@ -87,6 +87,30 @@ def matrices_from_quats_xyzw(quat_xyzw: FloatArray) -> FloatArray:
     return out
 
 
+def matrices_from_quat_rows_xyzw(quat_rows_xyzw: FloatArray) -> FloatArray:
+    """:func:`matrices_from_quats_xyzw` of quaternions stored as component rows.
+
+    ``(4, ...)`` rows x, y, z, w -> ``(3, 3, ...)``: entry ``[i, j]`` is the row of
+    ``A(q)[i, j]`` over the samples, so products with vectors stored as ``(3, ...)`` rows
+    run over contiguous arrays.
+    """
+    x, y, z, w = np.asarray(quat_rows_xyzw, dtype=np.float64)
+    diag = w * w - (x * x + y * y + z * z)
+    out = np.empty((3, 3, *x.shape))
+    out[0, 0] = diag + 2.0 * x * x
+    out[1, 1] = diag + 2.0 * y * y
+    out[2, 2] = diag + 2.0 * z * z
+    xy, xz, yz = 2.0 * x * y, 2.0 * x * z, 2.0 * y * z
+    wx, wy, wz = 2.0 * w * x, 2.0 * w * y, 2.0 * w * z
+    out[0, 1] = xy - wz
+    out[1, 0] = xy + wz
+    out[0, 2] = xz + wy
+    out[2, 0] = xz - wy
+    out[1, 2] = yz - wx
+    out[2, 1] = yz + wx
+    return out
+
+
 def quats_xyzw_from_matrices(matrices: FloatArray) -> FloatArray:
     """Unit quaternions (w >= 0) of rotation matrices: ``(..., 3, 3) -> (..., 4)``.
 

@@ -10,26 +10,79 @@ object's own pose for a sensor mounted rigidly on the object). Then
 
 with ``s`` the sensor's ``wrench_sign``: the force applied to the object in world axes
 and its moment about the object's body origin ``r_obj``.
+
+The stage (:func:`sensors_on_mocap`) works on whole arrays stored as component rows
+(``(3, n)`` vectors, ``(4, n)`` quaternions): the poses are interpolated to the wrench
+stamps (each distinct bracket once, whatever the number of sensors sharing it), the
+readings moved to the object in blocks of samples, low-passed at the wrench rate and
+resampled onto the mocap stamps. Sensors that share wrench stamps and usable samples are
+summed before the filter (it is linear), so the object wrench is filtered once for them.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
-from cgi_infer.core.rotations import cross3, matrices_from_quats_xyzw
+from cgi_infer.core.rotations import matrices_from_quat_rows_xyzw, matrices_from_quats_xyzw
+from cgi_infer.core.samples import SensorReadings
 from cgi_infer.io.config import SensorConfig
-from cgi_infer.io.streams import PoseStream, WrenchStream
-from cgi_infer.io.sync import (
-    SyncOptions,
-    bracket,
-    gap_ns,
-    interpolate_poses,
-    lowpass_runs,
-    steps_within,
-)
+from cgi_infer.io.streams import WrenchStream
+from cgi_infer.io.sync import Bracket, PoseTrack, bracket, filtfilt_rows, lowpass_sos, steps_within
+
+_BLOCK = 1 << 15  # wrench samples per block of the transfer (bounded temporaries)
+
+
+def _rotate_rows(a: FloatArray, v: FloatArray) -> FloatArray:
+    """``A v`` for ``(3, 3, b)`` matrix entries and ``(3, b)`` (or ``(3,)``) vector rows."""
+    out: FloatArray = np.einsum("ijb,jb->ib" if v.ndim == 2 else "ijb,j->ib", a, v)
+    return out
+
+
+def _cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a x b`` of ``(3, b)`` vector rows."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def object_wrench_rows(
+    force_sensor: FloatArray,
+    torque_sensor: FloatArray,
+    body_position: FloatArray,
+    body_quat_xyzw: FloatArray,
+    mount_translation: FloatArray,
+    mount_quat_xyzw: FloatArray,
+    object_position: FloatArray,
+    wrench_sign: int,
+) -> tuple[FloatArray, FloatArray]:
+    """The object wrench of sensor readings (module docstring), over component rows.
+
+    Args:
+        force_sensor, torque_sensor: ``(3, n)`` message force (N) and torque about the
+            sensor origin (N m), sensor axes.
+        body_position, body_quat_xyzw: ``(3, n)``, ``(4, n)`` pose of the body carrying
+            the sensor, at the wrench stamps.
+        mount_translation, mount_quat_xyzw: ``(3,)``, ``(4,)`` sensor frame in the body frame.
+        object_position: ``(3, n)`` object body origin in the world at the wrench stamps.
+        wrench_sign: +1 or -1 (``docs/config.md``).
+
+    Returns:
+        ``force`` (3, n) world axes and ``moment`` (3, n) about the object origin, world axes.
+    """
+    a_body = matrices_from_quat_rows_xyzw(body_quat_xyzw)
+    # s A(q_m): the sign (+-1, exact) rides on the mount; s n = s A_s tau + lever x s A_s f.
+    mount = wrench_sign * matrices_from_quats_xyzw(np.asarray(mount_quat_xyzw, np.float64))
+    force = _rotate_rows(a_body, mount @ force_sensor)  # A(q_b) (s A(q_m) f) = s A_s f
+    torque = _rotate_rows(a_body, mount @ torque_sensor)
+    offset = np.asarray(mount_translation, dtype=np.float64)
+    lever = body_position + _rotate_rows(a_body, offset) - object_position  # o_s - r_obj
+    moment = torque + _cross_rows(lever, force)
+    return force, moment
 
 
 def sensor_wrench_to_object(
@@ -42,90 +95,276 @@ def sensor_wrench_to_object(
     object_position: FloatArray,
     wrench_sign: int,
 ) -> tuple[FloatArray, FloatArray]:
-    """The object wrench of sensor readings (see the module docstring).
+    """:func:`object_wrench_rows` of ``(n, 3)`` / ``(n, 4)`` arrays -> ``(n, 3)`` force
+    and moment (world axes, moment about the object origin)."""
+    force, moment = object_wrench_rows(
+        np.asarray(force_sensor, dtype=np.float64).T, np.asarray(torque_sensor, np.float64).T,
+        np.asarray(body_position, dtype=np.float64).T, np.asarray(body_quat_xyzw, np.float64).T,
+        mount_translation, mount_quat_xyzw, np.asarray(object_position, np.float64).T,
+        wrench_sign,
+    )
+    return force.T, moment.T
 
-    Args:
-        force_sensor, torque_sensor: ``(n, 3)`` message force (N) and torque about the
-            sensor origin (N m), sensor axes.
-        body_position, body_quat_xyzw: ``(n, 3)``, ``(n, 4)`` pose of the body carrying
-            the sensor, at the wrench stamps.
-        mount_translation, mount_quat_xyzw: ``(3,)``, ``(4,)`` sensor frame in the body frame.
-        object_position: ``(n, 3)`` object body origin in the world at the wrench stamps.
-        wrench_sign: +1 or -1 (``docs/config.md``).
 
-    Returns:
-        ``force`` (n, 3) world axes and ``moment`` (n, 3) about the object origin, world axes.
-    """
-    a_body = matrices_from_quats_xyzw(body_quat_xyzw)
-    a_sensor = a_body @ matrices_from_quats_xyzw(mount_quat_xyzw)
-    origin = body_position + a_body @ np.asarray(mount_translation, dtype=np.float64)
-    force = np.einsum("nij,nj->ni", a_sensor, force_sensor)
-    torque = np.einsum("nij,nj->ni", a_sensor, torque_sensor)
-    moment = torque + cross3(origin - object_position, force)
-    return wrench_sign * force, wrench_sign * moment
+@dataclass(frozen=True, eq=False)
+class WrenchTrack:
+    """A cleaned (and tared) wrench stream with its gap threshold (ns) and median rate."""
+
+    stream: WrenchStream
+    gap_ns: int
+    rate_hz: float | None
+
+    @cached_property
+    def step_ok(self) -> BoolArray:
+        """``(n-1,)`` the steps that are not gaps."""
+        return steps_within(self.stream.t_ns, self.gap_ns)
+
+    def reading_rows(self, usable: BoolArray) -> FloatArray:
+        """``(6, n)`` the message force and torque rows, zero where not ``usable``."""
+        rows = np.empty((6, len(self.stream)))
+        rows[:3] = self.stream.force.T
+        rows[3:] = self.stream.torque.T
+        np.copyto(rows, 0.0, where=~usable)
+        return rows
 
 
 @dataclass(frozen=True)
-class SensorOnMocap:
-    """One sensor's object wrench on the mocap stamps.
+class SensorWrenches:
+    """The stage's output on the mocap stamps ``(m,)``.
 
-    ``force``, ``moment``: ``(m, 3)`` (zeros where invalid); ``reading``: ``(m, 6)`` the
-    sensor's own message force and torque (sensor axes, sign not applied), filtered and
-    resampled the same way; ``valid``: ``(m,)``;
-    ``filtered``: whether the anti-alias low-pass was applied; ``wrench_valid``: how many
-    of the sensor's own samples had both poses available.
+    ``force``, ``moment``: ``(m, 3)`` the object wrench summed over the sensors (zeros
+    where a sensor has no value); ``reading``: ``(k, m, 6)`` each sensor's own message
+    force and torque (sensor axes, sign not applied), filtered and resampled the same way;
+    ``valid``: ``(k, m)`` where each sensor has a value; ``filtered``: per sensor whether
+    the anti-alias low-pass was applied; ``usable``: per sensor how many of its own samples
+    had both poses available.
     """
 
     force: FloatArray
     moment: FloatArray
     reading: FloatArray
     valid: BoolArray
-    filtered: bool
-    wrench_valid: int
+    filtered: tuple[bool, ...]
+    usable: tuple[int, ...]
 
 
-def sensor_object_wrench_on_mocap(
-    sensor: SensorConfig,
-    wrench: WrenchStream,
-    body: PoseStream | None,
-    obj: PoseStream,
-    t_mocap: IntArray,
-    options: SyncOptions,
-    cutoff_hz: float,
-) -> SensorOnMocap:
-    """Transform one cleaned wrench stream to the object and resample it to ``t_mocap``.
+def _same_stamps(a: IntArray, b: IntArray) -> bool:
+    return a is b or (a.shape == b.shape and bool(np.array_equal(a, b)))
 
-    Body and object poses are interpolated to the WRENCH stamps (``body`` None: the
-    sensor is on the object, whose pose is used), the readings are transformed with
-    :func:`sensor_wrench_to_object`, low-passed (together with the raw readings) at
-    ``cutoff_hz`` (zero phase, per run of usable wrench samples) and linearly resampled
-    onto the mocap stamps. A mocap stamp
-    gets no value when it is not inside a run of usable wrench samples. Each stream's
-    gaps are its own (:func:`~cgi_infer.io.sync.gap_ns`).
+
+@dataclass(frozen=True, eq=False)
+class SensorGroup:
+    """Sensors whose object wrenches are summed and filtered together: the same wrench
+    stamps and the same usable samples, hence the same runs.
+
+    ``stamps``: the first member's wrench track (the others' stamps equal its);
+    ``members``: the sensors (config indices); ``usable`` (n,): the wrench samples with
+    the object's and every member's body pose; ``object_at`` and ``body_at``: where the
+    object's pose and each member's carrying body's pose fall at the wrench stamps.
     """
-    obj_gap = gap_ns(obj.t_ns, options)
-    if body is None:
-        obj_pos, obj_quat, ok_obj = interpolate_poses(obj, wrench.t_ns, obj_gap)
-        body_pos, body_quat, ok_body = obj_pos, obj_quat, ok_obj
+
+    stamps: WrenchTrack
+    members: tuple[int, ...]
+    usable: BoolArray
+    object_at: Bracket
+    body_at: tuple[Bracket, ...]
+
+    @cached_property
+    def step_ok(self) -> BoolArray:
+        """``(n-1,)`` the steps inside runs of usable wrench samples."""
+        return self.stamps.step_ok & self.usable[:-1] & self.usable[1:]
+
+
+def group_sensors(
+    wrenches: Sequence[WrenchTrack], bodies: Sequence[PoseTrack | None], obj: PoseTrack
+) -> list[SensorGroup]:
+    """Where the poses fall at the wrench stamps, and which sensors go together.
+
+    Each distinct (pose stamps, wrench stamps) bracket is computed once: sensors on one
+    wrench clock share the object's, and bodies tracked in the same frames (same stamps
+    and gap, e.g. every rigid body of one OptiTrack stream) share one. ``bodies[i]``
+    None: sensor ``i`` is on the object. A sensor's usable samples have both poses
+    (:func:`~cgi_infer.io.sync.bracket`).
+    """
+    brackets: dict[tuple[int, int], Bracket] = {}
+    clocks: list[WrenchTrack] = []  # one track per distinct wrench stamp array
+
+    def clock(w: WrenchTrack) -> WrenchTrack:
+        for c in clocks:
+            if c is w or (c.gap_ns == w.gap_ns and _same_stamps(c.stream.t_ns, w.stream.t_ns)):
+                return c
+        clocks.append(w)
+        return w
+
+    frames: list[PoseTrack] = [obj]  # one track per distinct pose stamp array (and gap)
+
+    def at(track: PoseTrack, w: WrenchTrack) -> Bracket:
+        for f in frames:
+            if f is track or (f.gap_ns == track.gap_ns
+                              and _same_stamps(f.stream.t_ns, track.stream.t_ns)):
+                track = f
+                break
+        else:
+            frames.append(track)
+        key = (id(track), id(w))
+        if key not in brackets:
+            brackets[key] = track.bracket(w.stream.t_ns)
+        return brackets[key]
+
+    groups: list[SensorGroup] = []
+    for i, (wrench, body) in enumerate(zip(wrenches, bodies, strict=True)):
+        w = clock(wrench)
+        obj_at = at(obj, w)
+        body_at = obj_at if body is None else at(body, w)
+        usable = obj_at.valid if body_at is obj_at else obj_at.valid & body_at.valid
+        for j, g in enumerate(groups):
+            if g.stamps is w and np.array_equal(g.usable, usable):
+                groups[j] = SensorGroup(w, (*g.members, i), g.usable, obj_at,
+                                        (*g.body_at, body_at))
+                break
+        else:
+            groups.append(SensorGroup(w, (i,), usable, obj_at, (body_at,)))
+    return groups
+
+
+def group_object_wrench(
+    group: SensorGroup,
+    sensors: Sequence[SensorConfig],
+    wrenches: Sequence[WrenchTrack],
+    bodies: Sequence[PoseTrack | None],
+    obj: PoseTrack,
+) -> FloatArray:
+    """``(6, n)`` the group's object force and moment rows summed over its members at its
+    wrench stamps (zero where not usable), block by block of samples.
+
+    A member's lever ``o_s - r_obj`` comes from the interpolated position difference
+    ``r_b - r_obj`` when its body shares the object's bracket (one interpolation).
+    """
+    n = len(group.stamps.stream)
+    out = np.zeros((6, n))
+    members = []
+    for i, body_at in zip(group.members, group.body_at, strict=True):
+        body = bodies[i] or obj  # a sensor on the object is carried by it
+        # r_b - r_obj at the pose stamps, when both are interpolated alike (None: apart).
+        relative = (np.zeros((3, 1)) if body is obj else
+                    body.position_rows - obj.position_rows if body_at is group.object_at
+                    else None)
+        members.append((i, body, body_at, relative))
+    need_obj = any(relative is None for *_, relative in members)
+    for c0 in range(0, n, _BLOCK):
+        block = slice(c0, min(c0 + _BLOCK, n))
+        keep = group.usable[block]
+        obj_pos = obj.position_at(group.object_at[block]) if need_obj else np.zeros((3, 1))
+        for i, body, body_at, relative in members:
+            sensor, stream = sensors[i], wrenches[i].stream
+            part = body_at[block]
+            if relative is None:
+                base, origin = body.position_at(part), obj_pos
+            else:
+                base = relative if relative.shape[1] == 1 else part.linear_rows(relative)
+                origin = np.zeros((3, 1))
+            force, moment = object_wrench_rows(
+                stream.force[block].T, stream.torque[block].T, base, body.quat_rows_at(part),
+                sensor.mount_translation, sensor.mount_quat_xyzw, origin, sensor.wrench_sign)
+            np.add(out[:3, block], force, out=out[:3, block], where=keep)
+            np.add(out[3:, block], moment, out=out[3:, block], where=keep)
+    return out
+
+
+def filter_resample(
+    rows: FloatArray, sos: FloatArray | None, step_ok: BoolArray, to_mocap: Bracket,
+    owned: bool = False,
+) -> FloatArray:
+    """``(k, n)`` rows at the wrench stamps, low-passed (``sos``; None: not) per run of
+    ``step_ok`` and linearly resampled at the queries of ``to_mocap`` -> ``(k, m)``.
+    ``owned``: the rows are a temporary the filter may overwrite."""
+    if sos is not None:
+        rows = filtfilt_rows(sos, rows, step_ok, in_place=owned)
+    return to_mocap.linear_rows(rows)
+
+
+def sensors_on_mocap(
+    sensors: Sequence[SensorConfig],
+    wrenches: Sequence[WrenchTrack],
+    bodies: Sequence[PoseTrack | None],
+    obj: PoseTrack,
+    t_mocap: IntArray,
+    cutoff_hz: float,
+    threads: int = 1,
+) -> SensorWrenches:
+    """Move every sensor's cleaned wrench stream to the object and onto ``t_mocap``.
+
+    ``wrenches[i]`` and ``bodies[i]`` belong to ``sensors[i]`` (at least one; ``bodies[i]``
+    None: the sensor is on the object, whose pose is used). Body and object poses are
+    interpolated to the WRENCH stamps (:func:`group_sensors`), the readings transformed
+    (:func:`group_object_wrench`), low-passed at ``cutoff_hz`` together with the raw
+    readings (zero phase, per run of usable wrench samples;
+    :func:`~cgi_infer.io.sync.lowpass_sos` says when at all) and linearly resampled onto
+    the mocap stamps (:func:`filter_resample`). A mocap stamp gets no value from a sensor
+    when it is not inside a run of that sensor's usable wrench samples. Each stream's gaps
+    are its own. ``threads`` > 1 filters the groups' and sensors' rows in that many threads.
+    """
+    groups = group_sensors(wrenches, bodies, obj)
+    group_of = {i: g for g in groups for i in g.members}
+    to_mocap = {id(g): bracket(g.stamps.stream.t_ns, t_mocap, g.step_ok, g.usable)
+                for g in groups}
+    sos = {id(g): lowpass_sos(g.stamps.rate_hz, cutoff_hz) for g in groups}
+    rows = {id(g): group_object_wrench(g, sensors, wrenches, bodies, obj) for g in groups}
+
+    def run(job: tuple[SensorGroup, int | None]) -> FloatArray:
+        """Filter and resample a group's object wrench (None) or a sensor's readings."""
+        g, i = job
+        values = rows.pop(id(g)) if i is None else wrenches[i].reading_rows(g.usable)
+        return filter_resample(values, sos[id(g)], g.step_ok, to_mocap[id(g)], owned=True)
+
+    jobs: list[tuple[SensorGroup, int | None]] = [(g, None) for g in groups]
+    jobs += [(group_of[i], i) for i in range(len(sensors))]
+    if threads > 1 and len(jobs) > 1:
+        with ThreadPoolExecutor(max_workers=min(threads, len(jobs))) as pool:
+            done = list(pool.map(run, jobs))
     else:
-        # The moment transfer needs only the object's position at the wrench stamps.
-        br_obj = bracket(obj.t_ns, wrench.t_ns, steps_within(obj.t_ns, obj_gap))
-        obj_pos, ok_obj = br_obj.linear(obj.position), br_obj.valid
-        body_pos, body_quat, ok_body = interpolate_poses(body, wrench.t_ns,
-                                                         gap_ns(body.t_ns, options))
-    usable = ok_obj & ok_body
-    force, moment = sensor_wrench_to_object(
-        wrench.force, wrench.torque, body_pos, body_quat,
-        sensor.mount_translation, sensor.mount_quat_xyzw, obj_pos, sensor.wrench_sign,
+        done = [run(job) for job in jobs]
+    total = np.zeros((6, np.asarray(t_mocap).size))
+    for resampled in done[:len(groups)]:
+        total += resampled
+    return SensorWrenches(
+        force=total[:3].T.copy(), moment=total[3:].T.copy(),
+        reading=np.stack([r.T for r in done[len(groups):]]),
+        valid=np.stack([to_mocap[id(group_of[i])].valid for i in range(len(sensors))]),
+        filtered=tuple(sos[id(group_of[i])] is not None for i in range(len(sensors))),
+        usable=tuple(int(np.count_nonzero(group_of[i].usable)) for i in range(len(sensors))),
     )
-    values = np.concatenate([force, moment, wrench.force, wrench.torque], axis=1)
-    values[~usable] = 0.0
-    step_ok = steps_within(wrench.t_ns, gap_ns(wrench.t_ns, options)) & usable[:-1] & usable[1:]
-    values, filtered = lowpass_runs(wrench.t_ns, values, step_ok, cutoff_hz)
-    br = bracket(wrench.t_ns, t_mocap, step_ok, usable)
-    resampled = br.linear(values)
-    return SensorOnMocap(
-        force=resampled[:, :3], moment=resampled[:, 3:6], reading=resampled[:, 6:],
-        valid=br.valid,
-        filtered=filtered, wrench_valid=int(usable.sum()),
+
+
+def sensor_readings(
+    sensors: Sequence[SensorConfig],
+    bodies: Sequence[PoseTrack | None],
+    obj: PoseTrack,
+    separate: Sequence[bool],
+    wrenches: SensorWrenches,
+) -> SensorReadings:
+    """Each sensor's own reading and its frame in the world on the object's stamps."""
+    t_ns = obj.stream.t_ns
+    rotations, origins = [], []
+    for sensor, body in zip(sensors, bodies, strict=True):
+        if body is None:
+            pos, quat = obj.stream.position, obj.stream.quat_xyzw
+        else:
+            br = body.bracket(t_ns)
+            pos = body.position_at(br).T
+            quat = np.zeros((t_ns.size, 4))
+            quat[:, 3] = 1.0  # identity where the body has no pose (those samples are dropped)
+            quat[br.valid] = body.quat_rows_at(br).T[br.valid]
+        a_body = matrices_from_quats_xyzw(quat)
+        rotations.append(a_body @ matrices_from_quats_xyzw(sensor.mount_quat_xyzw))
+        t_m = np.asarray(sensor.mount_translation, dtype=np.float64)
+        origins.append(pos + (a_body[:, :, 0] * t_m[0] + a_body[:, :, 1] * t_m[1]
+                              + a_body[:, :, 2] * t_m[2]))
+    return SensorReadings(
+        names=tuple(s.name for s in sensors),
+        wrench=wrenches.reading,
+        separate=tuple(separate),
+        rotation=np.stack(rotations),
+        origin=np.stack(origins),
+        sign=tuple(int(s.wrench_sign) for s in sensors),
     )

@@ -1,18 +1,22 @@
 """A recording and its tool config -> the core's :class:`~cgi_infer.core.samples.Samples`.
 
-Pipeline (``docs/format.md``: conventions, inputs, tool configuration): ask the reader for
-the config's topics only; clean every stream (invalid messages dropped, stamps, quaternion
-norm and sign, pose outliers dropped, see :mod:`cgi_infer.io.sync`);
-the mocap stamps of the object pose are the time base; each sensor's wrench is moved to
-the object at the wrench stamps, low-passed, resampled onto the time base and summed
-(:mod:`cgi_infer.io.frames`); velocities come from Savitzky-Golay differentiation per
-contiguous run. A time-base sample is kept when it has velocities (its run is at least one
-window long) and, with sensors, a wrench from every sensor.
-"""
+The data flow once downward (``docs/format.md``: conventions, inputs, tool
+configuration), each stage a function over whole arrays:
 
+1. read: ask the reader for the config's topics only (:func:`load_recording`);
+2. clean each stream once (:func:`clean_streams`): invalid messages dropped, stamps
+   repaired, quaternion norm and sign, pose outliers dropped (:mod:`cgi_infer.io.sync`),
+   wrenches tared; each stream's gap threshold and rate are fixed here;
+3. velocities on the time base, the object pose's mocap stamps: Savitzky-Golay
+   differentiation per contiguous run (:func:`~cgi_infer.io.sync.track_velocities`);
+4. bring the sensors to the object at the wrench stamps, low-pass, resample onto the time
+   base and sum (:func:`~cgi_infer.io.frames.sensors_on_mocap`);
+5. ``Samples``: a time-base sample is kept when it has velocities (its run is at least
+   one window long) and, with sensors, a wrench from every sensor
+   (:func:`samples_from_streams`, which reads ``config.sync`` once for these stages).
+"""
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,12 +24,11 @@ from typing import Any
 import numpy as np
 
 from cgi_infer.core.errors import CoreError
-from cgi_infer.core.rotations import matrices_from_quats_xyzw
 from cgi_infer.core.samples import Samples, SensorReadings
 from cgi_infer.errors import show
 from cgi_infer.io.config import ToolConfig
 from cgi_infer.io.errors import RecordingError
-from cgi_infer.io.frames import SensorOnMocap, sensor_object_wrench_on_mocap
+from cgi_infer.io.frames import WrenchTrack, sensor_readings, sensors_on_mocap
 from cgi_infer.io.readers._decode import normalize_msgtype
 from cgi_infer.io.streams import (
     PoseSource,
@@ -38,19 +41,18 @@ from cgi_infer.io.sync import (
     GAP_FACTOR,
     MIN_GAP_S,
     Cleaning,
+    PoseTrack,
     SyncOptions,
     bracket,
     clean_pose_stream,
     clean_wrench_stream,
-    gap_ns,
-    interpolate_poses,
     median_rate_hz,
     min_savgol_window,
-    pose_velocities,
     run_bounds,
     run_ids,
     savgol_window,
     steps_within,
+    track_velocities,
 )
 
 _POSE_TYPES = frozenset({
@@ -179,7 +181,7 @@ def _stream_stats(t_ns: np.ndarray, count: int, cleaning: Cleaning) -> dict[str,
     steps = np.diff(t_ns)
     return {
         "count": count,
-        "rate_hz": median_rate_hz(t_ns),
+        "rate_hz": cleaning.rate_hz,
         "duplicates": cleaning.duplicates,
         "reordered": cleaning.reordered,
         "invalid": cleaning.invalid,
@@ -208,33 +210,6 @@ def tare_wrench_stream(stream: WrenchStream, tare_s: float) -> tuple[WrenchStrea
     tared = WrenchStream(stream.topic, stream.t_ns, stream.force - offset[:3],
                          stream.torque - offset[3:], stream.frame_id)
     return tared, offset
-
-
-def sensor_readings(
-    config: ToolConfig,
-    parts: list[SensorOnMocap],
-    bodies: list[PoseStream | None],
-    obj: PoseStream,
-    t_ns: np.ndarray,
-) -> SensorReadings:
-    """Each sensor's own reading and its frame in the world on the mocap stamps ``t_ns``."""
-    rotations, origins = [], []
-    for sensor, body in zip(config.sensors, bodies, strict=True):
-        if body is None:
-            pos, quat = obj.position, obj.quat_xyzw
-        else:
-            pos, quat, _ok = interpolate_poses(body, t_ns, gap_ns(body.t_ns, config.sync))
-        a_body = matrices_from_quats_xyzw(quat)
-        rotations.append(a_body @ matrices_from_quats_xyzw(sensor.mount_quat_xyzw))
-        origins.append(pos + a_body @ np.asarray(sensor.mount_translation, dtype=np.float64))
-    return SensorReadings(
-        names=tuple(s.name for s in config.sensors),
-        wrench=np.stack([part.reading for part in parts]),
-        separate=tuple(s.body_pose not in (None, config.object_pose) for s in config.sensors),
-        rotation=np.stack(rotations),
-        origin=np.stack(origins),
-        sign=tuple(int(s.wrench_sign) for s in config.sensors),
-    )
 
 
 def _nice_up(x: float) -> float:
@@ -313,26 +288,43 @@ def _exclusions(
     return reasons, hints
 
 
-def samples_from_streams(
-    streams: RecordingStreams, config: ToolConfig, threads: int = 1
-) -> tuple[Samples, StreamSummary]:
-    """Synchronise decoded streams into valid :class:`Samples` and a summary.
+@dataclass(frozen=True)
+class CleanStreams:
+    """Every stream a config needs, cleaned once (the first stage of the flow).
 
-    For ``streams.object_frame_wrench`` (the wide CSV) the one wrench stream, if any, is
-    already the object wrench at the pose stamps and is taken as is (no transform, no
-    filter); otherwise every sensor of ``config`` is transformed, filtered and summed.
-    ``config.sensors == ()`` (or a wrench-less CSV) gives kinematics-only samples.
-    ``threads`` > 1 processes the sensors in that many threads (numpy releases the GIL).
-    Raises :class:`RecordingError` on bad data (naming the file and topic).
+    ``object``: the object's pose track, whose stamps are the time base, and
+    ``object_cleaning`` what cleaning did to it; per sensor (config order) its carrying
+    body's track (None: on the object) in ``bodies`` and its wrench track in ``wrenches``
+    (a stream shared by sensors is one track); ``object_wrench``: the wide CSV's object
+    wrench, if any. ``topics``: the summary row of each stream (first seen first) and
+    ``warnings`` what cleaning reported, in the same order.
     """
-    file = streams.path
-    opts = config.sync
-    warnings = list(streams.warnings)
-    topics: dict[str, dict[str, Any]] = {}
-    cleaned: dict[str, tuple[PoseStream, Cleaning]] = {}
 
-    def pose(source: PoseSource, role: str) -> PoseStream:
-        if source.key not in cleaned:
+    object: PoseTrack
+    object_cleaning: Cleaning
+    bodies: tuple[PoseTrack | None, ...]
+    wrenches: tuple[WrenchTrack, ...]
+    object_wrench: WrenchTrack | None
+    topics: dict[str, dict[str, Any]]
+    warnings: list[str]
+
+
+def clean_streams(streams: RecordingStreams, config: ToolConfig) -> CleanStreams:
+    """Clean each stream the config needs once: invalid messages dropped, stamps repaired
+    (or rejected), quaternions normalised and sign-continuous, pose outliers dropped
+    (:mod:`cgi_infer.io.sync`), wrenches tared (``sync.tare_s``).
+
+    Raises :class:`RecordingError` (naming the file and topic) for a stream that was not
+    read or has no valid message.
+    """
+    file, opts = streams.path, config.sync
+    topics: dict[str, dict[str, Any]] = {}
+    warnings = list(streams.warnings)
+    poses: dict[str, tuple[PoseTrack, Cleaning]] = {}
+    wrenches: dict[str, WrenchTrack] = {}
+
+    def pose(source: PoseSource, role: str) -> PoseTrack:
+        if source.key not in poses:
             raw = _pick_pose(streams, source)
             stream, cleaning = clean_pose_stream(raw, opts.stamps, file, opts)
             if len(stream) == 0:
@@ -341,88 +333,116 @@ def samples_from_streams(
             topics[source.key] = {"role": role, "type": info.msgtype if info else "",
                                   **_stream_stats(stream.t_ns, len(raw), cleaning)}
             warnings.extend(cleaning.warnings(source.key))
-            cleaned[source.key] = (stream, cleaning)
-        return cleaned[source.key][0]
+            poses[source.key] = (PoseTrack(stream, cleaning.gap_ns), cleaning)
+        return poses[source.key][0]
+
+    def wrench(raw: WrenchStream, role: str, msgtype: str) -> tuple[WrenchTrack, Cleaning]:
+        stream, cleaning = clean_wrench_stream(raw, opts.stamps, file, opts)
+        topics[raw.topic] = {"role": role, "type": msgtype,
+                             **_stream_stats(stream.t_ns, len(raw), cleaning)}
+        return WrenchTrack(stream, cleaning.gap_ns, cleaning.rate_hz), cleaning
 
     obj = pose(config.object_pose, "object_pose")
-    t = obj.t_ns
-    n = t.size
-    velocity, omega, velocity_valid = pose_velocities(obj, opts)
-    wrench_valid = np.ones(n, dtype=bool)
-    force: np.ndarray | None = None
-    moment: np.ndarray | None = None
-    readings: SensorReadings | None = None
-
+    object_wrench = None
+    bodies: list[PoseTrack | None] = []
     if streams.object_frame_wrench:
         if streams.wrenches:
             if len(streams.wrenches) > 1:
                 raise RecordingError(f"{file}: expected one object wrench stream, got "
                                      f"{len(streams.wrenches)}")
             raw_w = next(iter(streams.wrenches.values()))
-            wrench, cleaning_w = clean_wrench_stream(raw_w, opts.stamps, file, opts)
-            topics[raw_w.topic] = {"role": "object_wrench", "type": "",
-                                   **_stream_stats(wrench.t_ns, len(raw_w), cleaning_w)}
+            object_wrench, cleaning_w = wrench(raw_w, "object_wrench", "")
             warnings.extend(cleaning_w.warnings(raw_w.topic))
-            br = bracket(wrench.t_ns, t, steps_within(wrench.t_ns, cleaning_w.gap_ns))
-            force, moment = br.linear(wrench.force), br.linear(wrench.torque)
-            wrench_valid &= br.valid
-    elif config.sensors:
-        rate = median_rate_hz(t)
-        cutoff = opts.wrench_lowpass_hz
-        if cutoff is None:
-            cutoff = _DEFAULT_CUTOFF_FRACTION * rate if rate else np.inf
-        force = np.zeros((n, 3))
-        moment = np.zeros((n, 3))
-        wrench_cache: dict[str, WrenchStream] = {}
-        bodies: list[PoseStream | None] = []
+    else:
         for sensor in config.sensors:
             topic = sensor.wrench_topic
-            if topic not in wrench_cache:
+            if topic not in wrenches:
                 if topic not in streams.wrenches:
                     raise RecordingError(f"{file}: wrench topic {topic} was not read")
-                raw_w = streams.wrenches[topic]
-                cleaned_w, cleaning_w = clean_wrench_stream(raw_w, opts.stamps, file, opts)
-                if len(cleaned_w) == 0:
+                info = streams.topics.get(topic)
+                track, cleaning_w = wrench(streams.wrenches[topic], "wrench",
+                                           info.msgtype if info else "")
+                if len(track.stream) == 0:
                     raise RecordingError(f"{file}: wrench topic {topic} (sensor {sensor.name}) "
                                          "has no messages")
-                info = streams.topics.get(topic)
-                topics[topic] = {"role": "wrench", "type": info.msgtype if info else "",
-                                 **_stream_stats(cleaned_w.t_ns, len(raw_w), cleaning_w)}
                 if opts.tare_s > 0:
-                    cleaned_w, offset = tare_wrench_stream(cleaned_w, opts.tare_s)
+                    tared, offset = tare_wrench_stream(track.stream, opts.tare_s)
+                    track = WrenchTrack(tared, track.gap_ns, track.rate_hz)
                     topics[topic]["tare"] = offset.tolist()
-                wrench_cache[topic] = cleaned_w
+                wrenches[topic] = track
                 warnings.extend(cleaning_w.warnings(topic))
             bodies.append(None if sensor.body_pose is None else pose(sensor.body_pose, "body_pose"))
+    return CleanStreams(
+        object=obj, object_cleaning=poses[config.object_pose.key][1], bodies=tuple(bodies),
+        wrenches=() if streams.object_frame_wrench else tuple(
+            wrenches[s.wrench_topic] for s in config.sensors),
+        object_wrench=object_wrench, topics=topics, warnings=warnings,
+    )
 
-        def transform(i: int) -> SensorOnMocap:
-            sensor = config.sensors[i]
-            return sensor_object_wrench_on_mocap(sensor, wrench_cache[sensor.wrench_topic],
-                                                 bodies[i], obj, t, opts, float(cutoff))
 
-        # The sensors are independent and numpy releases the GIL on these large arrays.
-        indices = range(len(config.sensors))
-        if threads > 1 and len(config.sensors) > 1:
-            with ThreadPoolExecutor(max_workers=min(len(config.sensors), threads)) as pool:
-                parts = list(pool.map(transform, indices))
-        else:
-            parts = [transform(i) for i in indices]
-        for sensor, part in zip(config.sensors, parts, strict=True):
+def wrench_cutoff_hz(options: SyncOptions, mocap_rate_hz: float | None) -> float:
+    """The wrench low-pass cutoff: ``sync.wrench_lowpass_hz``, else 0.4 x the mocap rate
+    (inf: none, for a time base of fewer than two stamps)."""
+    if options.wrench_lowpass_hz is not None:
+        return float(options.wrench_lowpass_hz)
+    return _DEFAULT_CUTOFF_FRACTION * mocap_rate_hz if mocap_rate_hz else float(np.inf)
+
+
+def samples_from_streams(
+    streams: RecordingStreams, config: ToolConfig, threads: int = 1
+) -> tuple[Samples, StreamSummary]:
+    """Synchronise decoded streams into valid :class:`Samples` and a summary.
+
+    The flow, each stage over whole arrays: :func:`clean_streams` (each stream once);
+    velocities on the object's stamps (:func:`~cgi_infer.io.sync.track_velocities`); the
+    sensors' wrenches moved to the object, low-passed and resampled onto those stamps
+    (:func:`~cgi_infer.io.frames.sensors_on_mocap`); the valid samples kept.
+
+    For ``streams.object_frame_wrench`` (the wide CSV) the one wrench stream, if any, is
+    already the object wrench at the pose stamps and is taken as is (no transform, no
+    filter); otherwise every sensor of ``config`` is transformed, filtered and summed.
+    ``config.sensors == ()`` (or a wrench-less CSV) gives kinematics-only samples.
+    ``threads`` > 1 filters the sensors' rows in that many threads (numpy releases the GIL).
+    Raises :class:`RecordingError` on bad data (naming the file and topic).
+    """
+    opts = config.sync
+    clean = clean_streams(streams, config)
+    obj = clean.object
+    t = obj.stream.t_ns
+    n = t.size
+    window = savgol_window(t, opts.velocity_window_s, opts.velocity_polyorder)
+    velocity, omega, velocity_valid = track_velocities(obj, window, opts.velocity_polyorder)
+    topics, warnings = clean.topics, clean.warnings
+    wrench_valid = np.ones(n, dtype=bool)
+    force: np.ndarray | None = None
+    moment: np.ndarray | None = None
+    readings: SensorReadings | None = None
+
+    if clean.object_wrench is not None:
+        w = clean.object_wrench
+        br = bracket(w.stream.t_ns, t, w.step_ok)
+        force, moment = br.linear(w.stream.force), br.linear(w.stream.torque)
+        wrench_valid &= br.valid
+    elif config.sensors:
+        cutoff = wrench_cutoff_hz(opts, clean.object_cleaning.rate_hz)
+        on_mocap = sensors_on_mocap(config.sensors, clean.wrenches, clean.bodies, obj, t,
+                                    cutoff, threads)
+        for i, sensor in enumerate(config.sensors):
             topic = sensor.wrench_topic
-            topics[topic]["lowpass_hz"] = float(cutoff) if part.filtered else None
-            topics[topic]["usable"] = part.wrench_valid
-            force += part.force
-            moment += part.moment
-            wrench_valid &= part.valid
-            missing = int(np.count_nonzero(~part.valid))
+            topics[topic]["lowpass_hz"] = cutoff if on_mocap.filtered[i] else None
+            topics[topic]["usable"] = on_mocap.usable[i]
+            wrench_valid &= on_mocap.valid[i]
+            missing = int(np.count_nonzero(~on_mocap.valid[i]))
             if missing:
                 warnings.append(f"sensor {sensor.name}: {missing} of {n} mocap samples "
                                 f"have no wrench from {topic}")
-        readings = sensor_readings(config, parts, bodies, obj, t)
+        force, moment = on_mocap.force, on_mocap.moment
+        separate = [s.body_pose not in (None, config.object_pose) for s in config.sensors]
+        readings = sensor_readings(config.sensors, clean.bodies, obj, separate, on_mocap)
 
     valid = velocity_valid & wrench_valid
     n_valid = int(np.count_nonzero(valid))
-    reasons, hints = _exclusions(obj, cleaned[config.object_pose.key][1], velocity_valid,
+    reasons, hints = _exclusions(obj.stream, clean.object_cleaning, velocity_valid,
                                  wrench_valid, opts)
     if n_valid < n:
         parts_text = "; ".join(hints[r] for r in ("gap", "short_run", "no_wrench")
@@ -430,8 +450,8 @@ def samples_from_streams(
         warnings.append(f"{n - n_valid} of {n} samples excluded: {parts_text}")
     samples = Samples(
         t_ns=t[valid],
-        position=obj.position[valid],
-        quat_xyzw=obj.quat_xyzw[valid],
+        position=obj.stream.position[valid],
+        quat_xyzw=obj.stream.quat_xyzw[valid],
         velocity=velocity[valid],
         angular_velocity=omega[valid],
         force=None if force is None else force[valid],

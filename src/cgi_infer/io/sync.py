@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -28,7 +29,6 @@ from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
 from cgi_infer.core.rotations import (
     angular_velocities_from_quat_derivatives_xyzw,
     continuous_quats_xyzw,
-    slerp_quats_xyzw,
 )
 from cgi_infer.errors import show
 from cgi_infer.io.errors import RecordingError
@@ -279,8 +279,11 @@ def _drop_invalid(
 
 
 def _finite_rows(values: FloatArray) -> BoolArray:
-    finite: BoolArray = np.all(np.isfinite(values), axis=1)
-    return finite
+    finite = np.isfinite(values)
+    if finite.all():  # the usual case: one pass over the whole array
+        return np.ones(values.shape[0], dtype=bool)
+    rows: BoolArray = np.all(finite, axis=1)
+    return rows
 
 
 def clean_pose_stream(
@@ -607,18 +610,32 @@ class Bracket:
     fraction: FloatArray
     valid: BoolArray
 
+    def __getitem__(self, index: slice) -> Bracket:
+        """The queries ``index`` (a slice) of this bracket."""
+        return Bracket(self.lower[index], self.fraction[index], self.valid[index])
+
     def linear(self, values: FloatArray) -> FloatArray:
         """Linear interpolation of ``(n, k)`` source values at the queries -> ``(m, k)``.
 
         Exact at the source stamps (fraction 0 or 1). Invalid queries hold zeros.
         """
-        if values.shape[0] < 2:
-            out = np.zeros((self.lower.size, values.shape[1]))
-            out[self.valid] = values[0]
+        return self.linear_rows(np.asarray(values, dtype=np.float64).T).T
+
+    def linear_rows(self, rows: FloatArray) -> FloatArray:
+        """:meth:`linear` of component rows: ``(k, n)`` source rows -> ``(k, m)``.
+
+        ``(1 - f) x[lower] + f x[lower + 1]``, so exact at the source stamps; invalid
+        queries hold zeros.
+        """
+        out = np.zeros((rows.shape[0], self.lower.size))
+        if rows.shape[1] < 2:
+            out[:, self.valid] = rows[:, :1]
             return out
-        f = self.fraction[:, None]
-        out = (1.0 - f) * values[self.lower] + f * values[self.lower + 1]
-        out[~self.valid] = 0.0
+        f = self.fraction
+        # np.take along the rows: several times faster than fancy indexing of axis 1.
+        np.add((1.0 - f) * np.take(rows, self.lower, axis=1),
+               f * np.take(rows, self.lower + 1, axis=1), out=out)
+        np.copyto(out, 0.0, where=~self.valid)
         return out
 
 
@@ -648,6 +665,70 @@ def bracket(
     return Bracket(lower, fraction, valid)
 
 
+@dataclass(frozen=True, eq=False)
+class PoseTrack:
+    """A cleaned pose stream ready to be interpolated at other stamps.
+
+    ``gap_ns``: the stream's gap threshold (:func:`gap_ns`): nothing is interpolated
+    across a longer step. Positions are interpolated linearly, orientations by slerp; the
+    slerp of each step is prepared once (:attr:`slerp_steps`) for all the queries.
+    """
+
+    stream: PoseStream
+    gap_ns: int
+
+    @cached_property
+    def step_ok(self) -> BoolArray:
+        """``(n-1,)`` the steps that are not gaps."""
+        return steps_within(self.stream.t_ns, self.gap_ns)
+
+    @cached_property
+    def position_rows(self) -> FloatArray:
+        """``(3, n)`` the positions as component rows."""
+        return np.ascontiguousarray(np.asarray(self.stream.position, dtype=np.float64).T)
+
+    @cached_property
+    def slerp_steps(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Per step ``i -> i+1``: ``start`` (4, n) the quaternion rows ``q_i``, ``ortho``
+        (4, n-1) the unit quaternion orthogonal to ``q_i`` towards ``q_{i+1}`` (the nearer
+        sign) and ``angle`` (n-1,) the angle ``W`` between them, so that
+        ``slerp(q_i, q_{i+1}, f) = cos(f W) q_i + sin(f W) ortho_i`` (``ortho`` is zero
+        where ``W`` is)."""
+        start = np.ascontiguousarray(np.asarray(self.stream.quat_xyzw, dtype=np.float64).T)
+        a, b = start[:, :-1], start[:, 1:]
+        b = np.where(np.einsum("ij,ij->j", a, b) < 0.0, -b, b)
+        # W from the chord, accurate also for nearly equal quaternions.
+        angle = 2.0 * np.arcsin(np.minimum(0.5 * np.sqrt(np.einsum("ij,ij->j", a - b, a - b)),
+                                           1.0))
+        sin_w = np.sin(angle)
+        moving = sin_w > 0.0
+        ortho = np.zeros_like(b)
+        ortho[:, moving] = ((b[:, moving] - np.cos(angle[moving]) * a[:, moving])
+                            / sin_w[moving])
+        return start, ortho, angle
+
+    def bracket(self, t_query: IntArray) -> Bracket:
+        """Where ``t_query`` falls in this track (its gaps break the steps)."""
+        return bracket(self.stream.t_ns, t_query, self.step_ok)
+
+    def position_at(self, br: Bracket) -> FloatArray:
+        """``(3, m)`` positions at the queries of ``br`` (zero where invalid)."""
+        return br.linear_rows(self.position_rows)
+
+    def quat_rows_at(self, br: Bracket) -> FloatArray:
+        """``(4, m)`` unit quaternion rows (slerp) at the queries of ``br``.
+
+        Invalid queries get a value too (the nearest step's); callers mask them.
+        """
+        start, ortho, angle = self.slerp_steps
+        if start.shape[1] < 2:
+            return np.repeat(start[:, :1], br.lower.size, axis=1)
+        turn = br.fraction * angle[br.lower]
+        out: FloatArray = (np.cos(turn) * np.take(start, br.lower, axis=1)
+                           + np.sin(turn) * np.take(ortho, br.lower, axis=1))
+        return out
+
+
 def interpolate_poses(
     stream: PoseStream, t_query: IntArray, max_gap_ns: int
 ) -> tuple[FloatArray, FloatArray, BoolArray]:
@@ -656,18 +737,58 @@ def interpolate_poses(
     Returns ``position`` (m, 3), ``quat_xyzw`` (m, 4) and ``valid`` (m,). Queries outside
     the stream or inside a gap longer than ``max_gap_ns`` are invalid (identity pose).
     """
-    br = bracket(stream.t_ns, t_query, steps_within(stream.t_ns, max_gap_ns))
-    position = br.linear(stream.position)
+    track = PoseTrack(stream, max_gap_ns)
+    br = track.bracket(t_query)
     quat = np.zeros((t_query.size, 4))
     quat[:, 3] = 1.0
-    if len(stream) >= 2:
-        q = slerp_quats_xyzw(
-            stream.quat_xyzw[br.lower], stream.quat_xyzw[br.lower + 1], br.fraction
-        )
-        quat[br.valid] = q[br.valid]
-    elif len(stream) == 1:
-        quat[br.valid] = stream.quat_xyzw[0]
-    return position, quat, br.valid
+    if len(stream):
+        quat[br.valid] = track.quat_rows_at(br).T[br.valid]
+    return track.position_at(br).T, quat, br.valid
+
+
+def lowpass_sos(rate_hz: float | None, cutoff_hz: float) -> FloatArray | None:
+    """The zero-phase low-pass's Butterworth sections at ``cutoff_hz`` for a stream of
+    median rate ``rate_hz``; None when no filter applies (the cutoff at or above
+    0.45 x the rate: the stream holds nothing to remove)."""
+    if rate_hz is None or cutoff_hz >= 0.45 * rate_hz:
+        return None
+    from scipy import signal  # on first use: `cgi` reads a recording before this loads
+
+    sos: FloatArray = signal.butter(_LOWPASS_ORDER, cutoff_hz, btype="low", fs=rate_hz,
+                                    output="sos")
+    return sos
+
+
+def filtfilt_rows(
+    sos: FloatArray, rows: FloatArray, step_ok: BoolArray, in_place: bool = False
+) -> FloatArray:
+    """Zero-phase (forward-backward) filtering of ``(k, n)`` rows, run by run.
+
+    Exactly ``scipy.signal.sosfiltfilt`` (odd extension, steady-state initial
+    conditions) of each run of ``step_ok`` (n-1,), with the edge padding shortened to the
+    run's length minus one; runs of one sample are left as they are. Each run is
+    filtered for all rows at once, with no copy beyond the padded run and the filter's
+    own output; ``in_place``: the result overwrites ``rows`` (float64), else a new array.
+    """
+    from scipy import signal
+
+    out = rows if in_place else np.array(rows, dtype=np.float64)
+    default_pad = 3 * (2 * sos.shape[0] + 1)  # sosfiltfilt's edge: 3 x the taps
+    zi = signal.sosfilt_zi(sos)[:, None, :]  # (sections, 1, 2): times each row's edge
+    starts, stops = run_bounds(step_ok)
+    for start, stop in zip(starts, stops, strict=True):
+        m = int(stop - start)
+        if m < 2:
+            continue
+        pad = min(default_pad, m - 1)
+        x = out[:, start:stop]
+        ext = np.concatenate((2 * x[:, :1] - x[:, pad:0:-1], x,
+                              2 * x[:, -1:] - x[:, -2:-(pad + 2):-1]), axis=1)
+        y, _ = signal.sosfilt(sos, ext, axis=-1, zi=zi * ext[:, :1])
+        del ext
+        y, _ = signal.sosfilt(sos, y[:, ::-1], axis=-1, zi=zi * y[:, -1:])
+        x[...] = y[:, ::-1][:, pad:pad + m]
+    return out
 
 
 def lowpass_runs(
@@ -679,21 +800,10 @@ def lowpass_runs(
     a filter was applied (False when the cutoff is at or above 0.45 x the rate, where the
     stream holds nothing to remove). Short runs use a shortened edge padding.
     """
-    rate = median_rate_hz(t_ns)
-    if rate is None or cutoff_hz >= 0.45 * rate:
+    sos = lowpass_sos(median_rate_hz(t_ns), cutoff_hz)
+    if sos is None:
         return values.copy(), False
-    from scipy import signal  # on first use: `cgi` reads a recording before this loads
-
-    sos = signal.butter(_LOWPASS_ORDER, cutoff_hz, btype="low", fs=rate, output="sos")
-    default_pad = 3 * (2 * len(sos) + 1)
-    out = values.copy()
-    starts, stops = run_bounds(step_ok)
-    for start, stop in zip(starts, stops, strict=True):
-        if stop - start < 2:
-            continue
-        pad = min(default_pad, int(stop - start) - 1)
-        out[start:stop] = signal.sosfiltfilt(sos, values[start:stop], axis=0, padlen=pad)
-    return out, True
+    return filtfilt_rows(sos, np.asarray(values, dtype=np.float64).T, step_ok).T, True
 
 
 def savgol_window(t_ns: IntArray, window_s: float, polyorder: int) -> int:
@@ -767,20 +877,28 @@ def savgol_derivatives(
     return deriv, valid
 
 
+def track_velocities(
+    track: PoseTrack, window: int, polyorder: int
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Linear and world angular velocities of a cleaned (sign-continuous) pose track.
+
+    ``v = dr/dt`` and ``omega = 2 E(q) qdot`` with both derivatives from
+    :func:`savgol_derivatives` (``window`` samples, degree ``polyorder``) over the runs
+    split at the track's gaps. Returns ``velocity`` (n, 3), ``angular_velocity`` (n, 3)
+    and ``valid`` (n,).
+    """
+    stream = track.stream
+    columns = np.concatenate([stream.position, stream.quat_xyzw], axis=1)
+    deriv, valid = savgol_derivatives(stream.t_ns, columns, track.step_ok, window, polyorder)
+    omega = angular_velocities_from_quat_derivatives_xyzw(stream.quat_xyzw, deriv[:, 3:])
+    return deriv[:, :3], omega, valid
+
+
 def pose_velocities(
     stream: PoseStream, options: SyncOptions
 ) -> tuple[FloatArray, FloatArray, BoolArray]:
-    """Linear and world angular velocities of a cleaned (sign-continuous) pose stream.
-
-    ``v = dr/dt`` and ``omega = 2 E(q) qdot`` with both derivatives from
-    :func:`savgol_derivatives` over the runs split at the stream's gaps (:func:`gap_ns`).
-    Returns ``velocity`` (n, 3), ``angular_velocity`` (n, 3) and ``valid`` (n,).
-    """
-    step_ok = steps_within(stream.t_ns, gap_ns(stream.t_ns, options))
+    """:func:`track_velocities` of a cleaned pose stream with the gaps (:func:`gap_ns`)
+    and window (:func:`savgol_window`) ``options`` give."""
     window = savgol_window(stream.t_ns, options.velocity_window_s, options.velocity_polyorder)
-    columns = np.concatenate([stream.position, stream.quat_xyzw], axis=1)
-    deriv, valid = savgol_derivatives(
-        stream.t_ns, columns, step_ok, window, options.velocity_polyorder
-    )
-    omega = angular_velocities_from_quat_derivatives_xyzw(stream.quat_xyzw, deriv[:, 3:])
-    return deriv[:, :3], omega, valid
+    return track_velocities(PoseTrack(stream, gap_ns(stream.t_ns, options)), window,
+                            options.velocity_polyorder)
