@@ -24,6 +24,7 @@ from cgi_infer.io.sync import (
     interpolate_poses,
     lowpass_runs,
     lowpass_sos,
+    median_rows,
     pose_velocities,
     repair_stamps,
     run_bounds,
@@ -255,6 +256,17 @@ def test_running_median_of_five_is_the_middle_value() -> None:
     x = np.random.default_rng(2).normal(size=(400, 4)).round(1)  # with ties
     want = np.median(np.lib.stride_tricks.sliding_window_view(x, 5, axis=0), axis=-1)
     np.testing.assert_array_equal(_window_medians(x, 5), want)
+
+
+def test_median_rows_is_numpy_median() -> None:
+    rng = np.random.default_rng(6)
+    for n in (1, 2, 7, 8, 1001):
+        x = rng.normal(size=(3, n)).round(2)
+        np.testing.assert_array_equal(median_rows(x), np.median(x, axis=-1))
+        steps = rng.integers(8_333_333, 8_333_335, n)
+        assert median_rows(steps) == np.median(steps)
+    x[1, 5] = np.nan  # not all finite: numpy's own answer
+    np.testing.assert_array_equal(median_rows(x), np.median(x, axis=-1))
 
 
 def test_no_interpolation_across_a_long_gap_or_outside_the_stream() -> None:

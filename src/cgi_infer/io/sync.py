@@ -111,11 +111,32 @@ class SyncOptions:
             raise ValueError(f"stamps: must be 'repair' or 'reject' (got {self.stamps!r})")
 
 
+def median_rows(values: NDArray[Any]) -> FloatArray:
+    """``np.median(values, axis=-1)`` of finite values, by one partition per row.
+
+    The same numbers (the middle value, or the mean of the two middle ones), without
+    ``np.median``'s overheads; values that are not all finite go to ``np.median``.
+    """
+    v = np.asarray(values)
+    n = v.shape[-1]
+    if n == 0 or (v.dtype.kind == "f" and not np.isfinite(v).all()):
+        out: FloatArray = np.median(v, axis=-1)
+        return out
+    half = n // 2
+    if n % 2:
+        return np.partition(v, half, axis=-1)[..., half].astype(np.float64)
+    part = np.partition(v, (half - 1, half), axis=-1)
+    lo = part[..., half - 1].astype(np.float64)
+    hi = part[..., half].astype(np.float64)
+    mid: FloatArray = (lo + hi) / 2.0
+    return mid
+
+
 def median_step_ns(t_ns: IntArray) -> float | None:
     """The median of the positive steps (ns) of stamps ``t_ns``; None without one."""
     steps = np.diff(np.asarray(t_ns, dtype=np.int64))
     steps = steps[steps > 0]
-    return float(np.median(steps)) if steps.size else None
+    return float(median_rows(steps)) if steps.size else None
 
 
 def gap_ns(t_ns: IntArray, options: SyncOptions, median_step: float | None = None) -> int:
@@ -457,7 +478,7 @@ def _noise_sd(t_s: FloatArray, values: FloatArray, run: IndexArray) -> float:
     rows = np.ascontiguousarray(second[run[:-2] == run[2:]].T)  # (k, m): medians per row
     if rows.shape[1] == 0:
         return 0.0
-    mad = np.median(np.abs(rows - np.median(rows, axis=1)[:, None]), axis=1)
+    mad = median_rows(np.abs(rows - median_rows(rows)[:, None]))
     return float(np.max(mad) * _MAD_TO_SD / np.sqrt(6.0))
 
 
@@ -856,7 +877,7 @@ def savgol_derivatives(
     half = window // 2
     first = np.clip(idx - half, starts[ids[idx]], stops[ids[idx]] - window)
     offsets = np.arange(window)
-    scale = float(np.median(np.diff(t))) * half * _NS
+    scale = float(median_rows(np.diff(t))) * half * _NS
     p = polyorder
     hankel = np.arange(p + 1)[:, None] + np.arange(p + 1)  # gram[i, j] = sum tau^(i + j)
     for c0 in range(0, idx.size, chunk):
@@ -866,14 +887,22 @@ def savgol_derivatives(
         powers = [np.ones_like(tau), tau]
         for _ in range(2 * p - 1):
             powers.append(powers[-1] * tau)
-        vander = np.stack(powers[:p + 1], axis=-1)  # (m, w, p+1)
-        gram = np.stack([q.sum(axis=1) for q in powers], axis=-1)[:, hankel]  # (m, p+1, p+1)
+        moments = [q.sum(axis=1) for q in powers]  # (m,) each: gram[i, j] = moments[i + j]
         # The slope weights, row 1 of (V^T V)^-1 V^T, are (V c)^T with (V^T V) c = e_1 (the
         # Gram matrix is symmetric): one right-hand side per sample.
-        unit = np.zeros((centre.size, p + 1, 1))
-        unit[:, 1] = 1.0
-        weights = vander @ np.linalg.solve(gram, unit)  # (m, w, 1)
-        deriv[centre] = (np.swapaxes(weights, 1, 2) @ values[win])[:, 0] / scale
+        if p == 2:  # the default: c from the cofactors of the 3 x 3 Hankel matrix
+            s0, s1, s2, s3, s4 = moments
+            cof = (s2 * s3 - s1 * s4, s0 * s4 - s2 * s2, s1 * s2 - s0 * s3)
+            det = s0 * (s2 * s4 - s3 * s3) + s1 * cof[0] + s2 * (s1 * s3 - s2 * s2)
+            c = [x / det for x in cof]
+        else:
+            gram = np.stack(moments, axis=-1)[:, hankel]  # (m, p+1, p+1)
+            unit = np.zeros((centre.size, p + 1, 1))
+            unit[:, 1] = 1.0
+            c = list(np.linalg.solve(gram, unit)[..., 0].T)
+        weights = c[0][:, None] + sum(ci[:, None] * q for ci, q in zip(c[1:], powers[1:p + 1],
+                                                                       strict=True))
+        deriv[centre] = np.einsum("mw,mwk->mk", weights, values[win]) / scale
     return deriv, valid
 
 
