@@ -13,8 +13,9 @@ its peak of traced memory (``tracemalloc``, one more run).
 worktree (a subprocess with that revision's ``src`` on ``PYTHONPATH``), measured just
 before the current code, so both see about the same machine load.
 
-Run: ``python benchmarks/bench_sync.py [--baseline REV] [--no-long]``. Prints figures and
-ratios; asserts nothing (these machines are noisy: compare the ratios of one run).
+Run: ``python benchmarks/bench_sync.py [--baseline REV] [--no-long] [--threads N]``.
+Prints figures and ratios; asserts nothing (these machines are noisy: compare the ratios
+of one run).
 """
 
 from __future__ import annotations
@@ -71,8 +72,9 @@ def best_of(fn: Callable[[], object], repeats: int = REPEATS) -> tuple[float, fl
     return wall, cpu
 
 
-def totals(streams: Any, cfg: Any) -> dict[str, float]:
-    """Best wall and CPU seconds of ``samples_from_streams`` and its traced peak (MB).
+def totals(streams: Any, cfg: Any, threads: int = 1) -> dict[str, float]:
+    """Best wall and CPU seconds of ``samples_from_streams`` and its traced peak (MB);
+    with ``threads`` > 1 also the best wall seconds with that many threads.
 
     Only the public entry point: runs against any revision."""
     from cgi_infer.io.loading import samples_from_streams
@@ -82,7 +84,10 @@ def totals(streams: Any, cfg: Any) -> dict[str, float]:
     samples_from_streams(streams, cfg)
     peak = tracemalloc.get_traced_memory()[1] / 1e6
     tracemalloc.stop()
-    return {"wall_s": wall, "cpu_s": cpu, "peak_mb": peak}
+    out = {"wall_s": wall, "cpu_s": cpu, "peak_mb": peak}
+    if threads > 1:
+        out["threads_wall_s"] = best_of(lambda: samples_from_streams(streams, cfg, threads))[0]
+    return out
 
 
 def stages(streams: Any, cfg: Any) -> dict[str, float]:
@@ -136,7 +141,7 @@ def stages(streams: Any, cfg: Any) -> dict[str, float]:
     return out
 
 
-def run_baseline(rev: str, long: bool) -> dict[str, dict[str, float]]:
+def run_baseline(rev: str, long: bool, threads: int) -> dict[str, dict[str, float]]:
     """Totals of revision ``rev`` (a subprocess in a temporary worktree)."""
     repo = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:
@@ -145,7 +150,8 @@ def run_baseline(rev: str, long: bool) -> dict[str, dict[str, float]]:
                        check=True, capture_output=True)
         try:
             env = {**os.environ, "PYTHONPATH": str(tree / "src")}
-            args = [sys.executable, __file__, "--totals-only"] + ([] if long else ["--no-long"])
+            args = [sys.executable, __file__, "--totals-only", "--threads", str(threads)]
+            args += [] if long else ["--no-long"]
             done = subprocess.run(args, env=env, check=True, capture_output=True, text=True)
         finally:
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(tree)],
@@ -158,29 +164,37 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--baseline", metavar="REV", help="compare with git revision REV")
     parser.add_argument("--no-long", action="store_true", help="the session only")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="also time samples_from_streams with this many threads")
     parser.add_argument("--totals-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     recs = recordings(not args.no_long)
     if args.totals_only:  # the baseline's subprocess: one JSON line
-        print(json.dumps({name: totals(*rec) for name, rec in recs.items()}))
+        print(json.dumps({name: totals(*rec, args.threads) for name, rec in recs.items()}))
         return
-    before = run_baseline(args.baseline, not args.no_long) if args.baseline else None
+    before = (run_baseline(args.baseline, not args.no_long, args.threads) if args.baseline
+              else None)
     for name, (streams, cfg) in recs.items():
         n_msgs = sum(len(p) for p in streams.poses.values()) + sum(
             len(w) for w in streams.wrenches.values())
         print(f"{name}: {n_msgs:,} messages")
         for stage, seconds in stages(streams, cfg).items():
             print(f"  {stage:36s} {seconds:7.3f} s")
-        now = totals(streams, cfg)
+        now = totals(streams, cfg, args.threads)
         print(f"  {'samples_from_streams':36s} {now['wall_s']:7.3f} s (CPU {now['cpu_s']:.3f} s;"
               f" target {TARGET_S} s, ratio {now['wall_s'] / TARGET_S:.2f});"
               f" traced peak {now['peak_mb']:.0f} MB")
+        if args.threads > 1:
+            label = f"with {args.threads} threads"
+            print(f"  {label:36s} {now['threads_wall_s']:7.3f} s")
         if before is not None:
             old = before[name]
             print(f"  baseline {args.baseline}: {old['wall_s']:.3f} s (CPU {old['cpu_s']:.3f} s;"
                   f" ratio {old['wall_s'] / TARGET_S:.2f}); traced peak {old['peak_mb']:.0f} MB;"
                   f" speed-up {old['wall_s'] / now['wall_s']:.1f}x wall,"
                   f" {old['cpu_s'] / now['cpu_s']:.1f}x CPU")
+            if args.threads > 1:
+                print(f"  baseline with {args.threads} threads: {old['threads_wall_s']:.3f} s")
 
 
 if __name__ == "__main__":

@@ -233,9 +233,11 @@ def group_object_wrench(
     wrenches: Sequence[WrenchTrack],
     bodies: Sequence[PoseTrack | None],
     obj: PoseTrack,
+    threads: int = 1,
 ) -> FloatArray:
     """``(6, n)`` the group's object force and moment rows summed over its members at its
-    wrench stamps (zero where not usable), block by block of samples.
+    wrench stamps (zero where not usable), block by block of samples (``threads`` > 1:
+    the blocks in that many threads).
 
     A member's lever ``o_s - r_obj`` comes from the interpolated position difference
     ``r_b - r_obj`` when its body shares the object's bracket (one interpolation).
@@ -251,7 +253,8 @@ def group_object_wrench(
                     else None)
         members.append((i, body, body_at, relative))
     need_obj = any(relative is None for *_, relative in members)
-    for c0 in range(0, n, _BLOCK):
+
+    def transfer(c0: int) -> None:
         block = slice(c0, min(c0 + _BLOCK, n))
         keep = group.usable[block]
         obj_pos = obj.position_at(group.object_at[block]) if need_obj else np.zeros((3, 1))
@@ -268,6 +271,14 @@ def group_object_wrench(
                 sensor.mount_translation, sensor.mount_quat_xyzw, origin, sensor.wrench_sign)
             np.add(out[:3, block], force, out=out[:3, block], where=keep)
             np.add(out[3:, block], moment, out=out[3:, block], where=keep)
+
+    starts = range(0, n, _BLOCK)
+    if threads > 1 and len(starts) > 1:  # numpy releases the GIL on these block arrays
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            list(pool.map(transfer, starts))
+    else:
+        for c0 in starts:
+            transfer(c0)
     return out
 
 
@@ -302,14 +313,16 @@ def sensors_on_mocap(
     :func:`~cgi_infer.io.sync.lowpass_sos` says when at all) and linearly resampled onto
     the mocap stamps (:func:`filter_resample`). A mocap stamp gets no value from a sensor
     when it is not inside a run of that sensor's usable wrench samples. Each stream's gaps
-    are its own. ``threads`` > 1 filters the groups' and sensors' rows in that many threads.
+    are its own. ``threads`` > 1 moves the blocks of samples and filters the groups' and
+    sensors' rows in that many threads.
     """
     groups = group_sensors(wrenches, bodies, obj)
     group_of = {i: g for g in groups for i in g.members}
     to_mocap = {id(g): bracket(g.stamps.stream.t_ns, t_mocap, g.step_ok, g.usable)
                 for g in groups}
     sos = {id(g): lowpass_sos(g.stamps.rate_hz, cutoff_hz) for g in groups}
-    rows = {id(g): group_object_wrench(g, sensors, wrenches, bodies, obj) for g in groups}
+    rows = {id(g): group_object_wrench(g, sensors, wrenches, bodies, obj, threads)
+            for g in groups}
 
     def run(job: tuple[SensorGroup, int | None]) -> FloatArray:
         """Filter and resample a group's object wrench (None) or a sensor's readings."""

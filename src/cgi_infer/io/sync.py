@@ -56,6 +56,7 @@ OUTLIER_CURVATURE_FACTOR = 4.0  # x the local curvature term |x''| h^2 of the cl
 OUTLIER_CURVATURE_SPAN = 9  # clean samples whose median curvature is the local one
 _MAD_TO_SD = 1.4826  # standard deviation / median absolute deviation of a normal
 _CHUNK = 1 << 16  # samples per block of the running medians (bounded temporaries)
+_FILTER_ROWS = 3  # rows filtered at once (each pass copies them: bounded temporaries)
 
 
 @dataclass(frozen=True)
@@ -802,13 +803,14 @@ def filtfilt_rows(
         if m < 2:
             continue
         pad = min(default_pad, m - 1)
-        x = out[:, start:stop]
-        ext = np.concatenate((2 * x[:, :1] - x[:, pad:0:-1], x,
-                              2 * x[:, -1:] - x[:, -2:-(pad + 2):-1]), axis=1)
-        y, _ = signal.sosfilt(sos, ext, axis=-1, zi=zi * ext[:, :1])
-        del ext
-        y, _ = signal.sosfilt(sos, y[:, ::-1], axis=-1, zi=zi * y[:, -1:])
-        x[...] = y[:, ::-1][:, pad:pad + m]
+        for r0 in range(0, out.shape[0], _FILTER_ROWS):  # bounded temporaries
+            x = out[r0:r0 + _FILTER_ROWS, start:stop]
+            ext = np.concatenate((2 * x[:, :1] - x[:, pad:0:-1], x,
+                                  2 * x[:, -1:] - x[:, -2:-(pad + 2):-1]), axis=1)
+            y, _ = signal.sosfilt(sos, ext, axis=-1, zi=zi * ext[:, :1])
+            del ext
+            y, _ = signal.sosfilt(sos, y[:, ::-1], axis=-1, zi=zi * y[:, -1:])
+            x[...] = y[:, ::-1][:, pad:pad + m]
     return out
 
 
