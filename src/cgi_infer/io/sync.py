@@ -393,22 +393,30 @@ def clean_wrench_stream(
 
 # ------------------------------------------------------------------------ pose outliers
 
-# Compare-exchange pairs sorting five values (Knuth's 9-comparator network).
-_SORT5 = ((0, 1), (3, 4), (2, 4), (2, 3), (1, 4), (0, 3), (0, 2), (1, 3), (1, 2))
+def _median5(a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
+             e: FloatArray) -> FloatArray:
+    """The elementwise median of five arrays: Devillard's seven-exchange selection
+    network, with the halves of exchanges whose other output is never used dropped."""
+    a, b = np.minimum(a, b), np.maximum(a, b)
+    d, e = np.minimum(d, e), np.maximum(d, e)
+    d = np.maximum(a, d)
+    b = np.minimum(b, e)
+    b, c = np.minimum(b, c), np.maximum(b, c)
+    c = np.minimum(c, d)
+    out: FloatArray = np.maximum(b, c)
+    return out
 
 
 def _window_medians(values: FloatArray, window: int) -> FloatArray:
     """``(n - window + 1, k)`` per-column medians of the ``window``-sample sliding windows.
 
-    Five samples (``OUTLIER_WINDOW``): a sorting network of elementwise minima and maxima
-    over whole arrays, exactly ``np.median``'s value (the middle one) for finite values.
+    Five samples (``OUTLIER_WINDOW``): a selection network of elementwise minima and
+    maxima over whole arrays, exactly ``np.median``'s value (the middle one) for finite
+    values.
     """
     m = values.shape[0] - window + 1
     if window == 5 and m > 0:
-        lanes = [values[i:i + m] for i in range(5)]
-        for a, b in _SORT5:
-            lanes[a], lanes[b] = np.minimum(lanes[a], lanes[b]), np.maximum(lanes[a], lanes[b])
-        return lanes[2]
+        return _median5(*(values[i:i + m] for i in range(5)))
     views = sliding_window_view(values, window, axis=0)  # (n - w + 1, k, w), no copy
     out = np.empty(views.shape[:2])
     for c0 in range(0, views.shape[0], _CHUNK):  # blocks bound the median's temporaries
