@@ -1,7 +1,8 @@
 """Synchronisation of decoded streams: stamp checks, gaps, interpolation, filtering.
 
 Everything works on columnar arrays and is vectorised over samples; the only Python
-loops run over contiguous *runs* (a handful per recording), never over samples.
+loops run over contiguous *runs* (a handful per recording), fixed-size blocks of samples
+or rows (bounded temporaries) and the few terms of a formula, never over samples.
 
 Conventions: stamps are int64 nanoseconds; quaternions are stored x, y, z, w; a
 "step" is the interval between two consecutive stamps of a stream, and a *run* is a
