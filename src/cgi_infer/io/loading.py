@@ -15,6 +15,7 @@ configuration), each stage a function over whole arrays:
    one window long) and, with sensors, a wrench from every sensor
    (:func:`samples_from_streams`, which reads ``config.sync`` once for these stages).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
