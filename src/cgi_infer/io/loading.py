@@ -403,7 +403,8 @@ def samples_from_streams(
     already the object wrench at the pose stamps and is taken as is (no transform, no
     filter); otherwise every sensor of ``config`` is transformed, filtered and summed.
     ``config.sensors == ()`` (or a wrench-less CSV) gives kinematics-only samples.
-    ``threads`` > 1 filters the sensors' rows in that many threads (numpy releases the GIL).
+    ``threads`` > 1 moves the sensors' samples to the object block by block and filters
+    their rows in that many threads (numpy and scipy release the GIL).
     Raises :class:`RecordingError` on bad data (naming the file and topic).
     """
     opts = config.sync
