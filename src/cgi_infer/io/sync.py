@@ -1,7 +1,8 @@
 """Synchronisation of decoded streams: stamp checks, gaps, interpolation, filtering.
 
 Everything works on columnar arrays and is vectorised over samples; the only Python
-loops run over contiguous *runs* (a handful per recording), never over samples.
+loops run over contiguous *runs* (a handful per recording), fixed-size blocks of samples
+or rows (bounded temporaries) and the few terms of a formula, never over samples.
 
 Conventions: stamps are int64 nanoseconds; quaternions are stored x, y, z, w; a
 "step" is the interval between two consecutive stamps of a stream, and a *run* is a
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -28,7 +30,6 @@ from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
 from cgi_infer.core.rotations import (
     angular_velocities_from_quat_derivatives_xyzw,
     continuous_quats_xyzw,
-    slerp_quats_xyzw,
 )
 from cgi_infer.errors import show
 from cgi_infer.io.errors import RecordingError
@@ -56,6 +57,7 @@ OUTLIER_CURVATURE_FACTOR = 4.0  # x the local curvature term |x''| h^2 of the cl
 OUTLIER_CURVATURE_SPAN = 9  # clean samples whose median curvature is the local one
 _MAD_TO_SD = 1.4826  # standard deviation / median absolute deviation of a normal
 _CHUNK = 1 << 16  # samples per block of the running medians (bounded temporaries)
+_FILTER_ROWS = 3  # rows filtered at once (each pass copies them: bounded temporaries)
 
 
 @dataclass(frozen=True)
@@ -111,20 +113,55 @@ class SyncOptions:
             raise ValueError(f"stamps: must be 'repair' or 'reject' (got {self.stamps!r})")
 
 
-def gap_ns(t_ns: IntArray, options: SyncOptions) -> int:
+def median_rows(values: NDArray[Any]) -> FloatArray:
+    """``np.median(values, axis=-1)`` of finite values, by one partition per row.
+
+    The same numbers (the middle value, or the mean of the two middle ones), without
+    ``np.median``'s overheads; values that are not all finite go to ``np.median``.
+    """
+    v = np.asarray(values)
+    n = v.shape[-1]
+    if n == 0 or (v.dtype.kind == "f" and not np.isfinite(v).all()):
+        out: FloatArray = np.median(v, axis=-1)
+        return out
+    half = n // 2
+    if n % 2:
+        return np.partition(v, half, axis=-1)[..., half].astype(np.float64)
+    part = np.partition(v, (half - 1, half), axis=-1)
+    lo = part[..., half - 1].astype(np.float64)
+    hi = part[..., half].astype(np.float64)
+    mid: FloatArray = (lo + hi) / 2.0
+    return mid
+
+
+def median_step_ns(t_ns: IntArray) -> float | None:
+    """The median of the positive steps (ns) of stamps ``t_ns``; None without one."""
+    steps = np.diff(np.asarray(t_ns, dtype=np.int64))
+    steps = steps[steps > 0]
+    return float(median_rows(steps)) if steps.size else None
+
+
+def gap_ns(t_ns: IntArray, options: SyncOptions, median_step: float | None = None) -> int:
     """The gap threshold (ns) of the stream with stamps ``t_ns``: longer steps are gaps.
 
     ``options.max_gap_s`` when set; otherwise ``max(MIN_GAP_S, GAP_FACTOR x the median
     step)`` of the stream's positive steps (``MIN_GAP_S`` with fewer than two stamps).
+    ``median_step``: that median when known (:func:`median_step_ns`).
     """
     if options.max_gap_s is not None:
         return round(options.max_gap_s * 1e9)
-    steps = np.diff(np.asarray(t_ns, dtype=np.int64))
-    steps = steps[steps > 0]
+    step = median_step_ns(t_ns) if median_step is None else median_step
     floor = round(MIN_GAP_S * 1e9)
-    if steps.size == 0:
+    if step is None:
         return floor
-    return max(floor, round(GAP_FACTOR * float(np.median(steps))))
+    return max(floor, round(GAP_FACTOR * step))
+
+
+def _timing(t_ns: IntArray, options: SyncOptions) -> dict[str, Any]:
+    """The :class:`Cleaning` fields ``gap_ns`` and ``rate_hz`` of cleaned stamps."""
+    step = median_step_ns(t_ns)
+    return {"gap_ns": gap_ns(t_ns, options, step),
+            "rate_hz": None if step is None else 1.0 / (step * _NS)}
 
 
 @dataclass(frozen=True)
@@ -196,13 +233,15 @@ class Cleaning:
     zero-length quaternion; ``invalid_kinds`` counts them per kind (a message may have
     several); ``first_invalid`` / ``first_invalid_ns``: message index and stamp of the
     first. ``outlier_ns``: stamps of the samples dropped as pose outliers. ``gap_ns``: the
-    gap threshold (:func:`gap_ns`) of the cleaned stream.
+    gap threshold (:func:`gap_ns`) of the cleaned stream; ``rate_hz`` its median rate
+    (:func:`median_rate_hz`, None with fewer than two stamps).
     """
 
     kept: IndexArray
     reordered: int
     duplicates: int
     gap_ns: int
+    rate_hz: float | None = None
     invalid: int = 0
     invalid_kinds: dict[str, int] = field(default_factory=dict)
     first_invalid: int | None = None
@@ -263,8 +302,11 @@ def _drop_invalid(
 
 
 def _finite_rows(values: FloatArray) -> BoolArray:
-    finite: BoolArray = np.all(np.isfinite(values), axis=1)
-    return finite
+    finite = np.isfinite(values)
+    if finite.all():  # the usual case: one pass over the whole array
+        return np.ones(values.shape[0], dtype=bool)
+    rows: BoolArray = np.all(finite, axis=1)
+    return rows
 
 
 def clean_pose_stream(
@@ -319,7 +361,7 @@ def clean_pose_stream(
         child_frame_id=stream.child_frame_id,
     )
     cleaning = Cleaning(kept=kept, reordered=rep.reordered, duplicates=rep.duplicates,
-                        gap_ns=gap_ns(t_kept, opts), outlier_ns=outlier_ns, **info)
+                        outlier_ns=outlier_ns, **_timing(t_kept, opts), **info)
     return cleaned, cleaning
 
 
@@ -342,21 +384,40 @@ def clean_wrench_stream(
     good, info = _drop_invalid(t, finite_f & finite_t, kinds, file, stream.topic, "wrench")
     rep = repair_stamps(t[good], mode, file, stream.topic, message_index=good)
     kept = good[rep.order]
-    cleaned = WrenchStream(
-        topic=stream.topic,
-        t_ns=t[kept],
-        force=force[kept],
-        torque=torque[kept],
-        frame_id=stream.frame_id,
-    )
+    if kept.size == t.size and (t.size < 2 or bool(np.all(np.diff(kept) == 1))):
+        cleaned = WrenchStream(stream.topic, t, force, torque, stream.frame_id)  # no copies
+    else:
+        cleaned = WrenchStream(stream.topic, t[kept], force[kept], torque[kept], stream.frame_id)
     return cleaned, Cleaning(kept=kept, reordered=rep.reordered, duplicates=rep.duplicates,
-                             gap_ns=gap_ns(t[kept], opts), **info)
+                             **_timing(cleaned.t_ns, opts), **info)
 
 
 # ------------------------------------------------------------------------ pose outliers
 
+def _median5(a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
+             e: FloatArray) -> FloatArray:
+    """The elementwise median of five arrays: Devillard's seven-exchange selection
+    network, with the halves of exchanges whose other output is never used dropped."""
+    a, b = np.minimum(a, b), np.maximum(a, b)
+    d, e = np.minimum(d, e), np.maximum(d, e)
+    d = np.maximum(a, d)
+    b = np.minimum(b, e)
+    b, c = np.minimum(b, c), np.maximum(b, c)
+    c = np.minimum(c, d)
+    out: FloatArray = np.maximum(b, c)
+    return out
+
+
 def _window_medians(values: FloatArray, window: int) -> FloatArray:
-    """``(n - window + 1, k)`` per-column medians of the ``window``-sample sliding windows."""
+    """``(n - window + 1, k)`` per-column medians of the ``window``-sample sliding windows.
+
+    Five samples (``OUTLIER_WINDOW``): a selection network of elementwise minima and
+    maxima over whole arrays, exactly ``np.median``'s value (the middle one) for finite
+    values.
+    """
+    m = values.shape[0] - window + 1
+    if window == 5 and m > 0:
+        return _median5(*(values[i:i + m] for i in range(5)))
     views = sliding_window_view(values, window, axis=0)  # (n - w + 1, k, w), no copy
     out = np.empty(views.shape[:2])
     for c0 in range(0, views.shape[0], _CHUNK):  # blocks bound the median's temporaries
@@ -424,10 +485,10 @@ def _noise_sd(t_s: FloatArray, values: FloatArray, run: IndexArray) -> float:
     dt = np.diff(t_s)
     slope = np.diff(values, axis=0) / dt[:, None]
     second = (slope[1:] - slope[:-1]) * (0.5 * (t_s[2:] - t_s[:-2]))[:, None]
-    second = second[run[:-2] == run[2:]]
-    if second.shape[0] == 0:
+    rows = np.ascontiguousarray(second[run[:-2] == run[2:]].T)  # (k, m): medians per row
+    if rows.shape[1] == 0:
         return 0.0
-    mad = np.median(np.abs(second - np.median(second, axis=0)), axis=0)
+    mad = median_rows(np.abs(rows - median_rows(rows)[:, None]))
     return float(np.max(mad) * _MAD_TO_SD / np.sqrt(6.0))
 
 
@@ -564,11 +625,8 @@ def run_bounds(step_ok: BoolArray) -> tuple[IndexArray, IndexArray]:
 
 def median_rate_hz(t_ns: IntArray) -> float | None:
     """The median sample rate (Hz) of a stream, None with fewer than two samples."""
-    steps = np.diff(np.asarray(t_ns, dtype=np.int64))
-    steps = steps[steps > 0]
-    if steps.size == 0:
-        return None
-    return 1.0 / (float(np.median(steps)) * _NS)
+    step = median_step_ns(t_ns)
+    return None if step is None else 1.0 / (step * _NS)
 
 
 @dataclass(frozen=True)
@@ -583,18 +641,32 @@ class Bracket:
     fraction: FloatArray
     valid: BoolArray
 
+    def __getitem__(self, index: slice) -> Bracket:
+        """The queries ``index`` (a slice) of this bracket."""
+        return Bracket(self.lower[index], self.fraction[index], self.valid[index])
+
     def linear(self, values: FloatArray) -> FloatArray:
         """Linear interpolation of ``(n, k)`` source values at the queries -> ``(m, k)``.
 
         Exact at the source stamps (fraction 0 or 1). Invalid queries hold zeros.
         """
-        if values.shape[0] < 2:
-            out = np.zeros((self.lower.size, values.shape[1]))
-            out[self.valid] = values[0]
+        return self.linear_rows(np.asarray(values, dtype=np.float64).T).T
+
+    def linear_rows(self, rows: FloatArray) -> FloatArray:
+        """:meth:`linear` of component rows: ``(k, n)`` source rows -> ``(k, m)``.
+
+        ``(1 - f) x[lower] + f x[lower + 1]``, so exact at the source stamps; invalid
+        queries hold zeros.
+        """
+        out = np.zeros((rows.shape[0], self.lower.size))
+        if rows.shape[1] < 2:
+            out[:, self.valid] = rows[:, :1]
             return out
-        f = self.fraction[:, None]
-        out = (1.0 - f) * values[self.lower] + f * values[self.lower + 1]
-        out[~self.valid] = 0.0
+        f = self.fraction
+        # np.take along the rows: several times faster than fancy indexing of axis 1.
+        np.add((1.0 - f) * np.take(rows, self.lower, axis=1),
+               f * np.take(rows, self.lower + 1, axis=1), out=out)
+        np.copyto(out, 0.0, where=~self.valid)
         return out
 
 
@@ -624,6 +696,70 @@ def bracket(
     return Bracket(lower, fraction, valid)
 
 
+@dataclass(frozen=True, eq=False)
+class PoseTrack:
+    """A cleaned pose stream ready to be interpolated at other stamps.
+
+    ``gap_ns``: the stream's gap threshold (:func:`gap_ns`): nothing is interpolated
+    across a longer step. Positions are interpolated linearly, orientations by slerp; the
+    slerp of each step is prepared once (:attr:`slerp_steps`) for all the queries.
+    """
+
+    stream: PoseStream
+    gap_ns: int
+
+    @cached_property
+    def step_ok(self) -> BoolArray:
+        """``(n-1,)`` the steps that are not gaps."""
+        return steps_within(self.stream.t_ns, self.gap_ns)
+
+    @cached_property
+    def position_rows(self) -> FloatArray:
+        """``(3, n)`` the positions as component rows."""
+        return np.ascontiguousarray(np.asarray(self.stream.position, dtype=np.float64).T)
+
+    @cached_property
+    def slerp_steps(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Per step ``i -> i+1``: ``start`` (4, n) the quaternion rows ``q_i``, ``ortho``
+        (4, n-1) the unit quaternion orthogonal to ``q_i`` towards ``q_{i+1}`` (the nearer
+        sign) and ``angle`` (n-1,) the angle ``W`` between them, so that
+        ``slerp(q_i, q_{i+1}, f) = cos(f W) q_i + sin(f W) ortho_i`` (``ortho`` is zero
+        where ``W`` is)."""
+        start = np.ascontiguousarray(np.asarray(self.stream.quat_xyzw, dtype=np.float64).T)
+        a, b = start[:, :-1], start[:, 1:]
+        b = np.where(np.einsum("ij,ij->j", a, b) < 0.0, -b, b)
+        # W from the chord, accurate also for nearly equal quaternions.
+        angle = 2.0 * np.arcsin(np.minimum(0.5 * np.sqrt(np.einsum("ij,ij->j", a - b, a - b)),
+                                           1.0))
+        sin_w = np.sin(angle)
+        moving = sin_w > 0.0
+        ortho = np.zeros_like(b)
+        ortho[:, moving] = ((b[:, moving] - np.cos(angle[moving]) * a[:, moving])
+                            / sin_w[moving])
+        return start, ortho, angle
+
+    def bracket(self, t_query: IntArray) -> Bracket:
+        """Where ``t_query`` falls in this track (its gaps break the steps)."""
+        return bracket(self.stream.t_ns, t_query, self.step_ok)
+
+    def position_at(self, br: Bracket) -> FloatArray:
+        """``(3, m)`` positions at the queries of ``br`` (zero where invalid)."""
+        return br.linear_rows(self.position_rows)
+
+    def quat_rows_at(self, br: Bracket) -> FloatArray:
+        """``(4, m)`` unit quaternion rows (slerp) at the queries of ``br``.
+
+        Invalid queries get a value too (the nearest step's); callers mask them.
+        """
+        start, ortho, angle = self.slerp_steps
+        if start.shape[1] < 2:
+            return np.repeat(start[:, :1], br.lower.size, axis=1)
+        turn = br.fraction * angle[br.lower]
+        out: FloatArray = (np.cos(turn) * np.take(start, br.lower, axis=1)
+                           + np.sin(turn) * np.take(ortho, br.lower, axis=1))
+        return out
+
+
 def interpolate_poses(
     stream: PoseStream, t_query: IntArray, max_gap_ns: int
 ) -> tuple[FloatArray, FloatArray, BoolArray]:
@@ -632,18 +768,59 @@ def interpolate_poses(
     Returns ``position`` (m, 3), ``quat_xyzw`` (m, 4) and ``valid`` (m,). Queries outside
     the stream or inside a gap longer than ``max_gap_ns`` are invalid (identity pose).
     """
-    br = bracket(stream.t_ns, t_query, steps_within(stream.t_ns, max_gap_ns))
-    position = br.linear(stream.position)
+    track = PoseTrack(stream, max_gap_ns)
+    br = track.bracket(t_query)
     quat = np.zeros((t_query.size, 4))
     quat[:, 3] = 1.0
-    if len(stream) >= 2:
-        q = slerp_quats_xyzw(
-            stream.quat_xyzw[br.lower], stream.quat_xyzw[br.lower + 1], br.fraction
-        )
-        quat[br.valid] = q[br.valid]
-    elif len(stream) == 1:
-        quat[br.valid] = stream.quat_xyzw[0]
-    return position, quat, br.valid
+    if len(stream):
+        quat[br.valid] = track.quat_rows_at(br).T[br.valid]
+    return track.position_at(br).T, quat, br.valid
+
+
+def lowpass_sos(rate_hz: float | None, cutoff_hz: float) -> FloatArray | None:
+    """The zero-phase low-pass's Butterworth sections at ``cutoff_hz`` for a stream of
+    median rate ``rate_hz``; None when no filter applies (the cutoff at or above
+    0.45 x the rate: the stream holds nothing to remove)."""
+    if rate_hz is None or cutoff_hz >= 0.45 * rate_hz:
+        return None
+    from scipy import signal  # on first use: `cgi` reads a recording before this loads
+
+    sos: FloatArray = signal.butter(_LOWPASS_ORDER, cutoff_hz, btype="low", fs=rate_hz,
+                                    output="sos")
+    return sos
+
+
+def filtfilt_rows(
+    sos: FloatArray, rows: FloatArray, step_ok: BoolArray, in_place: bool = False
+) -> FloatArray:
+    """Zero-phase (forward-backward) filtering of ``(k, n)`` rows, run by run.
+
+    Exactly ``scipy.signal.sosfiltfilt`` (odd extension, steady-state initial
+    conditions) of each run of ``step_ok`` (n-1,), with the edge padding shortened to the
+    run's length minus one; runs of one sample are left as they are. Each run is
+    filtered for all rows at once, with no copy beyond the padded run and the filter's
+    own output; ``in_place``: the result overwrites ``rows`` (float64), else a new array.
+    """
+    from scipy import signal
+
+    out = rows if in_place else np.array(rows, dtype=np.float64)
+    default_pad = 3 * (2 * sos.shape[0] + 1)  # sosfiltfilt's edge: 3 x the taps
+    zi = signal.sosfilt_zi(sos)[:, None, :]  # (sections, 1, 2): times each row's edge
+    starts, stops = run_bounds(step_ok)
+    for start, stop in zip(starts, stops, strict=True):
+        m = int(stop - start)
+        if m < 2:
+            continue
+        pad = min(default_pad, m - 1)
+        for r0 in range(0, out.shape[0], _FILTER_ROWS):  # bounded temporaries
+            x = out[r0:r0 + _FILTER_ROWS, start:stop]
+            ext = np.concatenate((2 * x[:, :1] - x[:, pad:0:-1], x,
+                                  2 * x[:, -1:] - x[:, -2:-(pad + 2):-1]), axis=1)
+            y, _ = signal.sosfilt(sos, ext, axis=-1, zi=zi * ext[:, :1])
+            del ext
+            y, _ = signal.sosfilt(sos, y[:, ::-1], axis=-1, zi=zi * y[:, -1:])
+            x[...] = y[:, ::-1][:, pad:pad + m]
+    return out
 
 
 def lowpass_runs(
@@ -655,21 +832,10 @@ def lowpass_runs(
     a filter was applied (False when the cutoff is at or above 0.45 x the rate, where the
     stream holds nothing to remove). Short runs use a shortened edge padding.
     """
-    rate = median_rate_hz(t_ns)
-    if rate is None or cutoff_hz >= 0.45 * rate:
+    sos = lowpass_sos(median_rate_hz(t_ns), cutoff_hz)
+    if sos is None:
         return values.copy(), False
-    from scipy import signal  # on first use: `cgi` reads a recording before this loads
-
-    sos = signal.butter(_LOWPASS_ORDER, cutoff_hz, btype="low", fs=rate, output="sos")
-    default_pad = 3 * (2 * len(sos) + 1)
-    out = values.copy()
-    starts, stops = run_bounds(step_ok)
-    for start, stop in zip(starts, stops, strict=True):
-        if stop - start < 2:
-            continue
-        pad = min(default_pad, int(stop - start) - 1)
-        out[start:stop] = signal.sosfiltfilt(sos, values[start:stop], axis=0, padlen=pad)
-    return out, True
+    return filtfilt_rows(sos, np.asarray(values, dtype=np.float64).T, step_ok).T, True
 
 
 def savgol_window(t_ns: IntArray, window_s: float, polyorder: int) -> int:
@@ -722,34 +888,57 @@ def savgol_derivatives(
     half = window // 2
     first = np.clip(idx - half, starts[ids[idx]], stops[ids[idx]] - window)
     offsets = np.arange(window)
-    scale = float(np.median(np.diff(t))) * half * _NS
-    powers = np.arange(polyorder + 1)
+    scale = float(median_rows(np.diff(t))) * half * _NS
+    p = polyorder
+    hankel = np.arange(p + 1)[:, None] + np.arange(p + 1)  # gram[i, j] = sum tau^(i + j)
     for c0 in range(0, idx.size, chunk):
         centre = idx[c0:c0 + chunk]
         win = first[c0:c0 + chunk, None] + offsets  # (m, w)
         tau = (t[win] - t[centre, None]).astype(np.float64) * _NS / scale
-        vander = tau[..., None] ** powers  # (m, w, p+1)
-        gram = np.einsum("mwi,mwj->mij", vander, vander)
-        # Row 1 of (V^T V)^-1 V^T: the weights giving the slope at tau = 0.
-        coeffs = np.linalg.solve(gram, np.swapaxes(vander, 1, 2))  # (m, p+1, w)
-        deriv[centre] = np.einsum("mw,mwk->mk", coeffs[:, 1, :], values[win]) / scale
+        powers = [np.ones_like(tau), tau]
+        for _ in range(2 * p - 1):
+            powers.append(powers[-1] * tau)
+        moments = [q.sum(axis=1) for q in powers]  # (m,) each: gram[i, j] = moments[i + j]
+        # The slope weights, row 1 of (V^T V)^-1 V^T, are (V c)^T with (V^T V) c = e_1 (the
+        # Gram matrix is symmetric): one right-hand side per sample.
+        if p == 2:  # the default: c from the cofactors of the 3 x 3 Hankel matrix
+            s0, s1, s2, s3, s4 = moments
+            cof = (s2 * s3 - s1 * s4, s0 * s4 - s2 * s2, s1 * s2 - s0 * s3)
+            det = s0 * (s2 * s4 - s3 * s3) + s1 * cof[0] + s2 * (s1 * s3 - s2 * s2)
+            c = [x / det for x in cof]
+        else:
+            gram = np.stack(moments, axis=-1)[:, hankel]  # (m, p+1, p+1)
+            unit = np.zeros((centre.size, p + 1, 1))
+            unit[:, 1] = 1.0
+            c = list(np.linalg.solve(gram, unit)[..., 0].T)
+        weights = c[0][:, None] + sum(ci[:, None] * q for ci, q in zip(c[1:], powers[1:p + 1],
+                                                                       strict=True))
+        deriv[centre] = np.einsum("mw,mwk->mk", weights, values[win]) / scale
     return deriv, valid
+
+
+def track_velocities(
+    track: PoseTrack, window: int, polyorder: int
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Linear and world angular velocities of a cleaned (sign-continuous) pose track.
+
+    ``v = dr/dt`` and ``omega = 2 E(q) qdot`` with both derivatives from
+    :func:`savgol_derivatives` (``window`` samples, degree ``polyorder``) over the runs
+    split at the track's gaps. Returns ``velocity`` (n, 3), ``angular_velocity`` (n, 3)
+    and ``valid`` (n,).
+    """
+    stream = track.stream
+    columns = np.concatenate([stream.position, stream.quat_xyzw], axis=1)
+    deriv, valid = savgol_derivatives(stream.t_ns, columns, track.step_ok, window, polyorder)
+    omega = angular_velocities_from_quat_derivatives_xyzw(stream.quat_xyzw, deriv[:, 3:])
+    return deriv[:, :3], omega, valid
 
 
 def pose_velocities(
     stream: PoseStream, options: SyncOptions
 ) -> tuple[FloatArray, FloatArray, BoolArray]:
-    """Linear and world angular velocities of a cleaned (sign-continuous) pose stream.
-
-    ``v = dr/dt`` and ``omega = 2 E(q) qdot`` with both derivatives from
-    :func:`savgol_derivatives` over the runs split at the stream's gaps (:func:`gap_ns`).
-    Returns ``velocity`` (n, 3), ``angular_velocity`` (n, 3) and ``valid`` (n,).
-    """
-    step_ok = steps_within(stream.t_ns, gap_ns(stream.t_ns, options))
+    """:func:`track_velocities` of a cleaned pose stream with the gaps (:func:`gap_ns`)
+    and window (:func:`savgol_window`) ``options`` give."""
     window = savgol_window(stream.t_ns, options.velocity_window_s, options.velocity_polyorder)
-    columns = np.concatenate([stream.position, stream.quat_xyzw], axis=1)
-    deriv, valid = savgol_derivatives(
-        stream.t_ns, columns, step_ok, window, options.velocity_polyorder
-    )
-    omega = angular_velocities_from_quat_derivatives_xyzw(stream.quat_xyzw, deriv[:, 3:])
-    return deriv[:, :3], omega, valid
+    return track_velocities(PoseTrack(stream, gap_ns(stream.t_ns, options)), window,
+                            options.velocity_polyorder)
