@@ -9,6 +9,7 @@ truncated report; ``skip_existing`` resumes one.
 from __future__ import annotations
 
 import contextlib
+import gc
 import glob
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -168,10 +169,13 @@ def run_local(
     """Run the batch on this machine, ``jobs`` processes (1 = in this process).
 
     With ``jobs`` > 1 each recording runs in a process of its own (forked where the
-    platform can), at most ``jobs`` at a time: a worker killed by a signal (the
-    out-of-memory killer's SIGKILL) is that recording's failure and the batch goes on; the
-    workers die with this process; on Ctrl-C (KeyboardInterrupt here) the running
-    workers are stopped before the interrupt goes on up.
+    platform can), at most ``jobs`` at a time, the largest recordings first (so the
+    batch does not end on one long recording running alone): a worker killed by a
+    signal (the out-of-memory killer's SIGKILL) is that recording's failure and the batch
+    goes on; the workers die with this process; on Ctrl-C (KeyboardInterrupt here) the
+    running workers are stopped before the interrupt goes on up. Forked workers start
+    with the pipeline already imported (:func:`cgi_infer.parallel.preload_pipeline`,
+    once here rather than once per recording).
     """
     args = [(str(p), str(out_dir), config, tool, skip_existing) for p in recordings]
     results: list[TaskResult] = []
@@ -180,6 +184,7 @@ def run_local(
             results.append(run_one(*a))
             on_result(results[-1])
         return results
+    args.sort(key=lambda a: -_size_bytes(Path(a[0])))  # stable: ties keep their order
     for result in _run_processes(args, min(jobs, len(args))):
         results.append(result)
         on_result(result)
@@ -187,6 +192,17 @@ def run_local(
 
 
 _Args = tuple[str, str, str | None, str | None, bool]
+
+
+def _size_bytes(path: Path) -> int:
+    """Bytes of a recording (a file, or the files of a bag or CSV folder), a proxy for
+    its work; 0 when it cannot be read (it will fail quickly)."""
+    try:
+        if not path.is_dir():
+            return path.stat().st_size
+        return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+    except OSError:
+        return 0
 
 
 def _worker(conn: Any, args: _Args, parent: int) -> None:
@@ -236,7 +252,15 @@ def _run_processes(args: Sequence[_Args], jobs: int) -> Iterator[TaskResult]:
     from multiprocessing.connection import wait
 
     methods = multiprocessing.get_all_start_methods()
-    ctx: Any = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    forking = "fork" in methods
+    ctx: Any = multiprocessing.get_context("fork" if forking else "spawn")
+    if forking:  # the workers inherit the imports instead of each doing them again
+        from cgi_infer.parallel import preload_pipeline
+
+        preload_pipeline()
+        # The workers' garbage collections then skip the inherited objects (and so do not
+        # write to, and copy, the pages that hold them).
+        gc.freeze()
     pending = list(args)
     running: dict[Any, tuple[Any, Any, _Args, float]] = {}  # sentinel -> proc, conn, args
     received: dict[Any, TaskResult] = {}
@@ -278,6 +302,8 @@ def _run_processes(args: Sequence[_Args], jobs: int) -> Iterator[TaskResult]:
                 proc.kill()
                 proc.join()
             recv.close()
+        if forking:
+            gc.unfreeze()
 
 
 def _died(args: _Args, exitcode: int | None, seconds: float) -> TaskResult:

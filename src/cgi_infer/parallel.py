@@ -10,6 +10,33 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+#: What inferring a recording imports on first use, beyond what reading one needs: the
+#: inference (scipy.optimize, scipy.stats), the synchronisation's filters (scipy.signal)
+#: and the worker set-up. Imported once by :func:`preload_pipeline` in a process that
+#: forks workers, so that no worker imports them again (about a second each on this
+#: machine: with one process per recording that was most of a batch's overhead).
+PIPELINE_MODULES = (
+    "cgi_infer.core.infer",
+    "cgi_infer.core.segment",
+    "cgi_infer.core.merge",
+    "cgi_infer.core.sensor_bias",
+    "cgi_infer.io.loading",
+    "cgi_infer.io.report",
+    "scipy.signal",
+    "zstandard",
+    "threadpoolctl",
+)
+
+
+def preload_pipeline(modules: tuple[str, ...] = PIPELINE_MODULES) -> None:
+    """Import ``modules`` now (those not installed are skipped: their reader or stage
+    then reports the missing package as usual)."""
+    import importlib
+
+    for name in modules:
+        with contextlib.suppress(ImportError):
+            importlib.import_module(name)
+
 
 def single_threaded_blas(parent: int | None = None) -> None:
     """Pool initializer: one BLAS thread per worker process (the workers are the
