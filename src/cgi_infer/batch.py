@@ -168,14 +168,14 @@ def run_local(
 ) -> list[TaskResult]:
     """Run the batch on this machine, ``jobs`` processes (1 = in this process).
 
-    With ``jobs`` > 1 each recording runs in a process of its own (forked where the
-    platform can), at most ``jobs`` at a time, the largest recordings first (so the
-    batch does not end on one long recording running alone): a worker killed by a
-    signal (the out-of-memory killer's SIGKILL) is that recording's failure and the batch
-    goes on; the workers die with this process; on Ctrl-C (KeyboardInterrupt here) the
-    running workers are stopped before the interrupt goes on up. Forked workers start
-    with the pipeline already imported (:func:`cgi_infer.parallel.preload_pipeline`,
-    once here rather than once per recording).
+    With ``jobs`` > 1 the recordings run in ``jobs`` worker processes (forked where the
+    platform can, with the pipeline already imported:
+    :func:`cgi_infer.parallel.preload_pipeline`), each taking the next recording when
+    it is done, the largest recordings first (so the batch does not end on one long
+    recording running alone): a worker killed by a signal (the out-of-memory killer's
+    SIGKILL) is the failure of the recording it was running, and the batch goes on in a
+    new worker; the workers die with this process; on Ctrl-C (KeyboardInterrupt here)
+    the running workers are stopped before the interrupt goes on up.
     """
     args = [(str(p), str(out_dir), config, tool, skip_existing) for p in recordings]
     results: list[TaskResult] = []
@@ -205,8 +205,9 @@ def _size_bytes(path: Path) -> int:
         return 0
 
 
-def _worker(conn: Any, args: _Args, parent: int) -> None:
-    """One recording in a worker process; its TaskResult goes back through ``conn``."""
+def _worker(conn: Any, parent: int) -> None:
+    """A worker process: runs the recordings ``conn`` sends, one at a time, sending each
+    one's TaskResult back, until it is sent None (or the batch is gone)."""
     import signal
     import sys
 
@@ -221,14 +222,21 @@ def _worker(conn: Any, args: _Args, parent: int) -> None:
     die_with_parent(parent)
 
     single_threaded_blas()
-    try:
-        result = run_one(*args)
-    except BaseException as err:  # run_one catches Exception; SystemExit from stop()
-        if isinstance(err, SystemExit):
-            raise
-        result = TaskResult(args[0], str(_report_path(args)), "failed",
-                            error=f"internal error: {type(err).__name__}")
-    conn.send(result)
+    while True:
+        try:
+            args: _Args | None = conn.recv()
+        except (EOFError, OSError):  # the batch has gone
+            return
+        if args is None:
+            break
+        try:
+            result = run_one(*args)
+        except BaseException as err:  # run_one catches Exception; SystemExit from stop()
+            if isinstance(err, SystemExit):
+                raise
+            result = TaskResult(args[0], str(_report_path(args)), "failed",
+                                error=f"internal error: {type(err).__name__}")
+        conn.send(result)
     conn.close()
 
 
@@ -245,10 +253,29 @@ def _signal_name(code: int) -> str:
         return f"signal {code}"
 
 
+@dataclass
+class _Slot:
+    """A worker process of :func:`_run_processes` and the recording it is running."""
+
+    proc: Any
+    conn: Any
+    task: _Args | None = None
+    start: float = 0.0
+    closed: bool = False  # its end of the pipe is closed: it died
+
+
 def _run_processes(args: Sequence[_Args], jobs: int) -> Iterator[TaskResult]:
-    """Results of ``run_one(*a)`` for every ``a``, one process per recording."""
+    """Results of ``run_one(*a)`` for every ``a``, in ``jobs`` worker processes that
+    each take the next recording when they are done (in the order of ``args``).
+
+    A worker that dies (killed by a signal) fails the recording it was running and is
+    replaced while recordings remain. Forked workers start with the pipeline imported
+    and keep it, and their warm heap, from one recording to the next: process start,
+    imports and set-up are paid once per worker, not once per recording.
+    """
     import multiprocessing
     import os
+    from collections import deque
     from multiprocessing.connection import wait
 
     methods = multiprocessing.get_all_start_methods()
@@ -261,47 +288,74 @@ def _run_processes(args: Sequence[_Args], jobs: int) -> Iterator[TaskResult]:
         # The workers' garbage collections then skip the inherited objects (and so do not
         # write to, and copy, the pages that hold them).
         gc.freeze()
-    pending = list(args)
-    running: dict[Any, tuple[Any, Any, _Args, float]] = {}  # sentinel -> proc, conn, args
-    received: dict[Any, TaskResult] = {}
+    pending = deque(args)
+    slots: dict[Any, _Slot] = {}  # sentinel -> worker
+
+    def start_worker() -> None:
+        here, there = ctx.Pipe(duplex=True)
+        proc = ctx.Process(target=_worker, args=(there, os.getpid()), daemon=True,
+                           name=f"cgi-batch-worker-{len(slots) + 1}")
+        proc.start()
+        there.close()
+        slot = _Slot(proc, here)
+        slots[proc.sentinel] = slot
+        assign(slot)
+
+    def assign(slot: _Slot) -> None:
+        """The next recording to ``slot``, or None (it exits) when none is left."""
+        slot.task = pending.popleft() if pending else None
+        slot.start = time.perf_counter()
+        try:
+            slot.conn.send(slot.task)
+        except OSError:  # it died: the recording goes to its replacement
+            if slot.task is not None:
+                pending.appendleft(slot.task)
+            slot.task = None
+            slot.closed = True
+
     try:
-        while pending or running:
-            while pending and len(running) < jobs:
-                a = pending.pop(0)
-                recv, send = ctx.Pipe(duplex=False)
-                proc = ctx.Process(target=_worker, args=(send, a, os.getpid()), daemon=True,
-                                   name=f"cgi-batch-{report_stem(Path(a[0]))}")
-                proc.start()
-                send.close()
-                running[proc.sentinel] = (proc, recv, a, time.perf_counter())
-            conns = {entry[1]: key for key, entry in running.items() if key not in received}
-            ready: Any
-            for ready in wait([*running, *conns]):
-                if ready in conns:  # a result (read before the exit: a pipe can fill)
-                    key = conns[ready]
-                    with contextlib.suppress(EOFError, OSError):
-                        received[key] = ready.recv()
+        for _ in range(min(jobs, len(pending))):
+            start_worker()
+        while slots:
+            busy = {s.conn: s for s in slots.values() if s.task is not None and not s.closed}
+            ready: list[Any] = wait([*busy, *slots])
+            for conn in ready:  # results first: a worker may send one and then die
+                if conn not in busy:
                     continue
-                proc, recv, a, start = running.pop(ready)
-                proc.join()
-                result = received.pop(ready, None)
-                if result is None and recv.poll():
-                    with contextlib.suppress(EOFError, OSError):
-                        result = recv.recv()
-                recv.close()
-                if result is None:
-                    result = _died(a, proc.exitcode, time.perf_counter() - start)
+                slot = busy[conn]
+                try:
+                    result: TaskResult = conn.recv()
+                except (EOFError, OSError):  # died; its exit is handled below
+                    slot.closed = True
+                    continue
+                slot.task = None
                 yield result
+                assign(slot)
+            for sentinel in ready:
+                if sentinel not in slots:
+                    continue
+                slot = slots.pop(sentinel)
+                slot.proc.join()
+                task = slot.task
+                if task is not None and not slot.closed and slot.conn.poll():
+                    with contextlib.suppress(EOFError, OSError):  # sent just before dying
+                        yield slot.conn.recv()
+                        task = None
+                slot.conn.close()
+                if task is not None:
+                    yield _died(task, slot.proc.exitcode, time.perf_counter() - slot.start)
+                if pending:
+                    start_worker()
     finally:  # Ctrl-C, or the caller stopped early: no worker outlives the batch
-        for proc, _recv, _a, _start in running.values():
-            if proc.is_alive():
-                proc.terminate()
-        for proc, recv, _a, _start in running.values():
-            proc.join(5)
-            if proc.is_alive():
-                proc.kill()
-                proc.join()
-            recv.close()
+        for slot in slots.values():
+            if slot.proc.is_alive():
+                slot.proc.terminate()
+        for slot in slots.values():
+            slot.proc.join(5)
+            if slot.proc.is_alive():
+                slot.proc.kill()
+                slot.proc.join()
+            slot.conn.close()
         if forking:
             gc.unfreeze()
 
