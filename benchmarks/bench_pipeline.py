@@ -1,30 +1,43 @@
-"""End-to-end benchmark of ``cgi infer`` and ``cgi batch`` (issue 4 targets).
+"""End-to-end benchmark of ``cgi infer`` and ``cgi batch`` (issue 12, targets 3 and 5).
 
-* ``cgi infer`` on a 10-minute tongs recording (object + 2 tongs arms at 120 Hz, two F/T
-  streams at 1 kHz, about 1.4 M messages, 20 interactions): wall time (target < 5 s)
-  and peak memory (target < 1 GiB), with a per-stage breakdown from the library.
-* ``cgi batch`` on 2 cores against ``--jobs 1`` (target >= 1.7x), over a folder of
-  eight one-minute tongs recordings.
-* Segmentation of a simulated 10-minute, 90-interaction tongs session as real ones are
-  (released tongs with free arms, untared drifting sensors; ``simulate_session``): the
-  recognizer's time (target <= 0.5 s) and interactions found / invented (target >= 98 %
-  found, none invented).
+* End to end: ``cgi infer FILE --jobs 2`` in a fresh process on a simulated 10-minute,
+  90-interaction tongs session (``simulate_session``: released tongs with free arms,
+  untared drifting sensors, the situations of the segmentation issue), written as MCAP
+  (object + 2 tongs arms at 120 Hz, two F/T streams at 1 kHz, about 1.4 M messages):
+  wall time (target <= 2.0 s) and its ratio to the reference decode of the same file in
+  the same run (every message decoded by ``mcap_ros2``; target <= 0.07), peak memory;
+  the interactions the report finds (IoU >= 0.9 with the simulator's truth) of the 90,
+  and how many it classifies as simulated; a per-stage breakdown from the library in
+  this process (read, synchronise, sensor bias, segment (the recognizer, target 0.5 s),
+  infer (per segment), merge and report).
+* Batch: ``cgi batch`` over eight one-minute tongs recordings, ``--jobs 2`` against
+  ``--jobs 1`` (target >= 1.85x), and where the fixed and per-recording overhead goes:
+  the interpreter and the batch command's imports, the pipeline's imports (once, in the
+  main process before its workers fork), a worker's start, set-up and hand-over per
+  recording, the recordings' own work on one and on two workers (two workers slow each
+  other down on two cores), and the time the workers wait at the end.
 * Start-up of the console script, best of 5 fresh processes: ``cgi --version`` and
   ``cgi --help`` (target < 0.3 s; the test suite allows 0.5 s), and ``cgi infer`` up to
   the reading of the recording (the library imported; target < 0.5 s), measured on a
   recording that does not exist.
 
-Run: ``python benchmarks/bench_pipeline.py [--keep DIR] [--startup-only]``. Prints figures
-and ratios; asserts nothing (these machines are noisy: compare the ratios of one run).
+Run: ``python benchmarks/bench_pipeline.py [--keep DIR] [--only startup,infer,batch]``.
+Generating the session takes about 15 s (kept with ``--keep``). Prints figures and
+ratios; asserts nothing (this machine's two cores are shared: compare the ratios of one
+run, not the seconds of two).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import platform
 import resource
 import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
@@ -34,42 +47,86 @@ from cgi_infer.core.sim import CONSTRAINT_TYPES
 from cgi_infer.core.sim.demonstration import simulate_demonstration, simulate_session
 from cgi_infer.io.demonstrations import write_demonstration
 
+SECTIONS = ("startup", "infer", "batch")
+END_TO_END_TARGET_S = 2.0
+DECODE_RATIO_TARGET = 0.07
+BATCH_TARGET = 1.85
+IOU = 0.9
+NS = 1_000_000_000
 
-def make_long_recording(folder: Path) -> Path:
-    rng = np.random.default_rng(7)
-    types = [CONSTRAINT_TYPES[i % 6] for i in range(20)]
-    demo = simulate_demonstration(types, rng, idle_s=(8.0, 12.0), free_space_s=(6.0, 9.0))
-    return write_demonstration(demo, folder, "long_tongs", "mcap")
+
+def seconds(ns: int) -> str:
+    return f"{ns / NS:.3f} s"
 
 
-def session_segmentation() -> None:
-    """Recognizer time and found/invented interactions on a 10-minute session."""
-    from cgi_infer.core.segment import segment
-    from cgi_infer.io.config import config_from_mapping
-    from cgi_infer.io.demonstrations import demonstration_streams
-    from cgi_infer.io.loading import samples_from_streams
-    from cgi_infer.io.streams import RecordingStreams
+def machine() -> str:
+    model = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f"{os.cpu_count()} cores ({model}), Python {platform.python_version()}, "
+            f"load average {os.getloadavg()[0]:.1f}")
 
+
+# -- the recordings --------------------------------------------------------------------
+
+
+def make_session(folder: Path) -> tuple[Path, list[tuple[int, int, str]]]:
+    """The 10-minute session as MCAP (kept in ``folder``) and its truth (start_ns, end_ns,
+    constraint) per interaction."""
+    path = folder / "session.mcap"
+    truth_path = folder / "session.truth.json"
+    if path.exists() and truth_path.exists():
+        truth = [tuple(t) for t in json.loads(truth_path.read_text())]
+        return path, truth  # type: ignore[return-value]
+    t0 = time.perf_counter_ns()
     demo = simulate_session(np.random.default_rng(3))
-    poses, wrenches = demonstration_streams(demo)
-    cfg = config_from_mapping(demo.config_dict(), "session")
-    streams = RecordingStreams("session", "mcap", {}, {p.topic: p for p in poses},
-                               {w.topic: w for w in wrenches})
-    samples, _ = samples_from_streams(streams, cfg)
-    best = np.inf
-    for _ in range(3):
-        t = time.perf_counter()
-        found = segment(samples, cfg.segmentation)
-        best = min(best, time.perf_counter() - t)
-    hits = 0
-    for tr in demo.segments:
-        ious = [(min(tr.end_ns, f.end_ns) - max(tr.start_ns, f.start_ns))
-                / (max(tr.end_ns, f.end_ns) - min(tr.start_ns, f.start_ns)) for f in found]
-        hits += int(max(ious, default=0.0) >= 0.9)
-    n = len(demo.segments)
-    print(f"segmentation, 10-minute session ({len(samples):,} samples, {n} interactions): "
-          f"{best:.3f} s (target 0.5 s, ratio {best / 0.5:.2f}); found {hits}/{n} "
-          f"({100.0 * hits / n:.1f} %, target 98 %), invented {max(len(found) - hits, 0)}")
+    path = write_demonstration(demo, folder, "session", "mcap")
+    truth = [(s.start_ns, s.end_ns, s.constraint) for s in demo.segments]
+    truth_path.write_text(json.dumps(truth))
+    print(f"generated {path} ({path.stat().st_size / 2**20:.1f} MiB, {len(truth)} "
+          f"interactions) in {seconds(time.perf_counter_ns() - t0)}")
+    return path, truth
+
+
+def make_batch(folder: Path) -> Path:
+    """Eight one-minute tongs recordings with six interactions each."""
+    batch_dir = folder / "batch"
+    batch_dir.mkdir(exist_ok=True)
+    for seed in range(8):
+        if not (batch_dir / f"b{seed}.mcap").exists():
+            demo = simulate_demonstration(list(CONSTRAINT_TYPES), np.random.default_rng(100 + seed))
+            write_demonstration(demo, batch_dir, f"b{seed}", "mcap")
+    return batch_dir
+
+
+# -- fresh processes -------------------------------------------------------------------
+
+
+def run_cli(args: list[str], ok: tuple[int, ...] = (0, 1)) -> tuple[int, float]:
+    """Wall time (ns) and peak RSS (MiB) of one ``cgi`` run in a fresh process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    start = time.perf_counter_ns()
+    proc = subprocess.run([sys.executable, "-m", "cgi_infer", *args], check=False,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter_ns() - start
+    if proc.returncode not in ok:
+        raise SystemExit(f"cgi {' '.join(args)} failed ({proc.returncode}): {proc.stderr}")
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return wall, max(peak, before) / 1024.0
+
+
+def run_python(code: str) -> str:
+    """The standard output of ``code`` run by a fresh interpreter."""
+    proc = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True,
+                          text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"child failed ({proc.returncode}): {proc.stderr}")
+    return proc.stdout
 
 
 def start_up() -> None:
@@ -82,108 +139,228 @@ def start_up() -> None:
         ("cgi --help", ["--help"], 0.3, 0),
         ("cgi infer, up to reading", ["infer", missing, "-q"], 0.5, 1),
     ):
-        best = float("inf")
+        best = None
         for _ in range(5):
-            start = time.perf_counter()
+            start = time.perf_counter_ns()
             proc = subprocess.run([sys.executable, "-c", entry, *args], check=False,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-            best = min(best, time.perf_counter() - start)
+            wall = time.perf_counter_ns() - start
+            best = wall if best is None else min(best, wall)
             if proc.returncode != ok:
                 raise SystemExit(f"{label}: exit {proc.returncode}: {proc.stderr}")
-        print(f"  {label:<26} {best:6.3f} s (target {target} s, ratio {best / target:.2f})")
+        assert best is not None
+        print(f"  {label:<26} {seconds(best):>9} (target {target} s, "
+              f"ratio {best / NS / target:.2f})")
 
 
-def run_cli(args: list[str]) -> tuple[float, float]:
-    """Wall time (s) and peak RSS (MiB) of one ``cgi`` run in a fresh process."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "cgi_infer", *args], check=False,
-                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    if proc.returncode not in (0, 1):
-        raise SystemExit(f"cgi {' '.join(args)} failed ({proc.returncode}): {proc.stderr}")
-    wall = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return wall, max(peak, before) / 1024.0
+# -- end to end ------------------------------------------------------------------------
 
 
-def stages(path: Path) -> None:
-    from cgi_infer.api import run_inference
+def reference_decode(path: Path) -> tuple[int, int]:
+    """Wall time (ns) and count of decoding every message of ``path`` with mcap_ros2's
+    decoder (one field of each read, so nothing is skipped lazily)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    start = time.perf_counter_ns()
+    count = 0
+    checksum = 0.0
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _schema, _channel, _message, msg in reader.iter_decoded_messages(
+                log_time_order=False):
+            count += 1
+            checksum += msg.header.stamp.nanosec
+    wall = time.perf_counter_ns() - start
+    if not checksum > 0:
+        raise SystemExit("reference decode read no stamps")
+    return wall, count
+
+
+def matches(truth: list[tuple[int, int, str]], found: list[tuple[int, int, str]]
+            ) -> tuple[int, int, int]:
+    """Interactions found (IoU >= 0.9 with a found segment), of them classified as
+    simulated, and found segments matching no interaction (invented)."""
+    hits = right = 0
+    used: set[int] = set()
+    for t0, t1, ctype in truth:
+        best, which = 0.0, -1
+        for j, (f0, f1, _) in enumerate(found):
+            inter = min(t1, f1) - max(t0, f0)
+            if inter > 0:
+                iou = inter / (max(t1, f1) - min(t0, f0))
+                if iou > best:
+                    best, which = iou, j
+        if best >= IOU:
+            hits += 1
+            used.add(which)
+            right += int(found[which][2] == ctype)
+    return hits, right, len(found) - len(used)
+
+
+def end_to_end(path: Path, truth: list[tuple[int, int, str]], folder: Path) -> None:
+    n_truth = len(truth)
+    out = folder / "session.json"
+    decode_ns, n_msgs = reference_decode(path)
+    wall, peak = run_cli(["infer", str(path), "--jobs", "2", "--out", str(out), "-q"])
+    report = json.loads(out.read_text())
+    found = [(round(s["start"] * NS), round(s["end"] * NS), s["constraint"])
+             for s in report["segments"]]
+    hits, right, invented = matches(truth, found)
+    ratio = wall / decode_ns
+    print(f"cgi infer --jobs 2, 10-minute session ({path.stat().st_size / 2**20:.0f} MiB, "
+          f"{n_msgs:,} messages, {n_truth} interactions), fresh process:")
+    print(f"  wall {seconds(wall)} (target {END_TO_END_TARGET_S} s, "
+          f"ratio {wall / NS / END_TO_END_TARGET_S:.2f}); peak RSS {peak:.0f} MiB")
+    print(f"  reference decode (mcap_ros2, every message) {seconds(decode_ns)} "
+          f"({n_msgs / (decode_ns / NS):,.0f} msg/s); cgi infer / decode = {ratio:.3f} "
+          f"(target {DECODE_RATIO_TARGET}, ratio {ratio / DECODE_RATIO_TARGET:.2f})")
+    print(f"  interactions found {hits}/{n_truth} ({100.0 * hits / n_truth:.1f} %), "
+          f"classified as simulated {right}/{hits}, invented {invented} "
+          f"({len(found)} segments reported)")
+    stages(path, truth, wall)
+
+
+def stages(path: Path, truth: list[tuple[int, int, str]], wall_ns: int) -> None:
+    """The pipeline's stages timed one by one in this process (the library imported),
+    as ``cgi infer --jobs 2`` runs them; what the fresh process spent beyond them."""
+    from cgi_infer import api
     from cgi_infer.core.segment import segment
     from cgi_infer.io.config import resolve_config
-    from cgi_infer.io.loading import load_recording, requested_sources
+    from cgi_infer.io.loading import LoadedRecording, requested_sources, samples_from_streams
     from cgi_infer.io.readers import open_recording
 
+    jobs = 2
+    marks = [time.perf_counter_ns()]
     cfg = resolve_config(path)
-    t0 = time.perf_counter()
     reader = open_recording(path)
-    poses, wrenches = requested_sources(cfg)
-    streams = reader.read(poses, wrenches)
-    t1 = time.perf_counter()
-    loaded = load_recording(path, cfg)
-    t2 = time.perf_counter()
-    segs = segment(loaded.samples, cfg.segmentation)
-    t3 = time.perf_counter()
-    run = run_inference(loaded)
-    t4 = time.perf_counter()
+    streams = reader.read(*requested_sources(cfg))
+    marks.append(time.perf_counter_ns())
+    samples, summary = samples_from_streams(streams, cfg, jobs)
+    loaded = LoadedRecording(path=path, format=streams.format, config=cfg, samples=samples,
+                             summary=summary)
+    marks.append(time.perf_counter_ns())
+    loaded, _, _ = api._without_sensor_bias(loaded)
+    marks.append(time.perf_counter_ns())
+    segs = [s for s in segment(loaded.samples, cfg.segmentation)
+            if s.n_samples >= api.MIN_SEGMENT_SAMPLES]
+    marks.append(time.perf_counter_ns())
+    results = api._infer_segments(loaded, segs, jobs, None)
+    marks.append(time.perf_counter_ns())
+    kept, _, _ = api._tidy_recognized(loaded, segs, results)
+    marks.append(time.perf_counter_ns())
     n_msgs = sum(len(s) for s in streams.poses.values()) + sum(
         len(s) for s in streams.wrenches.values())
-    rate = n_msgs / (t1 - t0) / 1e6
-    print(f"  read {n_msgs:,} messages      {t1 - t0:6.2f} s  ({rate:.2f} M msg/s)")
-    print(f"  read + synchronise         {t2 - t1:6.2f} s  ({len(loaded.samples):,} samples)")
-    print(f"  segment                    {t3 - t2:6.2f} s  ({len(segs)} segments)")
-    print(f"  segment + infer            {t4 - t3:6.2f} s  "
-          f"({len(run.results)} segments, {(t4 - t3) / max(len(run.results), 1):.3f} s each)")
+    t_ns = loaded.samples.t_ns
+    hits, _, invented = matches(truth, [(int(t_ns[s.start_index]), int(t_ns[s.end_index - 1]),
+                                         "") for s in segs])
+    d = [int(x) for x in np.diff(marks)]
+    n_seg = max(len(segs), 1)
+
+    def line(label: str, ns: int, note: str = "") -> None:
+        print(f"    {label:<30} {seconds(ns):>10}  {note}")
+
+    print(f"  stages in this process (library imported, --jobs {jobs}):")
+    line(f"read {n_msgs:,} messages", d[0], f"({n_msgs / (d[0] / NS) / 1e6:.2f} M msg/s)")
+    line("synchronise", d[1], f"({len(samples):,} samples)")
+    line("sensor bias removal", d[2])
+    line("segment (recognizer)", d[3], f"({len(segs)} segments, target 0.5 s, ratio "
+         f"{d[3] / NS / 0.5:.2f}; found {hits}/{len(truth)}, invented {invented})")
+    line(f"infer, {jobs} processes", d[4], f"({seconds(d[4] // n_seg)} per segment, "
+         f"{seconds(d[4] * jobs // n_seg)} of a core each)")
+    line("merge neighbours", d[5], f"({len(kept)} segments)")
+    line("sum of the stages", sum(d))
+    line("start-up, imports, report", wall_ns - sum(d),
+         "(the fresh process's wall less the stages)")
+
+
+# -- batch -----------------------------------------------------------------------------
+
+
+OVERHEAD_CHILD = textwrap.dedent("""
+    import time
+    t0 = time.perf_counter_ns()
+    import cgi_infer.cli.batch, cgi_infer.batch as b
+    t1 = time.perf_counter_ns()
+    from cgi_infer.parallel import preload_pipeline
+    preload_pipeline()
+    t2 = time.perf_counter_ns()
+    args = [(f"{OUT}/missing{i}.mcap", "{OUT}", None, None, False) for i in range(16)]
+    t3 = time.perf_counter_ns()
+    assert all(r.status == "failed" for r in b._run_processes(args, 2))
+    t4 = time.perf_counter_ns()
+    for a in args:
+        b.run_one(*a)
+    t5 = time.perf_counter_ns()
+    print(t1 - t0, t2 - t1, t4 - t3, t5 - t4)
+""")
+
+
+def batch(folder: Path) -> None:
+    batch_dir = make_batch(folder)
+    walls = {}
+    for jobs in (1, 2):
+        walls[jobs], _ = run_cli(["batch", str(batch_dir), "--out", str(folder / f"r{jobs}"),
+                                  "--jobs", str(jobs), "-q"], ok=(0,))
+    one, two = walls[1], walls[2]
+    speedup = one / two
+    print(f"cgi batch, 8 one-minute recordings: --jobs 1 {seconds(one)}, --jobs 2 "
+          f"{seconds(two)}, speed-up {speedup:.2f}x (target {BATCH_TARGET}x, "
+          f"ratio {speedup / BATCH_TARGET:.2f})")
+
+    def work_ns(d: Path) -> int:
+        rows = json.loads((d / "summary.json").read_text())["recordings"]
+        return round(sum(r["seconds"] for r in rows) * NS)
+
+    w1, w2 = work_ns(folder / "r1"), work_ns(folder / "r2")
+    version, _ = run_cli(["--version"], ok=(0,))
+    command, _ = run_cli(["batch", str(folder / "no-such-input"), "--out",
+                          str(folder / "r0")], ok=(1,))
+    imports_cmd, preload, workers16, serial16 = (
+        int(x) for x in run_python(OVERHEAD_CHILD.replace("{OUT}", str(folder))).split())
+    per_rec = (workers16 * 2 - serial16) // 16  # a worker's share, less the failing read
+    fixed = command + preload
+    idle = two - fixed - w2 // 2
+    best = (fixed + w1) / (fixed + w1 / 2)
+    print("  where the time goes (fresh processes; seconds of wall unless said):")
+    print(f"    interpreter + cgi --version        {seconds(version)}")
+    print(f"    cgi batch up to its inputs          {seconds(command)} (imports of the "
+          f"batch command {seconds(imports_cmd)})")
+    print(f"    pipeline imports, once              {seconds(preload)} (in the main "
+          "process before the workers fork; with --jobs 1 on first use)")
+    print(f"    worker per recording                {per_rec / 1e6:.1f} ms (start, "
+          "set-up, hand-over: 16 failing recordings on 2 workers, less their own time)")
+    print(f"    recordings' own work                {seconds(w1)} on one worker, "
+          f"{seconds(w2)} summed over two ({w2 / w1:.2f}x: two workers on two shared "
+          "cores slow each other)")
+    print(f"    --jobs 2 beyond start-up + work/2   {seconds(idle)} (the last recording "
+          "alone, hand-over, the summary)")
+    print(f"  the best --jobs 2 can do with this fixed cost and no slow-down: {best:.2f}x; "
+          f"with the measured slow-down: {(fixed + w1) / (fixed + w2 / 2):.2f}x")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keep", type=Path, help="Folder to keep the generated recordings in.")
+    parser.add_argument("--only", default=",".join(SECTIONS),
+                        help=f"Comma-separated sections to run, of {', '.join(SECTIONS)}.")
     parser.add_argument("--startup-only", action="store_true",
-                        help="Only the start-up figures (a few seconds).")
+                        help="Only the start-up figures (a few seconds): --only startup.")
     args = parser.parse_args()
-    start_up()
-    if args.startup_only:
-        return
+    sections = ["startup"] if args.startup_only else args.only.split(",")
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        parser.error(f"unknown section(s) {', '.join(sorted(unknown))}")
+    print(f"machine: {machine()}")
+    if "startup" in sections:
+        start_up()
     folder = args.keep or Path(tempfile.mkdtemp(prefix="cgi-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / "long_tongs.mcap"
-    if not path.exists():
-        t = time.perf_counter()
-        path = make_long_recording(folder)
-        print(f"generated {path} ({path.stat().st_size / 2**20:.1f} MiB) in "
-              f"{time.perf_counter() - t:.1f} s")
-
-    session_segmentation()
-    print("cgi infer, 10-minute tongs recording (20 interactions):")
-    wall, peak = run_cli(["infer", str(path), "--out", str(folder / "long_tongs.json"), "-q"])
-    print(f"  wall {wall:.2f} s (target 5 s, ratio {wall / 5.0:.2f}); "
-          f"peak RSS {peak:.0f} MiB (target 1024 MiB, ratio {peak / 1024:.2f})")
-    stages(path)
-
-    # A folder of 8 one-minute tongs recordings with six interactions each.
-    batch_dir = folder / "batch"
-    batch_dir.mkdir(exist_ok=True)
-    for seed in range(8):
-        if not (batch_dir / f"b{seed}.mcap").exists():
-            demo = simulate_demonstration(list(CONSTRAINT_TYPES), np.random.default_rng(100 + seed))
-            write_demonstration(demo, batch_dir, f"b{seed}", "mcap")
-    one, _ = run_cli(["batch", str(batch_dir), "--out", str(folder / "r1"), "--jobs", "1", "-q"])
-    two, _ = run_cli(["batch", str(batch_dir), "--out", str(folder / "r2"), "--jobs", "2", "-q"])
-    print(f"cgi batch, 8 recordings: --jobs 1 {one:.2f} s, --jobs 2 {two:.2f} s, "
-          f"speed-up {one / two:.2f}x (target 1.7x)")
-    # The end-to-end ratio includes the one-off start-up (the library's imports, see the
-    # start-up figures) that no number of workers shortens; the work itself scales as the
-    # summed per-recording times show.
-    import json
-
-    def work_s(d: Path) -> float:
-        rows = json.loads((d / "summary.json").read_text())["recordings"]
-        return float(sum(r["seconds"] for r in rows))
-
-    w1, w2 = work_s(folder / "r1"), work_s(folder / "r2")
-    startup, _ = run_cli(["--version"])
-    print(f"  per-recording work: {w1:.2f} s serial, {w2:.2f} s on 2 workers "
-          f"(parallel efficiency {w1 / w2:.2f}); start-up {startup:.2f} s per run")
+    if "infer" in sections:
+        path, truth = make_session(folder)
+        end_to_end(path, truth, folder)
+    if "batch" in sections:
+        batch(folder)
 
 
 if __name__ == "__main__":
