@@ -81,8 +81,8 @@ def make_session(folder: Path) -> tuple[Path, list[tuple[int, int, str]]]:
     path = folder / "session.mcap"
     truth_path = folder / "session.truth.json"
     if path.exists() and truth_path.exists():
-        truth = [tuple(t) for t in json.loads(truth_path.read_text())]
-        return path, truth  # type: ignore[return-value]
+        kept = [(int(a), int(b), str(c)) for a, b, c in json.loads(truth_path.read_text())]
+        return path, kept
     t0 = time.perf_counter_ns()
     demo = simulate_session(np.random.default_rng(3))
     path = write_demonstration(demo, folder, "session", "mcap")
@@ -310,7 +310,7 @@ def batch(folder: Path) -> None:
 
     def work_ns(d: Path) -> int:
         rows = json.loads((d / "summary.json").read_text())["recordings"]
-        return round(sum(r["seconds"] for r in rows) * NS)
+        return round(sum(float(r["seconds"]) for r in rows) * NS)
 
     w1, w2 = work_ns(folder / "r1"), work_ns(folder / "r2")
     version, _ = run_cli(["--version"], ok=(0,))

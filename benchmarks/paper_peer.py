@@ -50,6 +50,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from scipy.optimize import minimize
@@ -226,6 +227,11 @@ def agreement(samples: Samples, alphas: dict[str, FloatArray], *, fd: bool = Fal
     return out
 
 
+def cgi_answer(samples: Samples, options: InferenceOptions) -> str:
+    """cgi's inference of one segment: the constraint it selects."""
+    return infer_segment(samples, PAPER_THRESHOLDS, options).constraint
+
+
 def best_of(repeat: int, fn: Callable[[], str]) -> tuple[int, str]:
     best: int | None = None
     answer = ""
@@ -280,10 +286,9 @@ def main() -> None:
     for ctype in types:
         sim = simulate_segment(ctype, np.random.default_rng(args.seed), sim_options)
         samples = sim.samples
-        ours_ns, ours = best_of(args.repeat, lambda s=samples: infer_segment(
-            s, PAPER_THRESHOLDS, InferenceOptions()).constraint)
-        paper_ns, paper = best_of(args.repeat, lambda s=samples: infer_segment(
-            s, PAPER_THRESHOLDS, InferenceOptions.paper()).constraint)
+        ours_ns, ours = best_of(args.repeat, partial(cgi_answer, samples, InferenceOptions()))
+        paper_ns, paper = best_of(args.repeat, partial(cgi_answer, samples,
+                                                       InferenceOptions.paper()))
         peer = peer_infer(samples, peer_samples=args.peer_samples, fd=args.fd_multipliers,
                           gtol=args.gtol)
         peer_ns = peer.fit_ns + peer.criteria_ns + peer.rest_ns
