@@ -33,7 +33,9 @@ least squares: it is the paper's method, to be compared with ``InferenceOptions.
 
 The agreement check: on the first segment, for every model at the peer's fitted
 parameters, the peer's per-sample multipliers, force and moment errors are compared with
-cgi's batched ``wrench_criteria`` (paper settings), and the votes must be identical.
+cgi's batched ``wrench_criteria`` (paper settings), at the timed BFGS tolerance (scipy's
+default: multipliers within 1e-2, errors within 1e-3 of scale) and converged (gtol 1e-9:
+both within 1e-6), and the votes at Table 3's thresholds must be identical.
 
 The per-sample solve is slow: ``--peer-samples M`` times it on M evenly spread samples
 of each segment and extrapolates it to the segment's length (said so in the output);
@@ -69,14 +71,18 @@ RATE_HZ = 120.0
 NS = 1_000_000_000
 REST_SPEED = 1e-3  # as InferenceOptions.rest_speed
 #: Gradient tolerance of the per-sample BFGS: scipy's default, as the authors' pattern
-#: would run it (``--gtol 1e-9`` converges further: then the multipliers agree with the
-#: batched solve to about 1e-7 of scale, at some cost).
+#: would run it (the faster peer; ``--gtol`` changes it).
 GTOL = 1e-5
-#: Agreement of the peer's per-sample solve with cgi's batched one at GTOL: multipliers
-#: within this fraction of the model's largest multiplier on the segment, force and moment
-#: errors within this fraction of the largest measured force (N) or moment (N m). (At
-#: scipy's default tolerance an ill-conditioned J, the collar's, leaves about 1e-4.)
-LAMBDA_TOL = 1e-3
+#: The tolerance of a converged per-sample solve, for the agreement check.
+TIGHT_GTOL = 1e-9
+#: Agreement of the peer's per-sample solve with cgi's batched one: multipliers within
+#: LAMBDA_TOL of the model's largest multiplier on the segment, force and moment errors
+#: within ERROR_TOL of the largest measured force (N) or moment (N m). At scipy's default
+#: tolerance an ill-conditioned J (the collar's) leaves its multipliers about 1e-3 off,
+#: its errors 1e-4 to 1e-3; converged (TIGHT_GTOL) both agree to about 1e-7.
+LAMBDA_TOL = 1e-2
+ERROR_TOL = 1e-3
+TIGHT_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -298,19 +304,27 @@ def main() -> None:
               f"   {ours} / {paper} / {peer.constraint}")
         if not checked:
             checked = True
-            check = agreement(samples, peer.alphas, fd=args.fd_multipliers, gtol=args.gtol,
-                              max_samples=args.peer_samples)
-            worst = max(max(d_lam, d_f, d_n) for _, d_lam, d_f, d_n, _ in check)
-            same = all(s for *_, s in check)
-            print(f"  agreement on {ctype} ({'all' if not extrapolated else args.peer_samples} "
-                  f"samples, 6 models at the peer's parameters): per-sample BFGS vs cgi's "
-                  f"batched solve, largest difference {worst:.1e} of scale (multipliers; "
-                  f"errors of the largest force / moment), tolerance {LAMBDA_TOL:g}: "
-                  f"{'agree' if worst <= LAMBDA_TOL else 'DO NOT AGREE'}; votes "
-                  f"{'identical' if same else 'DIFFER'}")
-            for name, d_lam, d_f, d_n, s in check:
-                print(f"    {name:20s} lambda {d_lam:.1e}  f_error {d_f:.1e}  "
-                      f"n_error {d_n:.1e}  votes {'same' if s else 'differ'}")
+            where = "all" if not extrapolated else str(args.peer_samples)
+            print(f"  agreement on {ctype} ({where} samples, 6 models at the peer's "
+                  "parameters), per-sample BFGS against cgi's batched solve (largest "
+                  "difference, of the largest multiplier / force / moment):")
+            for gtol, tols in ((args.gtol, (LAMBDA_TOL, ERROR_TOL)),
+                               (TIGHT_GTOL, (TIGHT_TOL, TIGHT_TOL))):
+                check = agreement(samples, peer.alphas, fd=args.fd_multipliers, gtol=gtol,
+                                  max_samples=args.peer_samples)
+                lam_w = max(c[1] for c in check)
+                err_w = max(max(c[2], c[3]) for c in check)
+                same = all(c[4] for c in check)
+                ok = lam_w <= tols[0] and err_w <= tols[1]
+                print(f"    gtol {gtol:g}{' (timed)' if gtol == args.gtol else ''}: multipliers "
+                      f"{lam_w:.1e} (tolerance {tols[0]:g}), errors {err_w:.1e} (tolerance "
+                      f"{tols[1]:g}): {'agree' if ok else 'DO NOT AGREE'}; votes at Table 3 "
+                      f"{'identical' if same else 'DIFFER'}")
+                for name, d_lam, d_f, d_n, _ in check:
+                    print(f"      {name:20s} lambda {d_lam:.1e}  f_error {d_f:.1e}  "
+                          f"n_error {d_n:.1e}")
+                if gtol == TIGHT_GTOL:
+                    break
     ours_t, paper_t, peer_t = (np.array(c, dtype=np.float64) for c in zip(*rows, strict=True))
     print(f"\nmean per segment: cgi default {ours_t.mean() / 1e6:.1f} ms, cgi paper options "
           f"{paper_t.mean() / 1e6:.1f} ms, peer {peer_t.mean() / 1e6:.1f} ms; the peer takes "

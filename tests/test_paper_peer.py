@@ -64,5 +64,7 @@ def test_the_benchmarks_agreement_check_passes_at_scipys_tolerance(peer: ModuleT
     the stated tolerance, and the votes at Table 3's thresholds identical."""
     samples, alphas = fitted("axial_rotation", 2)
     for name, d_lam, d_f, d_n, same in peer.agreement(samples, alphas):
-        assert max(d_lam, d_f, d_n) <= peer.LAMBDA_TOL, name
+        assert d_lam <= peer.LAMBDA_TOL and max(d_f, d_n) <= peer.ERROR_TOL, name
         assert same, name
+    for name, d_lam, d_f, d_n, _ in peer.agreement(samples, alphas, gtol=peer.TIGHT_GTOL):
+        assert max(d_lam, d_f, d_n) <= peer.TIGHT_TOL, name
