@@ -107,9 +107,23 @@ def make_batch(folder: Path) -> Path:
 # -- fresh processes -------------------------------------------------------------------
 
 
+def children_cpu_ns() -> int:
+    """User + system CPU time of this process's waited-for children and theirs (ns)."""
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return round((use.ru_utime + use.ru_stime) * NS)
+
+
 def run_cli(args: list[str], ok: tuple[int, ...] = (0, 1)) -> tuple[int, float]:
     """Wall time (ns) and peak RSS (MiB) of one ``cgi`` run in a fresh process."""
+    wall, peak, _ = run_cli_cpu(args, ok)
+    return wall, peak
+
+
+def run_cli_cpu(args: list[str], ok: tuple[int, ...] = (0, 1)) -> tuple[int, float, int]:
+    """Wall time (ns), peak RSS (MiB) and CPU time (ns, its worker processes included)
+    of one ``cgi`` run in a fresh process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    cpu0 = children_cpu_ns()
     start = time.perf_counter_ns()
     proc = subprocess.run([sys.executable, "-m", "cgi_infer", *args], check=False,
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -117,7 +131,7 @@ def run_cli(args: list[str], ok: tuple[int, ...] = (0, 1)) -> tuple[int, float]:
     if proc.returncode not in ok:
         raise SystemExit(f"cgi {' '.join(args)} failed ({proc.returncode}): {proc.stderr}")
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return wall, max(peak, before) / 1024.0
+    return wall, max(peak, before) / 1024.0, children_cpu_ns() - cpu0
 
 
 def run_python(code: str) -> str:
@@ -298,10 +312,11 @@ OVERHEAD_CHILD = textwrap.dedent("""
 
 def batch(folder: Path) -> None:
     batch_dir = make_batch(folder)
-    walls = {}
+    walls, cpus = {}, {}
     for jobs in (1, 2):
-        walls[jobs], _ = run_cli(["batch", str(batch_dir), "--out", str(folder / f"r{jobs}"),
-                                  "--jobs", str(jobs), "-q"], ok=(0,))
+        walls[jobs], _, cpus[jobs] = run_cli_cpu(
+            ["batch", str(batch_dir), "--out", str(folder / f"r{jobs}"), "--jobs", str(jobs),
+             "-q"], ok=(0,))
     one, two = walls[1], walls[2]
     speedup = one / two
     print(f"cgi batch, 8 one-minute recordings: --jobs 1 {seconds(one)}, --jobs 2 "
@@ -337,6 +352,10 @@ def batch(folder: Path) -> None:
           "alone, hand-over, the summary)")
     print(f"  the best --jobs 2 can do with this fixed cost and no slow-down: {best:.2f}x; "
           f"with the measured slow-down: {(fixed + w1) / (fixed + w2 / 2):.2f}x")
+    # CPU time leaves out the time other jobs of a shared machine hold the cores (though
+    # not what they do to the caches): what two workers cost beyond one.
+    print(f"  CPU time, workers included: --jobs 1 {seconds(cpus[1])}, --jobs 2 "
+          f"{seconds(cpus[2])} ({cpus[2] / cpus[1]:.2f}x)")
 
 
 def main() -> None:
