@@ -283,9 +283,8 @@ def stages(path: Path, truth: list[tuple[int, int, str]], wall_ns: int) -> None:
     line(f"infer, {jobs} processes", d[4], f"({seconds(d[4] // n_seg)} per segment, "
          f"{seconds(d[4] * jobs // n_seg)} of a core each)")
     line("merge neighbours", d[5], f"({len(kept)} segments)")
-    line("sum of the stages", sum(d))
-    line("start-up, imports, report", wall_ns - sum(d),
-         "(the fresh process's wall less the stages)")
+    line("sum of the stages", sum(d), f"(the fresh process: {seconds(wall_ns)}, with its "
+         "start-up, imports and report; the load may have changed in between)")
 
 
 # -- batch -----------------------------------------------------------------------------
