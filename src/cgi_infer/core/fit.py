@@ -11,8 +11,9 @@ and, e.g., a pen tip comes out over 1 mm off. ``velocity_weight_s=1`` is the pap
 
 Default here: that objective as a stacked residual vector
 ``[Phi (n k), tau dPhi (n k), sqrt(n) Phi_p (m)]`` minimised by Levenberg-Marquardt
-(``scipy.optimize.least_squares(method="lm")``) with the analytic Jacobian, from
-data-driven initial guesses plus random restarts. ``optimizer="bfgs"`` minimises the
+(MINPACK's ``lmder``, the algorithm of ``scipy.optimize.least_squares(method="lm")``,
+here on the normal equations of the analytic Jacobian: :func:`levenberg_marquardt`),
+from data-driven initial guesses plus random restarts. ``optimizer="bfgs"`` minimises the
 scalar objective with BFGS as the paper did, with its exact gradient ``2 J^T res``.
 
 Robust fit (departure, ``loss="tukey"``, the default): real tracks carry gross outliers
@@ -36,6 +37,9 @@ that still has not converged is redone from the next best start, and is reported
 
 from __future__ import annotations
 
+import math
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -46,6 +50,7 @@ from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.choices import LOSSES, OPTIMIZERS
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.models import ConstraintModel, PoseBatch
+from cgi_infer.core.models._terms import Evaluation
 from cgi_infer.core.rotations import check_finite
 from cgi_infer.core.samples import Samples
 
@@ -97,14 +102,24 @@ class FitResult:
     loss: str = "linear"
 
 
+_LAST_BATCH: tuple[weakref.ref[Samples], PoseBatch] | None = None
+
+
 def batch_from_samples(samples: Samples) -> PoseBatch:
-    """The pose batch (r, A, v, omega) of ``samples``."""
-    return PoseBatch(
+    """The pose batch (r, A, v, omega) of ``samples``. The last one made is kept for
+    the same (unchanging) samples object: a segment's inference asks for it for every
+    candidate, and the batch carries the per-sample products its models share."""
+    global _LAST_BATCH
+    if _LAST_BATCH is not None and _LAST_BATCH[0]() is samples:
+        return _LAST_BATCH[1]
+    batch = PoseBatch(
         r=samples.position,
         A=samples.rotation,
         v=samples.velocity,
         omega=samples.angular_velocity,
     )
+    _LAST_BATCH = (weakref.ref(samples), batch)
+    return batch
 
 
 def fit_sample_indices(n: int, fit_samples: int, rng: np.random.Generator) -> NDArray[np.intp]:
@@ -136,36 +151,44 @@ def _row_scale(model: ConstraintModel, angle_weight_m: float) -> FloatArray:
     return scale
 
 
+def _stack_scale(model: ConstraintModel, velocity_weight_s: float,
+                 angle_weight_m: float) -> FloatArray:
+    """``(2, 1, k)`` weights of the pose rows and the velocity rows (``tau`` times)."""
+    w = _row_scale(model, angle_weight_m)
+    out: FloatArray = np.stack([w, velocity_weight_s * w])[:, None, :]
+    return out
+
+
 def _residuals(
     model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, velocity_weight_s: float,
     angle_weight_m: float = 1.0,
 ) -> FloatArray:
-    ev = model.evaluate(batch, alpha)
+    ev = model.evaluate(batch, alpha, jacobians=False, basis=False)
     pres, _ = model.parameter_equations(alpha)
-    w = _row_scale(model, angle_weight_m)
-    return np.concatenate(
-        [(ev.phi * w).ravel(), velocity_weight_s * (ev.delta_phi * w).ravel(),
-         np.sqrt(len(batch)) * pres]
-    )
+    scale = _stack_scale(model, velocity_weight_s, angle_weight_m)
+    return np.concatenate([(ev.rows * scale).ravel(), np.sqrt(len(batch)) * pres])
 
 
-def _residuals_and_jacobian(
-    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, velocity_weight_s: float,
-    angle_weight_m: float = 1.0,
-) -> tuple[FloatArray, FloatArray]:
-    ev = model.evaluate(batch, alpha)
+def _normal_equations(
+    model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, scale: FloatArray,
+) -> tuple[float, FloatArray, FloatArray]:
+    """The objective ``|res|^2`` of the stacked residuals ``res = [Phi, tau dPhi,
+    sqrt(n) Phi_p]`` (the pose and velocity rows times ``scale``, (2, n, k) or
+    broadcastable), and with their Jacobian J: ``J^T J`` and ``J^T res`` (all that
+    Levenberg-Marquardt needs; J itself is never stacked)."""
+    ev = model.evaluate(batch, alpha, basis=False)
+    assert ev.jac is not None
     pres, pjac = model.parameter_equations(alpha)
-    root_n = np.sqrt(len(batch))
-    tau = velocity_weight_s
-    w = _row_scale(model, angle_weight_m)
-    res = np.concatenate([(ev.phi * w).ravel(), tau * (ev.delta_phi * w).ravel(), root_n * pres])
-    p = model.n_params
-    wj = w[None, :, None]
-    jac = np.concatenate(
-        [(ev.jac_phi * wj).reshape(-1, p), tau * (ev.jac_delta_phi * wj).reshape(-1, p),
-         root_n * pjac]
-    )
-    return res, jac
+    n = len(batch)
+    rows = ev.rows
+    rows *= scale  # the evaluation's own arrays: scaled in place
+    jac = ev.jac
+    jac *= scale[..., None]
+    rows, jac = rows.reshape(-1), jac.reshape(rows.size, -1)
+    cost = float(rows @ rows) + n * float(pres @ pres)
+    h = jac.T @ jac + n * (pjac.T @ pjac)
+    g = jac.T @ rows + n * (pjac.T @ pres)
+    return cost, h, g
 
 
 def objective(
@@ -182,7 +205,7 @@ def objective(
 
 
 class _Cache:
-    """Residuals and Jacobian evaluated once per alpha (LM asks for both separately)."""
+    """The objective and its normal equations, evaluated once per alpha."""
 
     def __init__(self, model: ConstraintModel, batch: PoseBatch, velocity_weight_s: float,
                  angle_weight_m: float = 1.0, tukey_c: float = TUKEY_C) -> None:
@@ -192,47 +215,34 @@ class _Cache:
         self.tau = velocity_weight_s
         self.angle = angle_weight_m
         self.key: bytes | None = None
-        self.res = np.zeros(0)
-        self.jac = np.zeros((0, 0))
+        self.value: tuple[float, FloatArray, FloatArray] = (0.0, np.zeros((0, 0)), np.zeros(0))
         self.nfev = 0
-        self.row_weights: FloatArray | None = None
+        self.base_scale = _stack_scale(model, velocity_weight_s, angle_weight_m)
+        self.scale = self.base_scale
         self.version = 0
 
     def set_sample_weights(self, sqrt_w: FloatArray | None) -> None:
         """Weight sample i's pose rows by ``sqrt_w[i, 0]`` and its velocity rows by
         ``sqrt_w[i, 1]`` (``(n, 2)``; None: unweighted)."""
         if sqrt_w is None:
-            self.row_weights = None
+            self.scale = self.base_scale
         else:
-            k = self.model.n_rows
-            m = self.model.parameter_equations(np.zeros(self.model.n_params))[0].shape[0]
-            self.row_weights = np.concatenate(
-                [np.repeat(sqrt_w[:, 0], k), np.repeat(sqrt_w[:, 1], k), np.ones(m)])
+            self.scale = self.base_scale * sqrt_w.T[:, :, None]
         self.version += 1
         self.key = None
 
-    def _update(self, alpha: FloatArray) -> None:
+    def normal_equations(self, alpha: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+        """``(|res|^2, J^T J, J^T res)`` at ``alpha`` (see :func:`_normal_equations`)."""
         key = alpha.tobytes() + self.version.to_bytes(8, "little")
         if key != self.key:
-            self.res, self.jac = _residuals_and_jacobian(self.model, self.batch, alpha, self.tau,
-                                                         self.angle)
-            if self.row_weights is not None:
-                self.res = self.res * self.row_weights
-                self.jac = self.jac * self.row_weights[:, None]
+            self.value = _normal_equations(self.model, self.batch, alpha, self.scale)
             self.key = key
             self.nfev += 1
-
-    def residuals(self, alpha: FloatArray) -> FloatArray:
-        self._update(alpha)
-        return self.res
-
-    def jacobian(self, alpha: FloatArray) -> FloatArray:
-        self._update(alpha)
-        return self.jac
+        return self.value
 
     def value_and_gradient(self, alpha: FloatArray) -> tuple[float, FloatArray]:
-        self._update(alpha)
-        return float(self.res @ self.res), 2.0 * (self.jac.T @ self.res)
+        cost, _, g = self.normal_equations(alpha)
+        return cost, 2.0 * g
 
 
 #: LM's relative tolerances (scipy's defaults): 1e-10 left a third of the wrong models'
@@ -244,17 +254,7 @@ def _solve(
     cache: _Cache, alpha0: FloatArray, optimizer: str, max_nfev: int = 40
 ) -> tuple[FloatArray, bool, str]:
     if optimizer == "least_squares":
-        sol = least_squares(
-            cache.residuals,
-            alpha0,
-            jac=cache.jacobian,
-            method="lm",
-            xtol=_TOL,
-            ftol=_TOL,
-            gtol=_TOL,
-            max_nfev=max_nfev,
-        )
-        return np.asarray(sol.x, dtype=np.float64), bool(sol.success), str(sol.message)
+        return levenberg_marquardt(cache.normal_equations, alpha0, max_nfev=max_nfev)
     out = minimize(
         cache.value_and_gradient,
         alpha0,
@@ -263,6 +263,159 @@ def _solve(
         options={"gtol": 1e-10, "maxiter": 10 * max_nfev},
     )
     return np.asarray(out.x, dtype=np.float64), bool(out.success), str(out.message)
+
+
+_EPS = float(np.finfo(np.float64).eps)
+_DWARF = float(np.finfo(np.float64).tiny)
+#: The messages of ``scipy.optimize.least_squares`` for MINPACK's exit codes.
+_LM_MESSAGES = {
+    1: "`ftol` termination condition is satisfied.",
+    2: "`xtol` termination condition is satisfied.",
+    3: "Both `ftol` and `xtol` termination conditions are satisfied.",
+    4: "`gtol` termination condition is satisfied.",
+    5: "The maximum number of function evaluations is exceeded.",
+    6: "`ftol` is too small: no further reduction in the sum of squares is possible.",
+    7: "`xtol` is too small: no further improvement in the solution is possible.",
+    8: "`gtol` is too small: the residuals are orthogonal to the Jacobian to machine "
+       "precision.",
+}
+
+
+def _norm(v: FloatArray) -> float:
+    return math.sqrt(float(v @ v))
+
+
+def _lm_parameter(
+    lam: FloatArray, vec: FloatArray, c: FloatArray, delta: float, par: float
+) -> tuple[float, FloatArray]:
+    """MINPACK's ``lmpar`` in the scaled variables, from the eigen-decomposition
+    ``(lam, vec)`` of the scaled normal matrix and the scaled gradient ``c`` (in its
+    eigenbasis): the damping ``par`` whose step ``q = (H + par I)^-1 g`` has a length
+    within 10 % of ``delta`` (0 when the Gauss-Newton step is shorter), and that step."""
+    singular = lam <= _EPS * max(float(lam[-1]), 0.0) * lam.size
+    inv = np.where(singular, 0.0, 1.0 / np.where(singular, 1.0, lam))
+    q = vec @ (c * inv)
+    dxnorm = _norm(q)
+    fp = dxnorm - delta
+    if fp <= 0.1 * delta:
+        return 0.0, q
+    parl = 0.0
+    if not bool(np.any(singular)):
+        parl = fp * dxnorm * dxnorm / (delta * float(np.sum(c * c * inv**3)))
+    gnorm = _norm(c)
+    paru = gnorm / delta
+    if paru == 0.0:
+        paru = _DWARF / min(delta, 0.1)
+    par = min(max(par, parl), paru)
+    if par == 0.0:
+        par = gnorm / dxnorm
+    for it in range(1, 11):
+        if par == 0.0:
+            par = max(_DWARF, 0.001 * paru)
+        d = np.maximum(lam, 0.0) + par
+        q = vec @ (c / d)
+        dxnorm = _norm(q)
+        previous, fp = fp, dxnorm - delta
+        if (abs(fp) <= 0.1 * delta or (parl == 0.0 and fp <= previous < 0.0)
+                or it == 10):
+            break
+        parc = fp * dxnorm * dxnorm / (delta * float(np.sum(c * c / d**3)))
+        if fp > 0.0:
+            parl = max(parl, par)
+        elif fp < 0.0:
+            paru = min(paru, par)
+        par = max(parl, par + parc)
+    return par, q
+
+
+def levenberg_marquardt(
+    fun: Callable[[FloatArray], tuple[float, FloatArray, FloatArray]], x0: FloatArray, *,
+    max_nfev: int, ftol: float = _TOL, xtol: float = _TOL, gtol: float = _TOL,
+    factor: float = 100.0,
+) -> tuple[FloatArray, bool, str]:
+    """Minimise ``|f(x)|^2`` by Levenberg-Marquardt: MINPACK's ``lmder`` (the algorithm
+    of ``scipy.optimize.least_squares(method="lm")``: Moré's trust region with the
+    variables scaled by the Jacobian's column norms, the same step-bound updates and
+    convergence tests) on the normal equations of the scaled Jacobian (eigen-decomposed,
+    a few parameters), without scipy's per-call overhead. ``fun(x)`` returns the sum
+    of squares ``|f|^2``, ``J^T J`` and ``J^T f``; ``max_nfev`` bounds its calls.
+    Returns the solution, whether a convergence test (ftol, xtol, gtol) was met, and
+    the message (scipy's wording)."""
+    x = np.array(x0, dtype=np.float64)
+    cost, h, g = fun(x)
+    nfev = 1
+    fnorm = math.sqrt(cost)
+    par = 0.0
+    first = True
+    info = 0
+    diag = np.ones(x.size)
+    delta = xnorm = 0.0
+    while info == 0:
+        acnorm = np.sqrt(np.maximum(np.diag(h), 0.0))
+        if first:
+            diag = np.where(acnorm == 0.0, 1.0, acnorm)
+            xnorm = _norm(diag * x)
+            delta = factor * xnorm if xnorm != 0.0 else factor
+        gnorm = 0.0
+        if fnorm != 0.0:
+            live = acnorm != 0.0
+            if np.any(live):
+                gnorm = float(np.max(np.abs(g[live]) / acnorm[live])) / fnorm
+        if gnorm <= gtol:
+            info = 4
+            break
+        diag = np.maximum(diag, acnorm)
+        lam, vec = np.linalg.eigh(h / np.outer(diag, diag))
+        c = vec.T @ (g / diag)
+        while True:
+            par, q = _lm_parameter(lam, vec, c, delta, par)
+            step = -q / diag
+            pnorm = _norm(q)
+            if first:
+                delta = min(delta, pnorm)
+            trial = x + step
+            cost1, h1, g1 = fun(trial)
+            nfev += 1
+            fnorm1 = math.sqrt(cost1)
+            actred = 1.0 - (fnorm1 / fnorm) ** 2 if 0.1 * fnorm1 < fnorm else -1.0
+            temp1 = math.sqrt(max(float(step @ h @ step), 0.0)) / fnorm
+            temp2 = math.sqrt(par) * pnorm / fnorm
+            prered = temp1**2 + temp2**2 / 0.5
+            dirder = -(temp1**2 + temp2**2)
+            ratio = actred / prered if prered != 0.0 else 0.0
+            if ratio <= 0.25:
+                temp = 0.5 if actred >= 0.0 else 0.5 * dirder / (dirder + 0.5 * actred)
+                if 0.1 * fnorm1 >= fnorm or temp < 0.1 or not math.isfinite(temp):
+                    temp = 0.1
+                delta = temp * min(delta, pnorm / 0.1)
+                par = par / temp
+            elif par == 0.0 or ratio >= 0.75:
+                delta = pnorm / 0.5
+                par = 0.5 * par
+            accepted = ratio >= 1e-4
+            if accepted:
+                x, h, g = trial, h1, g1
+                xnorm = _norm(diag * x)
+                fnorm = fnorm1
+                first = False
+            small = abs(actred) <= ftol and prered <= ftol and 0.5 * ratio <= 1.0
+            if small:
+                info = 1
+            if delta <= xtol * xnorm:
+                info = 3 if small else 2
+            if info:
+                break
+            if nfev >= max_nfev:
+                info = 5
+            elif abs(actred) <= _EPS and prered <= _EPS and 0.5 * ratio <= 1.0:
+                info = 6
+            elif delta <= _EPS * xnorm:
+                info = 7
+            elif gnorm <= _EPS:
+                info = 8
+            if info or accepted:
+                break
+    return x, info != 5, _LM_MESSAGES[info]
 
 
 _SCREEN_NFEV = 6
@@ -279,28 +432,28 @@ def sample_residual_norms(
 ) -> FloatArray:
     """``(n,)`` per-sample residual norms ``|(Phi_i, tau dPhi_i)|`` (m) of the fit
     objective (angle rows times ``angle_weight_m``)."""
-    ev = model.evaluate(batch, alpha)
-    w = _row_scale(model, angle_weight_m)
-    phi, dphi = ev.phi * w, ev.delta_phi * w
-    out: FloatArray = np.sqrt(
-        np.einsum("nk,nk->n", phi, phi)
-        + velocity_weight_s**2 * np.einsum("nk,nk->n", dphi, dphi)
-    )
+    pose, vel = sample_residual_parts(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    out: FloatArray = np.sqrt(pose * pose + vel * vel)
     return out
 
 
 def sample_residual_parts(
     model: ConstraintModel, batch: PoseBatch, alpha: FloatArray,
     velocity_weight_s: float = VELOCITY_WEIGHT_S, angle_weight_m: float = ANGLE_WEIGHT_M,
+    evaluation: Evaluation | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """``(n,)`` norms of each sample's pose rows ``|Phi_i|`` and velocity rows
-    ``|tau dPhi_i|`` (m; angle rows times ``angle_weight_m``)."""
-    ev = model.evaluate(batch, alpha)
-    w = _row_scale(model, angle_weight_m)
-    phi, dphi = ev.phi * w, ev.delta_phi * w
-    pose: FloatArray = np.sqrt(np.einsum("nk,nk->n", phi, phi))
-    vel: FloatArray = velocity_weight_s * np.sqrt(np.einsum("nk,nk->n", dphi, dphi))
-    return pose, vel
+    ``|tau dPhi_i|`` (m; angle rows times ``angle_weight_m``); ``evaluation``: the
+    model's evaluation at ``alpha`` when there is one."""
+    ev = (model.evaluate(batch, alpha, jacobians=False, basis=False) if evaluation is None
+          else evaluation)
+    return _row_norms(ev.rows * _stack_scale(model, velocity_weight_s, angle_weight_m))
+
+
+def _row_norms(scaled: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The per-sample norms of the scaled pose rows and velocity rows ``(2, n, k)``."""
+    sq = np.sqrt(np.einsum("snk,snk->sn", scaled, scaled))
+    return sq[0], sq[1]
 
 
 def robust_scale(rho: FloatArray) -> float:

@@ -173,9 +173,16 @@ def estimate_gravity(
     """
     kg = error_maps @ gmat
     kw = np.einsum("nij,nj->ni", error_maps, wrench)
-    normal = np.einsum("nia,nib->ab", kg, kg)
-    rhs = np.einsum("nia,ni->a", kg, kw)
-    theta = np.linalg.lstsq(normal, rhs, rcond=1e-9)[0]
+    return gravity_from_errors(kg, kw)
+
+
+def gravity_from_errors(kg: FloatArray, kw: FloatArray) -> GravityEstimate:
+    """:func:`estimate_gravity` from the error maps already applied: ``kg = K_i G_i``
+    ``(n, 6, 4)`` and ``kw = K_i w_i`` ``(n, 6)``."""
+    kg2: FloatArray = kg.reshape(-1, kg.shape[-1])
+    normal: FloatArray = kg2.T @ kg2
+    rhs: FloatArray = kg2.T @ kw.reshape(-1)
+    theta = np.asarray(np.linalg.lstsq(normal, rhs, rcond=1e-9)[0], dtype=np.float64)
     eig, vec = np.linalg.eigh(normal)
     weak = eig < _THETA_RCOND * max(float(eig[-1]), 1e-300)
     resid = kw - np.einsum("nia,a->ni", kg, theta)
@@ -211,6 +218,84 @@ def estimate_gravity(
                            mass_unobservable=mass_reason, com_unobservable=com_reason)
 
 
+#: Pseudo-inverse cutoff of the multiplier fit (``np.linalg.pinv``'s ``rcond``).
+_PINV_RCOND = 1e-9
+#: A sample whose QR diagonal falls below this fraction of its largest column norm is
+#: (nearly) rank deficient: it is solved by the SVD pseudo-inverse at ``_PINV_RCOND``.
+_QR_RCOND = 1e-6
+
+
+class _BatchedLstsq:
+    """The least-squares solutions ``X^+ y`` of ``(n, 6, c)`` stacked systems: modified
+    Gram-Schmidt over the batch (a few array operations per column pair instead of an
+    SVD per sample), the same as ``np.linalg.pinv(X, rcond=1e-9)`` for every sample of
+    full column rank; samples that are (nearly) rank deficient (a zero friction
+    direction at rest, a body point on the axis) are solved by that pseudo-inverse."""
+
+    def __init__(self, mats: FloatArray) -> None:
+        n, rows, c = mats.shape
+        cols = np.ascontiguousarray(np.moveaxis(mats, 2, 0))  # (c, n, rows)
+        norms = np.sqrt(np.einsum("cni,cni->cn", cols, cols))
+        scale = norms.max(axis=0) if c else np.zeros(n)
+        q = cols.copy()
+        r = np.zeros((c, c, n))
+        ok = np.ones(n, dtype=bool) if c <= rows else np.zeros(n, dtype=bool)
+        for j in range(min(c, rows)):
+            for i in range(j):
+                rij = np.einsum("ni,ni->n", q[i], q[j])
+                r[i, j] = rij
+                q[j] -= rij[:, None] * q[i]
+            rjj = np.sqrt(np.einsum("ni,ni->n", q[j], q[j]))
+            good = rjj > _QR_RCOND * scale
+            ok &= good
+            r[j, j] = rjj
+            q[j] /= np.where(good, rjj, 1.0)[:, None]
+        self.q, self.r, self.ok = q, r, ok
+        self.bad = np.flatnonzero(~ok)
+        self.c = c
+        self.pinv = (np.linalg.pinv(mats[self.bad], rcond=_PINV_RCOND) if self.bad.size
+                     else np.zeros((0, c, rows)))
+        self.mats_bad = mats[self.bad]
+
+    def _project(self, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``Q^T y`` ``(c, n, m)`` and ``y - Q Q^T y`` for ``(n, rows, m)`` right-hand sides."""
+        y = y.copy()
+        z = np.empty((self.c, *y.shape[:1], y.shape[2]))
+        for j in range(self.c):
+            z[j] = np.einsum("ni,nim->nm", self.q[j], y)
+            y -= self.q[j][:, :, None] * z[j][:, None, :]
+        return z, y
+
+    def residual(self, y: FloatArray) -> FloatArray:
+        """``y - X X^+ y`` for ``(n, rows, m)`` right-hand sides."""
+        if self.bad.size == len(self.ok):
+            return y - self.mats_bad @ (self.pinv @ y)
+        _, out = self._project(y)
+        if self.bad.size:
+            yb = y[self.bad]
+            out[self.bad] = yb - self.mats_bad @ (self.pinv @ yb)
+        return out
+
+    def coefficients(self, y: FloatArray) -> FloatArray:
+        """``X^+ y`` ``(n, c)`` for ``(n, rows)`` right-hand sides."""
+        if self.bad.size == len(self.ok):
+            out: FloatArray = np.einsum("nkj,nj->nk", self.pinv, y)
+            return out
+        z, _ = self._project(y[:, :, None])
+        z = z[:, :, 0]
+        coef = np.zeros((self.c, y.shape[0]))
+        diag = np.where(self.ok, 1.0, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for j in range(self.c - 1, -1, -1):
+                acc = z[j] - np.einsum("in,in->n", self.r[j, j + 1:], coef[j + 1:])
+                coef[j] = np.where(self.ok, acc / np.where(self.ok, self.r[j, j], 1.0), 0.0)
+        coef *= diag
+        out = np.ascontiguousarray(coef.T)
+        if self.bad.size:
+            out[self.bad] = np.einsum("nkj,nj->nk", self.pinv, y[self.bad])
+        return out
+
+
 def wrench_criteria(
     model: ConstraintModel,
     batch: PoseBatch,
@@ -233,7 +318,7 @@ def wrench_criteria(
     """
     check_finite("force", force)
     check_finite("moment", moment)
-    ev = model.evaluate(batch, alpha) if evaluation is None else evaluation
+    ev = model.evaluate(batch, alpha, jacobians=False) if evaluation is None else evaluation
     basis = constraint_wrench_basis(ev)  # (n, 6, k)
     weights = _weights(moment_length)
     wrench = np.concatenate([force, moment], axis=1)
@@ -244,7 +329,7 @@ def wrench_criteria(
         raise CoreError(
             f"unknown friction removal {friction!r}; choose one of {', '.join(FRICTION_MODES)}"
         )
-    n, k = basis.shape[0], basis.shape[2]
+    k = basis.shape[2]
     zeros = np.zeros_like(v_hat)
     friction_cols = np.stack(
         [np.concatenate([v_hat, zeros], axis=1), np.concatenate([zeros, w_hat], axis=1)], axis=2
@@ -252,24 +337,26 @@ def wrench_criteria(
     # Columns fitted together: the reaction alone (sequential), or reaction and friction.
     fitted = basis if friction == "sequential" else np.concatenate([basis, friction_cols], axis=2)
     # coef = (W B)^+ W w; the residual r = w - B coef = (I - B (W B)^+ W) w.
-    pinv = np.linalg.pinv(fitted * weights[None, :, None], rcond=1e-9)
+    solver = _BatchedLstsq(fitted * weights[None, :, None])
 
     estimate: GravityEstimate | None = None
     if gravity:
         gmat = gravity_wrench_matrix(batch, np.asarray(gravity_vector, dtype=np.float64))
         if gravity_prior is None:
-            error_maps = np.eye(6) - (fitted @ pinv) * weights[None, None, :]
+            # The weighted error maps K_i = W F_i (I - B (W B)^+ W) (F_i the sequential
+            # friction removal, which commutes with W) applied to G_i and w_i.
+            cols = np.concatenate([gmat, wrench[:, :, None]], axis=2) * weights[None, :, None]
+            errs = solver.residual(cols)
             if friction == "sequential":
-                friction_map = np.zeros((n, 6, 6))
-                friction_map[:, :3, :3] = np.eye(3) - v_hat[:, :, None] * v_hat[:, None, :]
-                friction_map[:, 3:, 3:] = np.eye(3) - w_hat[:, :, None] * w_hat[:, None, :]
-                error_maps = friction_map @ error_maps
-            estimate = estimate_gravity(weights[None, :, None] * error_maps, wrench, gmat)
+                for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
+                    along = np.einsum("ni,nic->nc", hat, errs[:, part])
+                    errs[:, part] -= hat[:, :, None] * along[:, None, :]
+            estimate = gravity_from_errors(errs[:, :, :4], errs[:, :, 4])
         else:
             estimate = gravity_prior
         wrench = wrench - gmat @ estimate.theta
 
-    coef = np.einsum("nkj,nj->nk", pinv, wrench * weights)
+    coef = solver.coefficients(wrench * weights)
     lam = coef[:, :k]
     react = np.einsum("nik,nk->ni", basis, lam)
     f_react, n_react = react[:, :3], react[:, 3:]

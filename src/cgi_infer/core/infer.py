@@ -402,13 +402,18 @@ def score_candidate(
     """Evaluate the kinematic, force and moment criteria of a fitted model on all samples."""
     batch = batch_from_samples(samples)
     alpha = fit.alpha
+    wrenches = use_wrench and samples.force is not None and samples.moment is not None
+    # One evaluation of the pose equations (and the wrench basis) serves every criterion.
+    ev = model.evaluate(batch, alpha, jacobians=False, basis=wrenches)
     kin = (model.paper_kinematic_error(batch, alpha) if options.kinematic_criteria == "paper"
            else model.kinematic_error(batch, alpha))
     if options.kinematic_orientation:
-        kin = np.hypot(kin, model.orientation_error(batch, alpha, _criterion_length(options)))
+        kin = np.hypot(kin, model.orientation_error(batch, alpha, _criterion_length(options),
+                                                    phi=ev.phi))
     criteria = None
     force_ok = moment_ok = None
-    if use_wrench and samples.force is not None and samples.moment is not None:
+    if wrenches:
+        assert samples.force is not None and samples.moment is not None
         criteria = wrench_criteria(
             model,
             batch,
@@ -421,6 +426,7 @@ def score_candidate(
             rest_speed=options.rest_speed,
             gravity_prior=gravity_prior,
             friction=options.friction,
+            evaluation=ev,
         )
         force_ok = criteria.f_error <= thresholds.force
         moment_ok = criteria.n_error <= thresholds.moment
@@ -428,7 +434,7 @@ def score_candidate(
     if fit.loss == "tukey" and fit.scale > 0.0:
         rho, _ = sample_residual_parts(model, batch, alpha, options.velocity_weight_s,
                                        _angle_weight(options, "force" if use_wrench
-                                                     else "kinematics"))
+                                                     else "kinematics"), evaluation=ev)
         outliers = np.flatnonzero(rho > OUTLIER_SCALES * fit.scale).astype(np.intp)
     return CandidateResult(
         model=model,

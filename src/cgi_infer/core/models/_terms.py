@@ -23,27 +23,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cgi_infer.core.arrays import FloatArray
-from cgi_infer.core.rotations import cross3 as cross
 from cgi_infer.core.rotations import skew
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
 
-def _transpose_times(mats: FloatArray, vecs: FloatArray) -> FloatArray:
-    """``A_i^T x_i`` for ``(n, 3, 3)`` matrices and ``(n, 3)`` (or ``(3,)``) vectors."""
-    if vecs.ndim == 1:
-        return vecs @ mats
-    return (vecs[:, None, :] @ mats)[:, 0, :]
-
-
 @dataclass(frozen=True)
 class PoseBatch:
-    """n poses with velocities: ``r`` (n, 3), ``A`` (n, 3, 3), ``v`` (n, 3), ``omega`` (n, 3)."""
+    """n poses with velocities: ``r`` (n, 3), ``A`` (n, 3, 3), ``v`` (n, 3), ``omega`` (n, 3).
+
+    Per-sample products every model's terms use (``A`` and ``skew(omega) A`` flattened
+    for matrix-vector products) are computed once per batch and shared (cached)."""
 
     r: FloatArray
     A: FloatArray
@@ -56,6 +52,46 @@ class PoseBatch:
     def take(self, index: NDArray[np.intp]) -> PoseBatch:
         """The poses at ``index``."""
         return PoseBatch(self.r[index], self.A[index], self.v[index], self.omega[index])
+
+    @cached_property
+    def a_rows(self) -> FloatArray:
+        """``A`` as ``(3n, 3)``: ``a_rows @ b`` is ``A_i b`` stacked."""
+        out: FloatArray = np.ascontiguousarray(self.A).reshape(-1, 3)
+        return out
+
+    @cached_property
+    def at_rows(self) -> FloatArray:
+        """``A^T`` as ``(3n, 3)``: ``at_rows @ g`` is ``A_i^T g`` stacked."""
+        out: FloatArray = np.ascontiguousarray(np.swapaxes(self.A, 1, 2)).reshape(-1, 3)
+        return out
+
+    @cached_property
+    def wa(self) -> FloatArray:
+        """``skew(omega_i) A_i`` ``(n, 3, 3)``: ``omega x (A b)`` is ``wa b``."""
+        out: FloatArray = skew(self.omega) @ self.A
+        return out
+
+    @cached_property
+    def wa_rows(self) -> FloatArray:
+        """:attr:`wa` as ``(3n, 3)``."""
+        out: FloatArray = self.wa.reshape(-1, 3)
+        return out
+
+    @cached_property
+    def wat_rows(self) -> FloatArray:
+        """``(skew(omega_i) A_i)^T`` as ``(3n, 3)``."""
+        out: FloatArray = np.ascontiguousarray(np.swapaxes(self.wa, 1, 2)).reshape(-1, 3)
+        return out
+
+    def body_to_world(self, b: FloatArray) -> FloatArray:
+        """``A_i b`` ``(n, 3)``."""
+        out: FloatArray = (self.a_rows @ b).reshape(-1, 3)
+        return out
+
+    def world_to_body(self, g: FloatArray) -> FloatArray:
+        """``A_i^T g`` ``(n, 3)``."""
+        out: FloatArray = (self.at_rows @ g).reshape(-1, 3)
+        return out
 
 
 _UNIT_SKEWS = skew(np.eye(3))  # (3, 3, 3): skew(e_j)
@@ -73,8 +109,13 @@ class Frame:
     @staticmethod
     def from_w(w: FloatArray) -> Frame:
         # One 3-vector: Rodrigues' coefficients with math on floats (the batched
-        # functions cost more than the work here, and this runs at every evaluation).
-        wx, wy = float(w[0]), float(w[1])
+        # functions cost more than the work here, and this runs at every evaluation);
+        # the same alpha is evaluated several times (the fit, its criteria, its report),
+        # so recent frames are kept (they are never modified).
+        return _frame(float(w[0]), float(w[1]))
+
+    @staticmethod
+    def _build(wx: float, wy: float) -> Frame:
         theta = math.hypot(wx, wy)
         if theta < _SMALL_ANGLE:
             t2 = theta * theta
@@ -108,21 +149,32 @@ class Frame:
         return out
 
 
+@lru_cache(maxsize=256)
+def _frame(wx: float, wy: float) -> Frame:
+    frame = Frame._build(wx, wy)
+    frame.R.flags.writeable = False
+    frame.dcols.flags.writeable = False
+    return frame
+
+
 class TermStack:
     """Fills the rows of a model's k pose constraint equations, in order.
 
-    Arrays are allocated once for all k rows; each term writes its rows in place.
+    Arrays are allocated once for all k rows; each term writes its rows in place:
+    ``rows`` (2, n, k) = (Phi, delta Phi), the Jacobians ``jac`` (2, n, k, p) of both
+    (``jacobians``), and the wrench basis ``phi_r``, ``phi_pi`` (``basis``). The fit
+    needs no basis, a residual check no Jacobian.
     """
 
-    def __init__(self, batch: PoseBatch, p: int, k: int) -> None:
+    def __init__(self, batch: PoseBatch, p: int, k: int, *, jacobians: bool = True,
+                 basis: bool = True) -> None:
         n = len(batch)
         self.batch = batch
         self.row = 0
-        self.phi = np.empty((n, k))
-        self.phi_r = np.zeros((n, k, 3))
-        self.phi_pi = np.zeros((n, k, 3))
-        self.jac = np.zeros((n, k, p))
-        self.djac = np.zeros((n, k, p))
+        self.rows = np.empty((2, n, k))
+        self.phi_r = np.zeros((n, k, 3)) if basis else None
+        self.phi_pi = np.zeros((n, k, 3)) if basis else None
+        self.jac = np.zeros((2, n, k, p)) if jacobians else None
 
     def offset(
         self,
@@ -136,21 +188,29 @@ class TermStack:
         """``phi = alpha[c] - g . (r + A b)``, ``g = R e_axis``; no ``b_slice``: ``b = 0``."""
         batch, i = self.batch, self.row
         g = frame.col(axis)
-        dg = frame.dcol(axis)  # (3, 2)
         if b_slice is None:
             u, vel = batch.r, batch.v
+            ab = None
         else:
-            ab = batch.A @ alpha[b_slice]
+            b = alpha[b_slice]
+            ab = batch.body_to_world(b)
             u = batch.r + ab
-            vel = batch.v + cross(batch.omega, ab)
-            self.jac[:, i, b_slice] = -(g @ batch.A)
-            self.djac[:, i, b_slice] = -_transpose_times(batch.A, cross(g, batch.omega))
-            self.phi_pi[:, i, :] = cross(g, ab)
-        self.jac[:, i, c_index] = 1.0
-        self.jac[:, i, w_slice] = -u @ dg
-        self.djac[:, i, w_slice] = -vel @ dg
-        self.phi[:, i] = alpha[c_index] - u @ g
-        self.phi_r[:, i, :] = -g
+            vel = batch.v + (batch.wa_rows @ b).reshape(-1, 3)
+        self.rows[0, :, i] = alpha[c_index] - u @ g
+        self.rows[1, :, i] = -(vel @ g)
+        if self.jac is not None:
+            dg = frame.dcol(axis)  # (3, 2)
+            jac = self.jac
+            jac[0, :, i, c_index] = 1.0
+            jac[0, :, i, w_slice] = -(u @ dg)
+            jac[1, :, i, w_slice] = -(vel @ dg)
+            if b_slice is not None:
+                jac[0, :, i, b_slice] = -batch.world_to_body(g)
+                jac[1, :, i, b_slice] = -(batch.wat_rows @ g).reshape(-1, 3)
+        if self.phi_r is not None and self.phi_pi is not None:
+            self.phi_r[:, i, :] = -g
+            if ab is not None:
+                self.phi_pi[:, i, :] = ab @ skew(g).T
         self.row += 1
 
     def align(
@@ -159,14 +219,20 @@ class TermStack:
         """``phi = (A b) . g`` with ``g = R e_axis``."""
         batch, i = self.batch, self.row
         g = frame.col(axis)
-        dg = frame.dcol(axis)
-        ab = batch.A @ alpha[b_slice]
-        self.jac[:, i, b_slice] = g @ batch.A
-        self.jac[:, i, w_slice] = ab @ dg
-        self.djac[:, i, b_slice] = _transpose_times(batch.A, cross(g, batch.omega))
-        self.djac[:, i, w_slice] = cross(batch.omega, ab) @ dg
-        self.phi[:, i] = ab @ g
-        self.phi_pi[:, i, :] = cross(ab, g)
+        b = alpha[b_slice]
+        ab = batch.body_to_world(b)
+        wab = (batch.wa_rows @ b).reshape(-1, 3)  # omega x (A b)
+        self.rows[0, :, i] = ab @ g
+        self.rows[1, :, i] = wab @ g
+        if self.jac is not None:
+            dg = frame.dcol(axis)
+            jac = self.jac
+            jac[0, :, i, b_slice] = batch.world_to_body(g)
+            jac[0, :, i, w_slice] = ab @ dg
+            jac[1, :, i, b_slice] = (batch.wat_rows @ g).reshape(-1, 3)
+            jac[1, :, i, w_slice] = wab @ dg
+        if self.phi_pi is not None:
+            self.phi_pi[:, i, :] = -(ab @ skew(g).T)  # (A b) x g
         self.row += 1
 
     def coincide(
@@ -180,53 +246,92 @@ class TermStack:
         """``phi = r + A b - P`` (3 rows), ``P = alpha[point]`` or ``R alpha[point]``."""
         batch, i = self.batch, self.row
         rows = slice(i, i + 3)
-        ab = batch.A @ alpha[b_slice]
-        self.jac[:, rows, b_slice] = batch.A
-        self.djac[:, rows, b_slice] = skew(batch.omega) @ batch.A
+        b = alpha[b_slice]
+        ab = batch.body_to_world(b)
         d = alpha[point_slice]
-        if frame is None:
-            point = d
-            self.jac[:, rows, point_slice] = -np.eye(3)
-        else:
-            assert w_slice is not None
-            point = frame.R @ d
-            self.jac[:, rows, point_slice] = -frame.R
-            self.jac[:, rows, w_slice] = -frame.d_times(d)
-        self.phi[:, rows] = batch.r + ab - point
-        self.phi_r[:, rows, :] = np.eye(3)
-        self.phi_pi[:, rows, :] = -skew(ab)
+        point = d if frame is None else frame.R @ d
+        self.rows[0, :, rows] = batch.r + ab - point
+        self.rows[1, :, rows] = batch.v + (batch.wa_rows @ b).reshape(-1, 3)
+        if self.jac is not None:
+            jac = self.jac
+            jac[0, :, rows, b_slice] = batch.A
+            jac[1, :, rows, b_slice] = batch.wa
+            if frame is None:
+                jac[0, :, rows, point_slice] = -_EYE3
+            else:
+                assert w_slice is not None
+                jac[0, :, rows, point_slice] = -frame.R
+                jac[0, :, rows, w_slice] = -frame.d_times(d)
+        if self.phi_r is not None and self.phi_pi is not None:
+            self.phi_r[:, rows, :] = _EYE3
+            self.phi_pi[:, rows, :] = -skew(ab)
         self.row += 3
 
     def finish(self) -> Evaluation:
-        assert self.row == self.phi.shape[1], "constraint rows left unfilled"
-        batch = self.batch
-        dphi = (self.phi_r @ batch.v[:, :, None])[:, :, 0] + (
-            self.phi_pi @ batch.omega[:, :, None]
-        )[:, :, 0]
-        return Evaluation(
-            phi=self.phi,
-            phi_r=self.phi_r,
-            phi_pi=self.phi_pi,
-            delta_phi=dphi,
-            jac_phi=self.jac,
-            jac_delta_phi=self.djac,
-        )
+        assert self.row == self.rows.shape[2], "constraint rows left unfilled"
+        return Evaluation(rows=self.rows, jac=self.jac, basis_r=self.phi_r,
+                          basis_pi=self.phi_pi)
+
+
+def _missing(what: str) -> ValueError:
+    return ValueError(f"this evaluation was made without {what}")
 
 
 @dataclass(frozen=True)
 class Evaluation:
     """A model's pose constraint equations on n samples (k rows, p parameters).
 
-    ``phi`` (n, k); ``phi_r``, ``phi_pi`` (n, k, 3); ``delta_phi`` (n, k);
-    ``jac_phi``, ``jac_delta_phi`` (n, k, p) = d/d(alpha).
+    ``rows`` (2, n, k) = (``phi``, ``delta_phi``); ``jac`` (2, n, k, p) their
+    derivatives by alpha (``jac_phi``, ``jac_delta_phi``; None when not asked for);
+    ``phi_r``, ``phi_pi`` (n, k, 3) the wrench basis (None when not asked for).
     """
 
-    phi: FloatArray
-    phi_r: FloatArray
-    phi_pi: FloatArray
-    delta_phi: FloatArray
-    jac_phi: FloatArray
-    jac_delta_phi: FloatArray
+    rows: FloatArray
+    jac: FloatArray | None = None
+    basis_r: FloatArray | None = None
+    basis_pi: FloatArray | None = None
+
+    @property
+    def phi(self) -> FloatArray:
+        """``Phi`` ``(n, k)``."""
+        out: FloatArray = self.rows[0]
+        return out
+
+    @property
+    def delta_phi(self) -> FloatArray:
+        """``delta Phi = Phi_r v + Phi_pi omega`` ``(n, k)``."""
+        out: FloatArray = self.rows[1]
+        return out
+
+    @property
+    def jac_phi(self) -> FloatArray:
+        """``d Phi / d alpha`` ``(n, k, p)``."""
+        if self.jac is None:
+            raise _missing("Jacobians")
+        out: FloatArray = self.jac[0]
+        return out
+
+    @property
+    def jac_delta_phi(self) -> FloatArray:
+        """``d delta Phi / d alpha`` ``(n, k, p)``."""
+        if self.jac is None:
+            raise _missing("Jacobians")
+        out: FloatArray = self.jac[1]
+        return out
+
+    @property
+    def phi_r(self) -> FloatArray:
+        """``d Phi / d r`` ``(n, k, 3)``."""
+        if self.basis_r is None:
+            raise _missing("the wrench basis")
+        return self.basis_r
+
+    @property
+    def phi_pi(self) -> FloatArray:
+        """``d Phi / d pi`` (world virtual rotation) ``(n, k, 3)``."""
+        if self.basis_pi is None:
+            raise _missing("the wrench basis")
+        return self.basis_pi
 
 
 def unit_residual(alpha: FloatArray, s: slice, p: int) -> tuple[float, FloatArray]:

@@ -96,9 +96,11 @@ class AxialRotation(DirectionalModel):
                     "deg: the arc is a line to the data")
         return None
 
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
+                          basis=basis)
         stack.coincide(alpha, b_slice=S, point_slice=DP, frame=frame, w_slice=W)
         stack.align(alpha, frame, "z", b_slice=T, w_slice=W)
         stack.align(alpha, frame, "z", b_slice=S, w_slice=W)

@@ -132,8 +132,11 @@ class ConstraintModel(ABC):
         return None
 
     @abstractmethod
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
-        """The pose constraint equations and their derivatives at every sample."""
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
+        """The pose constraint equations and their derivatives at every sample: the
+        Jacobians by alpha with ``jacobians``, the wrench basis (``phi_r``, ``phi_pi``)
+        with ``basis``."""
 
     @abstractmethod
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -217,11 +220,11 @@ class ConstraintModel(ABC):
 
     def phi(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         """``Phi`` ``(n, k)``."""
-        return self.evaluate(batch, alpha).phi
+        return self.evaluate(batch, alpha, jacobians=False, basis=False).phi
 
     def delta_phi(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         """``delta Phi = Phi_r v + Phi_pi omega`` ``(n, k)``."""
-        return self.evaluate(batch, alpha).delta_phi
+        return self.evaluate(batch, alpha, jacobians=False, basis=False).delta_phi
 
 
 class DirectionalModel(ConstraintModel):

@@ -111,9 +111,11 @@ class ConcentricCylinder(DirectionalModel):
                     "parallel axis")
         return None
 
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
+                          basis=basis)
         stack.offset(alpha, frame, "x", c_index=DX, w_slice=W, b_slice=S)
         stack.offset(alpha, frame, "y", c_index=DY, w_slice=W, b_slice=S)
         stack.align(alpha, frame, "z", b_slice=T, w_slice=W)

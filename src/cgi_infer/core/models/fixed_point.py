@@ -41,8 +41,10 @@ class FixedPoint(ConstraintModel):
     body_point_slice: ClassVar[slice | None] = S
     parameters_type: ClassVar[type[ReportParameters]] = FixedPointParameters
 
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
-        stack = TermStack(batch, self.n_params, self.n_rows)
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
+        stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
+                          basis=basis)
         stack.coincide(alpha, b_slice=S, point_slice=P)
         return stack.finish()
 

@@ -59,9 +59,11 @@ class PointOnPlane(DirectionalModel):
     parameters_type: ClassVar[type[ReportParameters]] = PointOnPlaneParameters
     w_slice: ClassVar[slice] = W
 
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
+                          basis=basis)
         stack.offset(alpha, frame, "z", c_index=D, w_slice=W, b_slice=S)
         return stack.finish()
 

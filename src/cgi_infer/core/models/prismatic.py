@@ -76,9 +76,11 @@ class Prismatic(DirectionalModel):
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, True), (4, True))
     rotation_freedom: ClassVar[str] = "none"
 
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
+                          basis=basis)
         stack.offset(alpha, frame, "x", c_index=DX, w_slice=W, b_slice=None)
         stack.offset(alpha, frame, "y", c_index=DY, w_slice=W, b_slice=None)
         stack.align(alpha, frame, "x", b_slice=S, w_slice=W)
