@@ -17,6 +17,11 @@ from cgi_infer.core.fit import (
     _stack_scale,
     batch_from_samples,
     levenberg_marquardt,
+    median,
+    objective,
+    quantile,
+    sample_residual_norms,
+    sample_residual_parts,
 )
 from cgi_infer.core.forces import _BatchedLstsq
 from cgi_infer.core.models import MODELS
@@ -167,3 +172,29 @@ def test_pose_batch_products() -> None:
                                np.cross(batch.omega, batch.A @ b), atol=1e-14)
     np.testing.assert_allclose((batch.wat_rows @ b).reshape(-1, 3),
                                np.einsum("nji,j->ni", batch.wa, b), atol=1e-14)
+
+
+def test_median_and_quantile_are_numpys() -> None:
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 3, 10, 199, 200, 201):
+        for _ in range(50):
+            x = rng.standard_exponential(n) * 10.0 ** rng.uniform(-6.0, 0.0)
+            assert median(x) == np.median(x)
+            for q in (0.0, 0.25, 0.5, 0.9, 1.0):
+                assert quantile(x, q) == np.quantile(x, q)
+
+
+def test_cache_residual_parts_are_the_functions() -> None:
+    model = MODELS["concentric_cylinder"]
+    batch = _batch("concentric_cylinder", 9)
+    alpha = model.initial_guesses(batch)[0] + 0.003
+    cache = _Cache(model, batch, 0.1, 0.1)
+    cache.set_sample_weights(np.full((len(batch), 2), 0.5))  # weights do not enter them
+    pose, vel = sample_residual_parts(model, batch, alpha, 0.1, 0.1)
+    np.testing.assert_array_equal(cache.parts(alpha)[0], pose)
+    np.testing.assert_array_equal(cache.parts(alpha)[1], vel)
+    np.testing.assert_allclose(cache.norms(alpha), sample_residual_norms(model, batch, alpha,
+                                                                         0.1, 0.1))
+    assert cache.objective(alpha) == objective(model, batch, alpha, 0.1, 0.1)
+    res = _residuals(model, batch, alpha, 0.1, 0.1)
+    assert cache.objective(alpha) == pytest.approx(float(res @ res), rel=1e-12)

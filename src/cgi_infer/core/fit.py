@@ -151,12 +151,42 @@ def _row_scale(model: ConstraintModel, angle_weight_m: float) -> FloatArray:
     return scale
 
 
+_STACK_SCALES: dict[tuple[type, float, float], FloatArray] = {}
+
+
 def _stack_scale(model: ConstraintModel, velocity_weight_s: float,
                  angle_weight_m: float) -> FloatArray:
-    """``(2, 1, k)`` weights of the pose rows and the velocity rows (``tau`` times)."""
-    w = _row_scale(model, angle_weight_m)
-    out: FloatArray = np.stack([w, velocity_weight_s * w])[:, None, :]
+    """``(2, 1, k)`` weights of the pose rows and the velocity rows (``tau`` times);
+    read-only (kept per model type and weights)."""
+    key = (type(model), velocity_weight_s, angle_weight_m)
+    out = _STACK_SCALES.get(key)
+    if out is None:
+        w = _row_scale(model, angle_weight_m)
+        out = np.stack([w, velocity_weight_s * w])[:, None, :]
+        out.flags.writeable = False
+        _STACK_SCALES[key] = out
     return out
+
+
+def median(x: FloatArray) -> float:
+    """``np.median`` of a 1-d array (the same number, by one partition)."""
+    n = x.size
+    k = n // 2
+    if n % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2.0)
+
+
+def quantile(x: FloatArray, q: float) -> float:
+    """``np.quantile(x, q)`` (linear interpolation) of a 1-d array, by one partition."""
+    virtual = q * (x.size - 1)
+    lo = math.floor(virtual)
+    hi = min(lo + 1, x.size - 1)
+    part = np.partition(x, (lo, hi))
+    a, b = float(part[lo]), float(part[hi])
+    t = virtual - lo
+    return b - (b - a) * (1.0 - t) if t >= 0.5 else a + (b - a) * t
 
 
 def _residuals(
@@ -200,8 +230,10 @@ def objective(
 ) -> float:
     """The fit objective at ``alpha`` (see module docstring); ``velocity_weight_s=1`` and
     ``angle_weight_m=1`` are the paper's."""
-    res = _residuals(model, batch, alpha, velocity_weight_s, angle_weight_m)
-    return float(res @ res)
+    ev = model.evaluate(batch, alpha, jacobians=False, basis=False)
+    flat = (ev.rows * _stack_scale(model, velocity_weight_s, angle_weight_m)).ravel()
+    pres, _ = model.parameter_equations(alpha)
+    return float(flat @ flat) + len(batch) * float(pres @ pres)
 
 
 class _Cache:
@@ -220,6 +252,7 @@ class _Cache:
         self.base_scale = _stack_scale(model, velocity_weight_s, angle_weight_m)
         self.scale = self.base_scale
         self.version = 0
+        self.memo: dict[bytes, tuple[FloatArray, FloatArray, float]] = {}
 
     def set_sample_weights(self, sqrt_w: FloatArray | None) -> None:
         """Weight sample i's pose rows by ``sqrt_w[i, 0]`` and its velocity rows by
@@ -243,6 +276,34 @@ class _Cache:
     def value_and_gradient(self, alpha: FloatArray) -> tuple[float, FloatArray]:
         cost, _, g = self.normal_equations(alpha)
         return cost, 2.0 * g
+
+    def _unweighted(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray, float]:
+        key = alpha.tobytes()
+        hit = self.memo.get(key)
+        if hit is None:
+            ev = self.model.evaluate(self.batch, alpha, jacobians=False, basis=False)
+            scaled = ev.rows * self.base_scale
+            pose, vel = _row_norms(scaled)
+            pres, _ = self.model.parameter_equations(alpha)
+            flat = scaled.ravel()
+            hit = (pose, vel, float(flat @ flat) + len(self.batch) * float(pres @ pres))
+            self.memo[key] = hit
+        return hit
+
+    def parts(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:func:`sample_residual_parts` at ``alpha`` (kept per alpha)."""
+        pose, vel, _ = self._unweighted(alpha)
+        return pose, vel
+
+    def norms(self, alpha: FloatArray) -> FloatArray:
+        """:func:`sample_residual_norms` at ``alpha``."""
+        pose, vel, _ = self._unweighted(alpha)
+        out: FloatArray = np.sqrt(pose * pose + vel * vel)
+        return out
+
+    def objective(self, alpha: FloatArray) -> float:
+        """:func:`objective` at ``alpha`` (kept per alpha)."""
+        return self._unweighted(alpha)[2]
 
 
 #: LM's relative tolerances (scipy's defaults): 1e-10 left a third of the wrong models'
@@ -458,7 +519,7 @@ def _row_norms(scaled: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 def robust_scale(rho: FloatArray) -> float:
     """Robust scale of residual norms: 1.4826 x their median (floored at 1e-12)."""
-    return max(1.4826 * float(np.median(rho)), 1e-12) if rho.size else 1e-12
+    return max(1.4826 * median(rho), 1e-12) if rho.size else 1e-12
 
 
 def _tukey_sqrt_weights(rho: FloatArray, scales: float = TUKEY_C) -> FloatArray:
@@ -481,8 +542,8 @@ def _robust_sqrt_weights(cache: _Cache, alpha: FloatArray) -> FloatArray:
     """``(n, 2)`` square-root weights of each sample's pose rows and velocity rows, each
     group with its own robust scale: a pose outlier corrupts the differentiated velocities
     of a whole window of neighbours, and one scale for both would let those inflate it."""
-    pose, vel = sample_residual_parts(cache.model, cache.batch, alpha, cache.tau, cache.angle)
-    q = float(np.quantile(vel, _VELOCITY_QUANTILE)) if vel.size else 0.0
+    pose, vel = cache.parts(alpha)
+    q = quantile(vel, _VELOCITY_QUANTILE) if vel.size else 0.0
     c_vel = cache.tukey_c * max(_VELOCITY_QUANTILE_SCALE * q, 1e-12) if vel.size else 1.0
     w_vel = np.clip(1.0 - np.square(vel / c_vel), 0.0, 1.0)
     out: FloatArray = np.stack([_tukey_sqrt_weights(pose, cache.tukey_c), w_vel], axis=1)
@@ -501,9 +562,8 @@ def _screen(
     alpha = model.normalize(alpha, batch)
     if robust:
         cache.set_sample_weights(None)
-        return alpha, float(np.median(sample_residual_norms(model, batch, alpha, cache.tau,
-                                                            cache.angle)))
-    return alpha, objective(model, batch, alpha, cache.tau, cache.angle)
+        return alpha, median(cache.norms(alpha))
+    return alpha, cache.objective(alpha)
 
 
 def _converge(
@@ -584,12 +644,10 @@ def fit_model(
         if size < n:
             for _ in range(_SUBSETS):
                 sub = batch.take(np.sort(rng.choice(n, size=size, replace=False)))
-                guesses.extend(model.initial_guesses(sub)[:1])
+                guesses.append(model.initial_guess(sub))
         ranked = sorted(
             guesses,
-            key=lambda g: float(np.median(sample_residual_norms(model, batch, g,
-                                                                velocity_weight_s,
-                                                                angle_weight_m))),
+            key=lambda g: median(cache.norms(g)),
         )
         guesses = ranked[:_SCREENED]
     starts = list(guesses)
@@ -606,7 +664,7 @@ def fit_model(
                                       robust, max_nfev)
         if ok2:
             alpha, ok, msg = alpha2, ok2, "refitted from the next best start: " + msg2
-    cost = objective(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    cost = cache.objective(alpha)
     best_alpha, best_score = screened[order[0]]
     if not robust:
         if cost > best_score * (1.0 + 1e-9) + 1e-20:  # the final run never makes it worse
@@ -614,7 +672,7 @@ def fit_model(
             msg = "final run did not improve: " + msg
         elif cost > best_score:  # equal up to rounding: keep the screened point
             alpha, cost = best_alpha, best_score
-    rho, _ = sample_residual_parts(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    rho, _ = cache.parts(alpha)
     scale = robust_scale(rho)
     n_out = int(np.count_nonzero(rho > OUTLIER_SCALES * scale)) if robust else 0
     return FitResult(

@@ -258,13 +258,11 @@ class _BatchedLstsq:
         self.mats_bad = mats[self.bad]
 
     def _project(self, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``Q^T y`` ``(c, n, m)`` and ``y - Q Q^T y`` for ``(n, rows, m)`` right-hand sides."""
-        y = y.copy()
-        z = np.empty((self.c, *y.shape[:1], y.shape[2]))
-        for j in range(self.c):
-            z[j] = np.einsum("ni,nim->nm", self.q[j], y)
-            y -= self.q[j][:, :, None] * z[j][:, None, :]
-        return z, y
+        """``Q^T y`` ``(c, n, m)`` and ``y - Q Q^T y`` for ``(n, rows, m)`` right-hand sides
+        (Q orthonormal to rounding: one projection suffices)."""
+        z = np.einsum("cni,nim->cnm", self.q, y)
+        out: FloatArray = y - np.einsum("cni,cnm->nim", self.q, z)
+        return z, out
 
     def residual(self, y: FloatArray) -> FloatArray:
         """``y - X X^+ y`` for ``(n, rows, m)`` right-hand sides."""

@@ -109,7 +109,7 @@ class AxialRotation(DirectionalModel):
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
         r1, g1 = dot_residual(alpha, S, T, self.n_params)
         r2, g2 = unit_residual(alpha, T, self.n_params)
-        return np.array([r1, r2]), np.stack([g1, g2])
+        return np.array([r1, r2]), np.array([g1, g2])
 
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         """Distance (m) of the body origin from its circle about the axis.

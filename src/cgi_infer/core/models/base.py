@@ -164,6 +164,10 @@ class ConstraintModel(ABC):
     def initial_guesses(self, batch: PoseBatch) -> list[FloatArray]:
         """Data-driven starting points for the fit (best first)."""
 
+    def initial_guess(self, batch: PoseBatch) -> FloatArray:
+        """The best data-driven starting point (the first of :meth:`initial_guesses`)."""
+        return self.initial_guesses(batch)[0]
+
     @abstractmethod
     def restart_guesses(
         self, batch: PoseBatch, alpha: FloatArray, rng: np.random.Generator, count: int
@@ -251,6 +255,9 @@ class DirectionalModel(ConstraintModel):
 
     def initial_guesses(self, batch: PoseBatch) -> list[FloatArray]:
         return [self.guess_for_direction(batch, d) for d in self.candidate_directions(batch)]
+
+    def initial_guess(self, batch: PoseBatch) -> FloatArray:
+        return self.guess_for_direction(batch, self.candidate_directions(batch)[0])
 
     def restart_guesses(
         self, batch: PoseBatch, alpha: FloatArray, rng: np.random.Generator, count: int

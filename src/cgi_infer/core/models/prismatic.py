@@ -92,7 +92,7 @@ class Prismatic(DirectionalModel):
         r1, g1 = dot_residual(alpha, S, T, self.n_params)
         r2, g2 = unit_residual(alpha, T, self.n_params)
         r3, g3 = unit_residual(alpha, S, self.n_params)
-        return np.array([r1, r2, r3]), np.stack([g1, g2, g3])
+        return np.array([r1, r2, r3]), np.array([g1, g2, g3])
 
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         # Distance between the estimated line and the body origin.
