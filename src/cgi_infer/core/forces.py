@@ -42,6 +42,7 @@ Two departures from the paper, both switchable off to reproduce it:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -185,7 +186,7 @@ def gravity_from_errors(kg: FloatArray, kw: FloatArray) -> GravityEstimate:
     theta = np.asarray(np.linalg.lstsq(normal, rhs, rcond=1e-9)[0], dtype=np.float64)
     eig, vec = np.linalg.eigh(normal)
     weak = eig < _THETA_RCOND * max(float(eig[-1]), 1e-300)
-    resid = kw - np.einsum("nia,a->ni", kg, theta)
+    resid = kw - kg @ theta
     dof = max(resid.size - int(np.count_nonzero(~weak)), 1)
     inv = (vec[:, ~weak] / eig[~weak]) @ vec[:, ~weak].T
     cov = float(np.sum(resid**2)) / dof * inv
@@ -251,6 +252,10 @@ class _BatchedLstsq:
             r[j, j] = rjj
             q[j] /= np.where(good, rjj, 1.0)[:, None]
         self.q, self.r, self.ok = q, r, ok
+        # Q per sample (n, c, rows) and its transpose, for batched matrix products (an
+        # einsum over these three indices costs ten times more).
+        self.qn = np.ascontiguousarray(np.moveaxis(q, 0, 1))
+        self.qt = np.swapaxes(self.qn, 1, 2)
         self.bad = np.flatnonzero(~ok)
         self.c = c
         self.pinv = (np.linalg.pinv(mats[self.bad], rcond=_PINV_RCOND) if self.bad.size
@@ -258,16 +263,17 @@ class _BatchedLstsq:
         self.mats_bad = mats[self.bad]
 
     def _project(self, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``Q^T y`` ``(c, n, m)`` and ``y - Q Q^T y`` for ``(n, rows, m)`` right-hand sides
+        """``Q^T y`` ``(n, c, m)`` and ``y - Q Q^T y`` for ``(n, rows, m)`` right-hand sides
         (Q orthonormal to rounding: one projection suffices)."""
-        z = np.einsum("cni,nim->cnm", self.q, y)
-        out: FloatArray = y - np.einsum("cni,cnm->nim", self.q, z)
+        z = self.qn @ y
+        out: FloatArray = y - self.qt @ z
         return z, out
 
     def residual(self, y: FloatArray) -> FloatArray:
         """``y - X X^+ y`` for ``(n, rows, m)`` right-hand sides."""
         if self.bad.size == len(self.ok):
-            return y - self.mats_bad @ (self.pinv @ y)
+            all_bad: FloatArray = y - self.mats_bad @ (self.pinv @ y)
+            return all_bad
         _, out = self._project(y)
         if self.bad.size:
             yb = y[self.bad]
@@ -277,10 +283,9 @@ class _BatchedLstsq:
     def coefficients(self, y: FloatArray) -> FloatArray:
         """``X^+ y`` ``(n, c)`` for ``(n, rows)`` right-hand sides."""
         if self.bad.size == len(self.ok):
-            out: FloatArray = np.einsum("nkj,nj->nk", self.pinv, y)
+            out: FloatArray = (self.pinv @ y[:, :, None])[:, :, 0]
             return out
-        z, _ = self._project(y[:, :, None])
-        z = z[:, :, 0]
+        z = np.ascontiguousarray((self.qn @ y[:, :, None])[:, :, 0].T)  # (c, n)
         coef = np.zeros((self.c, y.shape[0]))
         diag = np.where(self.ok, 1.0, 0.0)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -290,8 +295,18 @@ class _BatchedLstsq:
         coef *= diag
         out = np.ascontiguousarray(coef.T)
         if self.bad.size:
-            out[self.bad] = np.einsum("nkj,nj->nk", self.pinv, y[self.bad])
+            out[self.bad] = (self.pinv @ y[self.bad][:, :, None])[:, :, 0]
         return out
+
+
+def _batch_memo(batch: PoseBatch, key: object, make: Callable[[], FloatArray]) -> FloatArray:
+    """``make()`` once per batch and ``key`` (read-only)."""
+    out = batch.memo.get(key)
+    if out is None:
+        out = make()
+        out.flags.writeable = False
+        batch.memo[key] = out
+    return out
 
 
 def wrench_criteria(
@@ -320,26 +335,32 @@ def wrench_criteria(
     basis = constraint_wrench_basis(ev)  # (n, 6, k)
     weights = _weights(moment_length)
     wrench = np.concatenate([force, moment], axis=1)
-    v_hat = unit_or_zero(batch.v, rest_speed)
-    w_hat = unit_or_zero(batch.omega, rest_speed)
+    # The same for every model of a segment: kept with the batch.
+    v_hat = _batch_memo(batch, ("v_hat", rest_speed), lambda: unit_or_zero(batch.v, rest_speed))
+    w_hat = _batch_memo(batch, ("w_hat", rest_speed),
+                        lambda: unit_or_zero(batch.omega, rest_speed))
 
     if friction not in FRICTION_MODES:
         raise CoreError(
             f"unknown friction removal {friction!r}; choose one of {', '.join(FRICTION_MODES)}"
         )
     k = basis.shape[2]
-    zeros = np.zeros_like(v_hat)
-    friction_cols = np.stack(
-        [np.concatenate([v_hat, zeros], axis=1), np.concatenate([zeros, w_hat], axis=1)], axis=2
-    )
     # Columns fitted together: the reaction alone (sequential), or reaction and friction.
-    fitted = basis if friction == "sequential" else np.concatenate([basis, friction_cols], axis=2)
+    if friction == "sequential":
+        fitted = basis
+    else:
+        zeros = np.zeros_like(v_hat)
+        friction_cols = np.stack([np.concatenate([v_hat, zeros], axis=1),
+                                  np.concatenate([zeros, w_hat], axis=1)], axis=2)
+        fitted = np.concatenate([basis, friction_cols], axis=2)
     # coef = (W B)^+ W w; the residual r = w - B coef = (I - B (W B)^+ W) w.
     solver = _BatchedLstsq(fitted * weights[None, :, None])
 
     estimate: GravityEstimate | None = None
     if gravity:
-        gmat = gravity_wrench_matrix(batch, np.asarray(gravity_vector, dtype=np.float64))
+        g_vec = np.asarray(gravity_vector, dtype=np.float64)
+        gmat = _batch_memo(batch, ("gravity", g_vec.tobytes()),
+                           lambda: gravity_wrench_matrix(batch, g_vec))
         if gravity_prior is None:
             # The weighted error maps K_i = W F_i (I - B (W B)^+ W) (F_i the sequential
             # friction removal, which commutes with W) applied to G_i and w_i.
@@ -347,8 +368,8 @@ def wrench_criteria(
             errs = solver.residual(cols)
             if friction == "sequential":
                 for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
-                    along = np.einsum("ni,nic->nc", hat, errs[:, part])
-                    errs[:, part] -= hat[:, :, None] * along[:, None, :]
+                    along = hat[:, None, :] @ errs[:, part]  # (n, 1, m)
+                    errs[:, part] -= hat[:, :, None] * along
             estimate = gravity_from_errors(errs[:, :, :4], errs[:, :, 4])
         else:
             estimate = gravity_prior
@@ -356,7 +377,7 @@ def wrench_criteria(
 
     coef = solver.coefficients(wrench * weights)
     lam = coef[:, :k]
-    react = np.einsum("nik,nk->ni", basis, lam)
+    react = (basis @ lam[:, :, None])[:, :, 0]
     f_react, n_react = react[:, :3], react[:, 3:]
     f_res = wrench[:, :3] - f_react
     n_res = wrench[:, 3:] - n_react

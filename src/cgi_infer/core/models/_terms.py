@@ -83,6 +83,11 @@ class PoseBatch:
         out: FloatArray = np.ascontiguousarray(np.swapaxes(self.wa, 1, 2)).reshape(-1, 3)
         return out
 
+    @cached_property
+    def memo(self) -> dict[object, FloatArray]:
+        """Other per-batch quantities, computed once by their users (read-only)."""
+        return {}
+
     def body_to_world(self, b: FloatArray) -> FloatArray:
         """``A_i b`` ``(n, 3)``."""
         out: FloatArray = (self.a_rows @ b).reshape(-1, 3)
