@@ -295,12 +295,35 @@ def random_rotation_near(vec: FloatArray, rng: np.random.Generator, scale: float
 
 
 def dominant_rotation_axis(batch: PoseBatch) -> tuple[FloatArray, float]:
-    """World axis of the rotations relative to the middle sample, and their rms angle (rad)."""
+    """World axis of the rotations relative to the middle sample, and their rms angle (rad)
+    (once per batch: several models start from it)."""
+    hit = batch.memo.get("dominant_rotation_axis")
+    if hit is None:
+        axis, angle = _dominant_rotation_axis(batch)
+        hit = np.concatenate([axis, [angle]])
+        hit.flags.writeable = False
+        batch.memo["dominant_rotation_axis"] = hit
+    return hit[:3].copy(), float(hit[3])
+
+
+def _dominant_rotation_axis(batch: PoseBatch) -> tuple[FloatArray, float]:
     ref = batch.A[len(batch) // 2]
     rel = batch.A @ ref.T
     rv = rotvecs_from_matrices(rel)
     _, s, vt = np.linalg.svd(rv, full_matrices=False)
     return unit(vt[0]), float(s[0] / np.sqrt(len(batch)))
+
+
+def principal_directions_of_path(batch: PoseBatch
+                                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`principal_directions` of the body origin's positions (once per batch)."""
+    hit = batch.memo.get("principal_directions")
+    if hit is None:
+        mean, axes, spread = principal_directions(batch.r)
+        hit = np.vstack([mean, axes, spread])
+        hit.flags.writeable = False
+        batch.memo["principal_directions"] = hit
+    return hit[0].copy(), hit[1:4].copy(), hit[4].copy()
 
 
 def principal_directions(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:

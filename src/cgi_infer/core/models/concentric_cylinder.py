@@ -34,7 +34,7 @@ from cgi_infer.core.models.base import (
     ReportParams,
     Vec3,
     dominant_rotation_axis,
-    principal_directions,
+    principal_directions_of_path,
     turn_about,
     upper,
 )
@@ -140,7 +140,7 @@ class ConcentricCylinder(DirectionalModel):
         return np.concatenate([t_bar, s_bar, dxy, w])
 
     def candidate_directions(self, batch: PoseBatch) -> list[FloatArray]:
-        _, axes, _ = principal_directions(batch.r)
+        _, axes, _ = principal_directions_of_path(batch)
         rot_axis, _ = dominant_rotation_axis(batch)
         return [rot_axis, axes[0]]
 

@@ -32,7 +32,7 @@ from cgi_infer.core.models.base import (
     is_line,
     normal_to,
     path_in_plane,
-    principal_directions,
+    principal_directions_of_path,
     turn_about,
     upper,
 )
@@ -111,7 +111,7 @@ class Planar(DirectionalModel):
         return np.concatenate([t_bar, [float(np.mean(batch.r @ n))], exp_coords_from_axis(n)])
 
     def candidate_directions(self, batch: PoseBatch) -> list[FloatArray]:
-        _, axes, spread = principal_directions(batch.r)
+        _, axes, spread = principal_directions_of_path(batch)
         rot_axis, rms_angle = dominant_rotation_axis(batch)
         # The rotation axis is the better cue when the body turns more than it travels
         # (compare the angle with the travel over a 0.1 m lever).

@@ -22,7 +22,7 @@ from cgi_infer.core.models.base import (
     dominant_rotation_axis,
     is_line,
     path_in_plane,
-    principal_directions,
+    principal_directions_of_path,
     upper,
 )
 from cgi_infer.core.rotations import exp_coords_from_axis
@@ -110,7 +110,7 @@ class PointOnPlane(DirectionalModel):
         return np.concatenate([sol[0, :3], [sol[0, 3]], exp_coords_from_axis(n)])
 
     def candidate_directions(self, batch: PoseBatch) -> list[FloatArray]:
-        _, axes, _ = principal_directions(batch.r)
+        _, axes, _ = principal_directions_of_path(batch)
         rot_axis, _ = dominant_rotation_axis(batch)
         cands = np.vstack([_hemisphere(96), upper(axes[2]), upper(rot_axis)])
         _, rms = self._solve(batch, cands)

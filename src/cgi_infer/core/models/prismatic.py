@@ -32,7 +32,7 @@ from cgi_infer.core.models.base import (
     ReportParameters,
     ReportParams,
     Vec3,
-    principal_directions,
+    principal_directions_of_path,
     upper,
 )
 from cgi_infer.core.rotations import (
@@ -107,7 +107,7 @@ class Prismatic(DirectionalModel):
         return _alpha(a, point, batch.A.mean(axis=0).T)
 
     def candidate_directions(self, batch: PoseBatch) -> list[FloatArray]:
-        _, axes, _ = principal_directions(batch.r)
+        _, axes, _ = principal_directions_of_path(batch)
         return [axes[0]]
 
     def normalize(self, alpha: FloatArray, batch: PoseBatch) -> FloatArray:
