@@ -93,16 +93,20 @@ class PointOnPlane(DirectionalModel):
 
     def _solve(self, batch: PoseBatch, normals: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Best ``(s_bar, d)`` for each candidate normal ``(c, 3)``: ``(c, 4)`` and rms residual."""
-        # Rows [ (A_i^T n)^T, -1 ] x = -n . r_i, for all candidates at once.
-        an = np.einsum("nji,cj->cni", batch.A, normals)
-        design = np.concatenate([an, -np.ones((*an.shape[:2], 1))], axis=2)
-        rhs = -np.einsum("ni,ci->cn", batch.r, normals)
-        normal_eq = np.einsum("cni,cnj->cij", design, design)
+        # Rows [ (A_i^T n)^T, -1 ] x = -n . r_i, for all candidates at once (batched matrix
+        # products: an einsum over three indices costs several times more).
+        n, c = len(batch), normals.shape[0]
+        an = (batch.at_rows @ normals.T).reshape(n, 3, c)  # A_i^T n_c
+        design = np.empty((c, n, 4))
+        design[:, :, :3] = np.moveaxis(an, 2, 0)
+        design[:, :, 3] = -1.0
+        rhs = -(normals @ batch.r.T)  # (c, n)
+        design_t = np.swapaxes(design, 1, 2)
+        normal_eq = design_t @ design
         ridge = 1e-9 * np.trace(normal_eq, axis1=1, axis2=2)[:, None, None] * np.eye(4)
-        sol = np.linalg.solve(normal_eq + ridge, np.einsum("cni,cn->ci", design, rhs)[..., None])
-        sol = sol[..., 0]
-        resid = np.einsum("cni,ci->cn", design, sol) - rhs
-        return sol, np.sqrt(np.mean(resid**2, axis=1))
+        sol = np.linalg.solve(normal_eq + ridge, design_t @ rhs[..., None])
+        resid = (design @ sol)[..., 0] - rhs
+        return sol[..., 0], np.sqrt(np.mean(resid**2, axis=1))
 
     def guess_for_direction(self, batch: PoseBatch, direction: FloatArray) -> FloatArray:
         n = upper(direction)
