@@ -3,11 +3,14 @@
 For each simulated type (default noise, 120 Hz, ``--samples`` samples, default
 ``InferenceOptions``) this times, best of ``--repeat`` runs,
 
-* ``infer_segment`` end to end (the number issue 2 targets: 0.3 s for 2,000 samples),
+* ``infer_segment`` end to end (the number issue 12 targets: 0.05 s for 2,000 samples;
+  issue 2's target was 0.3 s),
 * the same work split per model: the kinematic fit (``fit_model`` on the random fit
   samples) and the scoring (kinematic, force and moment criteria on all samples),
 
-and prints the per-model breakdown with ``nfev`` and the ratio to the target.
+and prints the per-model breakdown with ``nfev``, what the end-to-end time spends beyond
+the fits and scores (refits of the winner and runners-up, the winner's geometry refit and
+standard errors, the selection) and the ratio to the target.
 
     python benchmarks/bench_core.py [--samples 2000] [--repeat 3] [--types planar,prismatic]
 """
@@ -28,7 +31,7 @@ from cgi_infer.core.samples import Samples
 from cgi_infer.core.sim import CONSTRAINT_TYPES, SimulationOptions, simulate_segment
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS
 
-TARGET_S = 0.3
+TARGET_S = 0.05
 RATE_HZ = 120.0
 
 
@@ -105,6 +108,8 @@ def main() -> None:
             print(f"   {name:20s} {t.fit_s * 1e3:8.1f} {t.score_s * 1e3:9.1f} {t.nfev:5d} "
                   f"{t.starts:6d}")
         print(f"   {'sum':20s} {fit_sum * 1e3:8.1f} {score_sum * 1e3:9.1f}")
+        rest = total - fit_sum - score_sum
+        print(f"   rest (refits, winner's geometry and SE, selection): {rest * 1e3:.1f} ms")
     worst = max(totals)
     print(f"\nworst infer_segment {worst * 1e3:.1f} ms, mean {np.mean(totals) * 1e3:.1f} ms; "
           f"ratio to the {TARGET_S} s target: {worst / TARGET_S:.2f} (worst), "
