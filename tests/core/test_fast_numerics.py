@@ -25,7 +25,8 @@ from cgi_infer.core.fit import (
 )
 from cgi_infer.core.forces import _BatchedLstsq
 from cgi_infer.core.models import MODELS
-from cgi_infer.core.rotations import skew
+from cgi_infer.core.models.base import rotvecs_of
+from cgi_infer.core.rotations import matrices_from_rotvecs, rotvecs_from_matrices, skew
 from cgi_infer.core.sim import SimulationOptions, simulate_segment
 
 SIM = SimulationOptions(duration_s=3.0)
@@ -198,3 +199,20 @@ def test_cache_residual_parts_are_the_functions() -> None:
     assert cache.objective(alpha) == objective(model, batch, alpha, 0.1, 0.1)
     res = _residuals(model, batch, alpha, 0.1, 0.1)
     assert cache.objective(alpha) == pytest.approx(float(res @ res), rel=1e-12)
+
+
+def test_rotvecs_of_is_the_log_map() -> None:
+    """The skew-part log map against the quaternion one, small turns, half turns (the
+    general path) and everything between."""
+    rng = np.random.default_rng(10)
+    axes = rng.normal(size=(400, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0.0, np.pi, 300), [0.0, 1e-9, 1e-5],
+                             np.pi - rng.uniform(0.0, 1e-3, 97)])
+    rv = axes * angles[:, None]
+    mats = matrices_from_rotvecs(rv)
+    got = rotvecs_of(mats)
+    np.testing.assert_allclose(got, rotvecs_from_matrices(mats), atol=1e-9)
+    # Away from the half turn (where the sign of the axis is a convention): the input.
+    keep = angles < np.pi - 1e-3
+    np.testing.assert_allclose(got[keep], rv[keep], atol=1e-9)

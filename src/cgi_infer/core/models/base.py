@@ -306,10 +306,33 @@ def dominant_rotation_axis(batch: PoseBatch) -> tuple[FloatArray, float]:
     return hit[:3].copy(), float(hit[3])
 
 
+#: Below this cosine of the turn (about 154 degrees) :func:`rotvecs_of` takes the general
+#: log map (the skew part alone loses the axis near a half turn).
+_LOG_COS_LIMIT = -0.9
+
+
+def rotvecs_of(mats: FloatArray) -> FloatArray:
+    """Rotation vectors (log map) of ``(n, 3, 3)`` rotations: from the skew part,
+    ``theta = atan2(|v|, (tr - 1) / 2)`` with ``v = vee(R - R^T) / 2 = sin(theta) u`` (a
+    few array operations), and by
+    :func:`~cgi_infer.core.rotations.rotvecs_from_matrices` for turns near a half turn."""
+    v = 0.5 * np.stack([mats[:, 2, 1] - mats[:, 1, 2], mats[:, 0, 2] - mats[:, 2, 0],
+                        mats[:, 1, 0] - mats[:, 0, 1]], axis=1)
+    cos = 0.5 * (mats[:, 0, 0] + mats[:, 1, 1] + mats[:, 2, 2] - 1.0)
+    sin = np.sqrt(np.einsum("ni,ni->n", v, v))
+    theta = np.arctan2(sin, cos)
+    small = sin < 1e-12
+    out: FloatArray = v * np.where(small, 1.0, theta / np.where(small, 1.0, sin))[:, None]
+    far = cos < _LOG_COS_LIMIT
+    if np.any(far):
+        out[far] = rotvecs_from_matrices(mats[far])
+    return out
+
+
 def _dominant_rotation_axis(batch: PoseBatch) -> tuple[FloatArray, float]:
     ref = batch.A[len(batch) // 2]
     rel = batch.A @ ref.T
-    rv = rotvecs_from_matrices(rel)
+    rv = rotvecs_of(rel)
     _, s, vt = np.linalg.svd(rv, full_matrices=False)
     return unit(vt[0]), float(s[0] / np.sqrt(len(batch)))
 
