@@ -102,23 +102,26 @@ class FitResult:
     loss: str = "linear"
 
 
-_LAST_BATCH: tuple[weakref.ref[Samples], PoseBatch] | None = None
+_LAST_BATCH: tuple[weakref.ref[Samples], weakref.ref[PoseBatch]] | None = None
 
 
 def batch_from_samples(samples: Samples) -> PoseBatch:
-    """The pose batch (r, A, v, omega) of ``samples``. The last one made is kept for
-    the same (unchanging) samples object: a segment's inference asks for it for every
-    candidate, and the batch carries the per-sample products its models share."""
+    """The pose batch (r, A, v, omega) of ``samples``. The last one made is reused while
+    it is alive, for the same (unchanging) samples object: a segment's inference asks
+    for it for every candidate, and the batch carries the per-sample products its
+    models share (held weakly: it goes with the inference that made it)."""
     global _LAST_BATCH
     if _LAST_BATCH is not None and _LAST_BATCH[0]() is samples:
-        return _LAST_BATCH[1]
+        alive = _LAST_BATCH[1]()
+        if alive is not None:
+            return alive
     batch = PoseBatch(
         r=samples.position,
         A=samples.rotation,
         v=samples.velocity,
         omega=samples.angular_velocity,
     )
-    _LAST_BATCH = (weakref.ref(samples), batch)
+    _LAST_BATCH = (weakref.ref(samples), weakref.ref(batch))
     return batch
 
 

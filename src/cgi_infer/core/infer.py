@@ -503,6 +503,9 @@ def infer_segment(
                                                 options.kinematic_orientation)
         return with_auto_position(thresholds[name], derived[name])
 
+    # The whole segment's batch, held for the inference (the scores and checks share it
+    # and the per-sample products it keeps).
+    whole = batch_from_samples(samples)
     candidates = []
     for name, model in models.items():
         if name not in thresholds:
@@ -538,7 +541,6 @@ def infer_segment(
     # A fit whose geometry the motion does not determine (a plane through a drawer's
     # line) crawls along its valley: it gets no more budget and, unconverged, is marked
     # so (kinematics only, it cannot win even when converged, see _decide).
-    whole = batch_from_samples(samples)
     for j, c in enumerate(candidates):
         if not c.fit.success:
             candidates[j] = replace(c, not_determined=c.model.identifiable(whole, c.fit.alpha))
