@@ -96,9 +96,11 @@ class AxialRotation(DirectionalModel):
                     "deg: the arc is a line to the data")
         return None
 
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
+                          basis=basis)
         stack.coincide(alpha, b_slice=S, point_slice=DP, frame=frame, w_slice=W)
         stack.align(alpha, frame, "z", b_slice=T, w_slice=W)
         stack.align(alpha, frame, "z", b_slice=S, w_slice=W)
@@ -107,7 +109,7 @@ class AxialRotation(DirectionalModel):
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
         r1, g1 = dot_residual(alpha, S, T, self.n_params)
         r2, g2 = unit_residual(alpha, T, self.n_params)
-        return np.array([r1, r2]), np.stack([g1, g2])
+        return np.array([r1, r2]), np.array([g1, g2])
 
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         """Distance (m) of the body origin from its circle about the axis.

@@ -132,8 +132,11 @@ class ConstraintModel(ABC):
         return None
 
     @abstractmethod
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
-        """The pose constraint equations and their derivatives at every sample."""
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
+        """The pose constraint equations and their derivatives at every sample: the
+        Jacobians by alpha with ``jacobians``, the wrench basis (``phi_r``, ``phi_pi``)
+        with ``basis``."""
 
     @abstractmethod
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -160,6 +163,10 @@ class ConstraintModel(ABC):
     @abstractmethod
     def initial_guesses(self, batch: PoseBatch) -> list[FloatArray]:
         """Data-driven starting points for the fit (best first)."""
+
+    def initial_guess(self, batch: PoseBatch) -> FloatArray:
+        """The best data-driven starting point (the first of :meth:`initial_guesses`)."""
+        return self.initial_guesses(batch)[0]
 
     @abstractmethod
     def restart_guesses(
@@ -217,11 +224,11 @@ class ConstraintModel(ABC):
 
     def phi(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         """``Phi`` ``(n, k)``."""
-        return self.evaluate(batch, alpha).phi
+        return self.evaluate(batch, alpha, jacobians=False, basis=False).phi
 
     def delta_phi(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         """``delta Phi = Phi_r v + Phi_pi omega`` ``(n, k)``."""
-        return self.evaluate(batch, alpha).delta_phi
+        return self.evaluate(batch, alpha, jacobians=False, basis=False).delta_phi
 
 
 class DirectionalModel(ConstraintModel):
@@ -248,6 +255,9 @@ class DirectionalModel(ConstraintModel):
 
     def initial_guesses(self, batch: PoseBatch) -> list[FloatArray]:
         return [self.guess_for_direction(batch, d) for d in self.candidate_directions(batch)]
+
+    def initial_guess(self, batch: PoseBatch) -> FloatArray:
+        return self.guess_for_direction(batch, self.candidate_directions(batch)[0])
 
     def restart_guesses(
         self, batch: PoseBatch, alpha: FloatArray, rng: np.random.Generator, count: int
@@ -285,12 +295,58 @@ def random_rotation_near(vec: FloatArray, rng: np.random.Generator, scale: float
 
 
 def dominant_rotation_axis(batch: PoseBatch) -> tuple[FloatArray, float]:
-    """World axis of the rotations relative to the middle sample, and their rms angle (rad)."""
+    """World axis of the rotations relative to the middle sample, and their rms angle (rad)
+    (once per batch: several models start from it)."""
+    hit = batch.memo.get("dominant_rotation_axis")
+    if hit is None:
+        axis, angle = _dominant_rotation_axis(batch)
+        hit = np.concatenate([axis, [angle]])
+        hit.flags.writeable = False
+        batch.memo["dominant_rotation_axis"] = hit
+    return hit[:3].copy(), float(hit[3])
+
+
+#: Below this cosine of the turn (about 154 degrees) :func:`rotvecs_of` takes the general
+#: log map (the skew part alone loses the axis near a half turn).
+_LOG_COS_LIMIT = -0.9
+
+
+def rotvecs_of(mats: FloatArray) -> FloatArray:
+    """Rotation vectors (log map) of ``(n, 3, 3)`` rotations: from the skew part,
+    ``theta = atan2(|v|, (tr - 1) / 2)`` with ``v = vee(R - R^T) / 2 = sin(theta) u`` (a
+    few array operations), and by
+    :func:`~cgi_infer.core.rotations.rotvecs_from_matrices` for turns near a half turn."""
+    v = 0.5 * np.stack([mats[:, 2, 1] - mats[:, 1, 2], mats[:, 0, 2] - mats[:, 2, 0],
+                        mats[:, 1, 0] - mats[:, 0, 1]], axis=1)
+    cos = 0.5 * (mats[:, 0, 0] + mats[:, 1, 1] + mats[:, 2, 2] - 1.0)
+    sin = np.sqrt(np.einsum("ni,ni->n", v, v))
+    theta = np.arctan2(sin, cos)
+    small = sin < 1e-12
+    out: FloatArray = v * np.where(small, 1.0, theta / np.where(small, 1.0, sin))[:, None]
+    far = cos < _LOG_COS_LIMIT
+    if np.any(far):
+        out[far] = rotvecs_from_matrices(mats[far])
+    return out
+
+
+def _dominant_rotation_axis(batch: PoseBatch) -> tuple[FloatArray, float]:
     ref = batch.A[len(batch) // 2]
     rel = batch.A @ ref.T
-    rv = rotvecs_from_matrices(rel)
+    rv = rotvecs_of(rel)
     _, s, vt = np.linalg.svd(rv, full_matrices=False)
     return unit(vt[0]), float(s[0] / np.sqrt(len(batch)))
+
+
+def principal_directions_of_path(batch: PoseBatch
+                                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`principal_directions` of the body origin's positions (once per batch)."""
+    hit = batch.memo.get("principal_directions")
+    if hit is None:
+        mean, axes, spread = principal_directions(batch.r)
+        hit = np.vstack([mean, axes, spread])
+        hit.flags.writeable = False
+        batch.memo["principal_directions"] = hit
+    return hit[0].copy(), hit[1:4].copy(), hit[4].copy()
 
 
 def principal_directions(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -34,7 +34,7 @@ from cgi_infer.core.models.base import (
     ReportParams,
     Vec3,
     dominant_rotation_axis,
-    principal_directions,
+    principal_directions_of_path,
     turn_about,
     upper,
 )
@@ -111,9 +111,11 @@ class ConcentricCylinder(DirectionalModel):
                     "parallel axis")
         return None
 
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
+                          basis=basis)
         stack.offset(alpha, frame, "x", c_index=DX, w_slice=W, b_slice=S)
         stack.offset(alpha, frame, "y", c_index=DY, w_slice=W, b_slice=S)
         stack.align(alpha, frame, "z", b_slice=T, w_slice=W)
@@ -123,7 +125,7 @@ class ConcentricCylinder(DirectionalModel):
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
         r1, g1 = dot_residual(alpha, S, T, self.n_params)
         r2, g2 = unit_residual(alpha, T, self.n_params)
-        return np.array([r1, r2]), np.stack([g1, g2])
+        return np.array([r1, r2]), np.array([g1, g2])
 
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         # Distance between the body point s* and the axis.
@@ -138,7 +140,7 @@ class ConcentricCylinder(DirectionalModel):
         return np.concatenate([t_bar, s_bar, dxy, w])
 
     def candidate_directions(self, batch: PoseBatch) -> list[FloatArray]:
-        _, axes, _ = principal_directions(batch.r)
+        _, axes, _ = principal_directions_of_path(batch)
         rot_axis, _ = dominant_rotation_axis(batch)
         return [rot_axis, axes[0]]
 

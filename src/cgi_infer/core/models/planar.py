@@ -32,7 +32,7 @@ from cgi_infer.core.models.base import (
     is_line,
     normal_to,
     path_in_plane,
-    principal_directions,
+    principal_directions_of_path,
     turn_about,
     upper,
 )
@@ -85,9 +85,11 @@ class Planar(DirectionalModel):
                     f"{1000 * noise:.2f} mm): every plane through it fits")
         return None
 
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
+                          basis=basis)
         stack.offset(alpha, frame, "z", c_index=D, w_slice=W, b_slice=None)
         stack.align(alpha, frame, "x", b_slice=T, w_slice=W)
         stack.align(alpha, frame, "y", b_slice=T, w_slice=W)
@@ -109,7 +111,7 @@ class Planar(DirectionalModel):
         return np.concatenate([t_bar, [float(np.mean(batch.r @ n))], exp_coords_from_axis(n)])
 
     def candidate_directions(self, batch: PoseBatch) -> list[FloatArray]:
-        _, axes, spread = principal_directions(batch.r)
+        _, axes, spread = principal_directions_of_path(batch)
         rot_axis, rms_angle = dominant_rotation_axis(batch)
         # The rotation axis is the better cue when the body turns more than it travels
         # (compare the angle with the travel over a 0.1 m lever).

@@ -32,7 +32,7 @@ from cgi_infer.core.models.base import (
     ReportParameters,
     ReportParams,
     Vec3,
-    principal_directions,
+    principal_directions_of_path,
     upper,
 )
 from cgi_infer.core.rotations import (
@@ -76,9 +76,11 @@ class Prismatic(DirectionalModel):
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((2, True), (3, True), (4, True))
     rotation_freedom: ClassVar[str] = "none"
 
-    def evaluate(self, batch: PoseBatch, alpha: FloatArray) -> Evaluation:
+    def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
+                 basis: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
-        stack = TermStack(batch, self.n_params, self.n_rows)
+        stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
+                          basis=basis)
         stack.offset(alpha, frame, "x", c_index=DX, w_slice=W, b_slice=None)
         stack.offset(alpha, frame, "y", c_index=DY, w_slice=W, b_slice=None)
         stack.align(alpha, frame, "x", b_slice=S, w_slice=W)
@@ -90,7 +92,7 @@ class Prismatic(DirectionalModel):
         r1, g1 = dot_residual(alpha, S, T, self.n_params)
         r2, g2 = unit_residual(alpha, T, self.n_params)
         r3, g3 = unit_residual(alpha, S, self.n_params)
-        return np.array([r1, r2, r3]), np.stack([g1, g2, g3])
+        return np.array([r1, r2, r3]), np.array([g1, g2, g3])
 
     def kinematic_error(self, batch: PoseBatch, alpha: FloatArray) -> FloatArray:
         # Distance between the estimated line and the body origin.
@@ -105,7 +107,7 @@ class Prismatic(DirectionalModel):
         return _alpha(a, point, batch.A.mean(axis=0).T)
 
     def candidate_directions(self, batch: PoseBatch) -> list[FloatArray]:
-        _, axes, _ = principal_directions(batch.r)
+        _, axes, _ = principal_directions_of_path(batch)
         return [axes[0]]
 
     def normalize(self, alpha: FloatArray, batch: PoseBatch) -> FloatArray:
