@@ -6,9 +6,7 @@ against counts made here from the trials' own truth and reports, not hard-coded.
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -16,17 +14,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "reproduce_paper.py"
+from tests.scripts import load_script
 
 
 @pytest.fixture(scope="module")
 def rp() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["reproduce_paper"] = module  # picklable work functions for the pool
-    spec.loader.exec_module(module)
-    return module
+    return load_script("experiments/reproduce_paper.py", "reproduce_paper")
 
 
 def _manual_accuracy(outcomes: list[Any], config: str) -> tuple[int, int]:

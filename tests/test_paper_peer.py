@@ -3,9 +3,6 @@ per-sample BFGS multipliers and force/moment errors equal cgi's batched solve.""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -17,18 +14,12 @@ from cgi_infer.core.forces import wrench_criteria
 from cgi_infer.core.models import MODELS
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.sim import SimulationOptions, simulate_segment
-
-PEER = Path(__file__).resolve().parents[1] / "benchmarks" / "paper_peer.py"
+from tests.scripts import load_script
 
 
 @pytest.fixture(scope="module")
 def peer() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("paper_peer", PEER)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["paper_peer"] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/paper_peer.py", "paper_peer")
 
 
 def fitted(ctype: str, seed: int) -> tuple[Samples, dict[str, FloatArray]]:

@@ -9,29 +9,23 @@ on the page; copy the run's ``outcomes.json`` to docs/results_outcomes.json).
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
-import sys
 from pathlib import Path
 from types import ModuleType
 
 import pytest
 
+from tests.scripts import load_script
+
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "experiments" / "reproduce_paper.py"
 PAGE = ROOT / "docs" / "results.md"
 DATA = ROOT / "docs" / "results_outcomes.json"
 
 
 @pytest.fixture(scope="module")
 def rp() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["reproduce_paper"] = module  # picklable work functions for the pool
-    spec.loader.exec_module(module)
-    return module
+    return load_script("experiments/reproduce_paper.py", "reproduce_paper")
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,6 @@ console entry point (exit codes, one-line errors, no partial output)."""
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import subprocess
@@ -19,24 +18,10 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from cgi_infer.cli.main import main
-from tests.plot.test_figures import write_short_demo
+from tests.cli.conftest import digest
 
 SAMPLE_DATA = Path(__file__).resolve().parents[2] / "sample_data"
 SRC = Path(__file__).resolve().parents[2] / "src"
-
-
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """(recording, report): the simulator's recording and ``cgi infer``'s report of it."""
-    folder = tmp_path_factory.mktemp("annotatecli")
-    recording = write_short_demo(folder, stem="take")
-    report = folder / "take.json"
-    assert main(["infer", str(recording), "--out", str(report), "--quiet"]) == 0
-    return recording, report
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def error_line(capsys: pytest.CaptureFixture[str]) -> str:

@@ -3,7 +3,6 @@ typer app through ``CliRunner`` and through ``main([...])`` (exit codes, stderr)
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 from pathlib import Path
@@ -14,21 +13,8 @@ from typer.testing import CliRunner
 import cgi_infer.cli.commands  # noqa: F401  (registers the commands)
 from cgi_infer.cli.main import app, main
 from cgi_infer.plot import ReportMismatchError
-from tests.plot.test_figures import check_png, check_svg, write_short_demo
-
-
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """(recording, report) written by the simulator and ``cgi infer``."""
-    folder = tmp_path_factory.mktemp("plotcli")
-    recording = write_short_demo(folder, stem="take")
-    report = folder / "take.json"
-    assert main(["infer", str(recording), "--out", str(report), "--quiet"]) == 0
-    return recording, report
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+from tests.cli.conftest import digest
+from tests.plot.test_figures import check_png, check_svg
 
 
 def test_plot_with_report_writes_the_requested_figures(
