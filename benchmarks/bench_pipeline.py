@@ -21,7 +21,10 @@
   the reading of the recording (the library imported; target < 0.5 s), measured on a
   recording that does not exist.
 
-Run: ``python benchmarks/bench_pipeline.py [--keep DIR] [--only startup,infer,batch]``.
+* Annotate (issue 13): ``cgi annotate`` of the session with its report, against copying
+  the file (target: at most 2 s beyond the copy).
+
+Run: ``python benchmarks/bench_pipeline.py [--keep DIR] [--only startup,infer,annotate,batch]``.
 Generating the session takes about 15 s (kept with ``--keep``). Prints figures and
 ratios; asserts nothing (this machine's two cores are shared: compare the ratios of one
 run, not the seconds of two).
@@ -33,7 +36,7 @@ import argparse
 import json
 import os
 import platform
-import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -47,7 +50,8 @@ from cgi_infer.core.sim import CONSTRAINT_TYPES
 from cgi_infer.core.sim.demonstration import simulate_demonstration, simulate_session
 from cgi_infer.io.demonstrations import write_demonstration
 
-SECTIONS = ("startup", "infer", "batch")
+ANNOTATE_TARGET_S = 2.0
+SECTIONS = ("startup", "infer", "annotate", "batch")
 END_TO_END_TARGET_S = 2.0
 DECODE_RATIO_TARGET = 0.07
 BATCH_TARGET = 1.85
@@ -107,12 +111,6 @@ def make_batch(folder: Path) -> Path:
 # -- fresh processes -------------------------------------------------------------------
 
 
-def children_cpu_ns() -> int:
-    """User + system CPU time of this process's waited-for children and theirs (ns)."""
-    use = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return round((use.ru_utime + use.ru_stime) * NS)
-
-
 def run_cli(args: list[str], ok: tuple[int, ...] = (0, 1)) -> tuple[int, float]:
     """Wall time (ns) and peak RSS (MiB) of one ``cgi`` run in a fresh process."""
     wall, peak, _ = run_cli_cpu(args, ok)
@@ -121,17 +119,22 @@ def run_cli(args: list[str], ok: tuple[int, ...] = (0, 1)) -> tuple[int, float]:
 
 def run_cli_cpu(args: list[str], ok: tuple[int, ...] = (0, 1)) -> tuple[int, float, int]:
     """Wall time (ns), peak RSS (MiB) and CPU time (ns, its worker processes included)
-    of one ``cgi`` run in a fresh process."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    cpu0 = children_cpu_ns()
+    of one ``cgi`` run in a fresh process: the child's own resource usage (``wait4``),
+    not this process's running maximum over every child so far. The peak is an upper
+    bound: it counts this process's pages the child had between fork and exec
+    (``benchmarks/bench_memory.py`` measures from a small parent)."""
     start = time.perf_counter_ns()
-    proc = subprocess.run([sys.executable, "-m", "cgi_infer", *args], check=False,
-                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "cgi_infer", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    err = proc.stderr.read()
+    _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter_ns() - start
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    proc.stderr.close()
     if proc.returncode not in ok:
-        raise SystemExit(f"cgi {' '.join(args)} failed ({proc.returncode}): {proc.stderr}")
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return wall, max(peak, before) / 1024.0, children_cpu_ns() - cpu0
+        raise SystemExit(f"cgi {' '.join(args)} failed ({proc.returncode}): {err}")
+    return wall, usage.ru_maxrss / 1024.0, round((usage.ru_utime + usage.ru_stime) * NS)
 
 
 def run_python(code: str) -> str:
@@ -225,7 +228,8 @@ def end_to_end(path: Path, truth: list[tuple[int, int, str]], folder: Path) -> N
     print(f"cgi infer --jobs 2, 10-minute session ({path.stat().st_size / 2**20:.0f} MiB, "
           f"{n_msgs:,} messages, {n_truth} interactions), fresh process:")
     print(f"  wall {seconds(wall)} (target {END_TO_END_TARGET_S} s, "
-          f"ratio {wall / NS / END_TO_END_TARGET_S:.2f}); peak RSS {peak:.0f} MiB")
+          f"ratio {wall / NS / END_TO_END_TARGET_S:.2f}); peak RSS <= {peak:.0f} MiB "
+          "(see bench_memory.py)")
     print(f"  reference decode (mcap_ros2, every message) {seconds(decode_ns)} "
           f"({n_msgs / (decode_ns / NS):,.0f} msg/s); cgi infer / decode = {ratio:.3f} "
           f"(target {DECODE_RATIO_TARGET}, ratio {ratio / DECODE_RATIO_TARGET:.2f})")
@@ -309,6 +313,27 @@ OVERHEAD_CHILD = textwrap.dedent("""
 """)
 
 
+def annotate(path: Path, folder: Path) -> None:
+    """``cgi annotate`` of the session with its report (issue 13: <= 2 s beyond copying
+    the file), against copying the file, in fresh processes."""
+    report = folder / "session.json"
+    if not report.exists():
+        run_cli(["infer", str(path), "--jobs", "2", "--out", str(report), "-q"])
+    out = folder / "session_annotated.mcap"
+    out.unlink(missing_ok=True)
+    start = time.perf_counter_ns()
+    shutil.copyfile(path, folder / "session_copy.mcap")
+    copy = time.perf_counter_ns() - start
+    (folder / "session_copy.mcap").unlink()
+    wall, peak, cpu = run_cli_cpu(["annotate", str(path), "--report", str(report),
+                                   "--out", str(out)], ok=(0,))
+    beyond = (wall - copy) / NS
+    print(f"cgi annotate, the session ({path.stat().st_size / 2**20:.0f} MiB), fresh "
+          f"process: wall {seconds(wall)}, CPU {seconds(cpu)}, peak RSS <= {peak:.0f} MiB; "
+          f"copying the file {seconds(copy)}; beyond the copy {beyond:.2f} s "
+          f"(target {ANNOTATE_TARGET_S} s, ratio {beyond / ANNOTATE_TARGET_S:.2f})")
+
+
 def batch(folder: Path) -> None:
     batch_dir = make_batch(folder)
     walls, cpus = {}, {}
@@ -377,6 +402,9 @@ def main() -> None:
     if "infer" in sections:
         path, truth = make_session(folder)
         end_to_end(path, truth, folder)
+    if "annotate" in sections:
+        path, _ = make_session(folder)
+        annotate(path, folder)
     if "batch" in sections:
         batch(folder)
 
