@@ -19,7 +19,6 @@ from cgi_infer.io.frames import (
     SensorWrenches,
     group_sensors,
     object_wrench_rows,
-    sensor_wrench_to_object,
     sensors_on_mocap,
 )
 from cgi_infer.io.loading import clean_streams, samples_from_streams
@@ -27,6 +26,18 @@ from cgi_infer.io.streams import PoseSource, PoseStream, RecordingStreams, Topic
 from tests.io.test_sync import NS, T0, motion_position, motion_rotation, uniform_stamps
 
 PS, WS = "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/WrenchStamped"
+
+
+def sensor_wrench_to_object(*, force_sensor: np.ndarray, torque_sensor: np.ndarray,
+                            body_position: np.ndarray, body_quat_xyzw: np.ndarray,
+                            mount_translation: np.ndarray, mount_quat_xyzw: np.ndarray,
+                            object_position: np.ndarray, wrench_sign: int
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`object_wrench_rows` on ``(n, 3)`` / ``(n, 4)`` arrays (the tests' shapes)."""
+    force, moment = object_wrench_rows(
+        force_sensor.T, torque_sensor.T, body_position.T, body_quat_xyzw.T,
+        mount_translation, mount_quat_xyzw, object_position.T, wrench_sign)
+    return force.T, moment.T
 
 
 def test_moment_transfer_hand_computed() -> None:

@@ -10,21 +10,18 @@ have them derived per recording, or the printed numbers to fix them.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from cgi_infer.cli.app import app
-from cgi_infer.cli.options import ConfigOption, ToolOption
+from cgi_infer.cli.options import ConfigOption, RecordingArgument, ToolOption
 from cgi_infer.errors import CgiError
 
 
 @app.command("calibrate")
 def calibrate_command(
-    recording: Annotated[
-        Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or CSV.")
-    ],
+    recording: RecordingArgument,
     config: ConfigOption = None,
     tool: ToolOption = None,
     lever: Annotated[

@@ -11,7 +11,13 @@ import typer
 
 from cgi_infer.cli.app import app
 from cgi_infer.cli.choices import REPORT_FORMATS
-from cgi_infer.cli.options import ConfigOption, ToolOption, config_note, out_format
+from cgi_infer.cli.options import (
+    ConfigOption,
+    RecordingArgument,
+    ToolOption,
+    config_note,
+    out_format,
+)
 from cgi_infer.errors import one_line
 
 # The library (numpy, scipy) is imported inside the command: `cgi --help` stays quick.
@@ -42,9 +48,7 @@ def note(message: str, quiet: bool) -> None:
 
 @app.command("infer")
 def infer_command(
-    recording: Annotated[
-        Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or CSV.")
-    ],
+    recording: RecordingArgument,
     config: ConfigOption = None,
     tool: ToolOption = None,
     out: Annotated[

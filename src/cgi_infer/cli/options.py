@@ -10,6 +10,9 @@ import typer
 if TYPE_CHECKING:
     from cgi_infer.io.loading import LoadedRecording
 
+RecordingArgument = Annotated[
+    Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or CSV.")
+]
 ConfigOption = Annotated[
     Path | None,
     typer.Option(

@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 
 from cgi_infer.cli.app import app
-from cgi_infer.cli.options import ConfigOption, ToolOption, config_note
+from cgi_infer.cli.options import ConfigOption, RecordingArgument, ToolOption, config_note
 from cgi_infer.errors import one_line
 
 _FIGURE_CHOICES = ("timeline", "errors", "trajectory", "sampling", "all")
@@ -35,9 +35,7 @@ def _figures(requested: list[str] | None) -> list[str]:
 
 @app.command("plot")
 def plot_command(
-    recording: Annotated[
-        Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or CSV.")
-    ],
+    recording: RecordingArgument,
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the figures (created if missing).")],
     report: Annotated[
         Path | None,

@@ -85,27 +85,6 @@ def object_wrench_rows(
     return force, moment
 
 
-def sensor_wrench_to_object(
-    force_sensor: FloatArray,
-    torque_sensor: FloatArray,
-    body_position: FloatArray,
-    body_quat_xyzw: FloatArray,
-    mount_translation: FloatArray,
-    mount_quat_xyzw: FloatArray,
-    object_position: FloatArray,
-    wrench_sign: int,
-) -> tuple[FloatArray, FloatArray]:
-    """:func:`object_wrench_rows` of ``(n, 3)`` / ``(n, 4)`` arrays -> ``(n, 3)`` force
-    and moment (world axes, moment about the object origin)."""
-    force, moment = object_wrench_rows(
-        np.asarray(force_sensor, dtype=np.float64).T, np.asarray(torque_sensor, np.float64).T,
-        np.asarray(body_position, dtype=np.float64).T, np.asarray(body_quat_xyzw, np.float64).T,
-        mount_translation, mount_quat_xyzw, np.asarray(object_position, np.float64).T,
-        wrench_sign,
-    )
-    return force.T, moment.T
-
-
 @dataclass(frozen=True, eq=False)
 class WrenchTrack:
     """A cleaned (and tared) wrench stream with its gap threshold (ns) and median rate."""
