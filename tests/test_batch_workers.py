@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -21,9 +22,9 @@ SAMPLES = ROOT / "sample_data"
 needs_fork = pytest.mark.skipif(sys.platform != "linux", reason="Linux process semantics")
 
 
-def _logging_run_one(log: Path, kill: str | None = None) -> object:
-    """``batch.run_one`` that appends "pid name" to ``log`` (and SIGKILLs its worker on
-    the recording named ``kill``)."""
+def _logging_run_one(log: Path, kill: str | None = None, seconds: float = 0.0) -> object:
+    """``batch.run_one`` that appends "pid name" to ``log``, takes at least ``seconds``
+    (SIGKILLs its worker instead on the recording named ``kill``)."""
     real = batch.run_one
 
     def logged(recording: str, *args: object) -> batch.TaskResult:
@@ -31,6 +32,7 @@ def _logging_run_one(log: Path, kill: str | None = None) -> object:
             f.write(f"{os.getpid()} {Path(recording).name}\n")
         if Path(recording).name == kill:
             os.kill(os.getpid(), signal.SIGKILL)
+        time.sleep(seconds)
         return real(recording, *args)  # type: ignore[arg-type]
 
     return logged
@@ -60,7 +62,11 @@ def test_workers_are_reused_across_recordings(tmp_path: Path,
 def test_a_killed_worker_is_replaced_and_only_its_recording_fails(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     log = tmp_path / "log"
-    monkeypatch.setattr(batch, "run_one", _logging_run_one(log, kill="missing2.mcap"))
+    # Each recording takes 0.3 s: the surviving worker cannot drain the queue before the
+    # replacement starts (a missing file otherwise fails in microseconds, and which worker
+    # takes the rest would be a race).
+    monkeypatch.setattr(batch, "run_one",
+                        _logging_run_one(log, kill="missing2.mcap", seconds=0.3))
     recs = [tmp_path / f"missing{i}.mcap" for i in range(6)]
     results = run_local(recs, tmp_path, config=None, tool=None, skip_existing=False, jobs=2,
                         on_result=lambda r: None)
