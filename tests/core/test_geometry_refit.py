@@ -18,6 +18,7 @@ from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS
+from cgi_infer.core.uncertainty import parameter_errors
 from tests.core.test_kinematic_selection import MATRIX_NOISE, kinematics_only
 from tests.core.test_robust_fit import angle_deg, inject_outliers
 
@@ -210,3 +211,55 @@ def test_turn_about_by_hand() -> None:
     for v in ([1.0, 0.0, 0.0], [0.3, -0.7, 0.0]):
         assert turn_about(batch, np.array(v), z) == pytest.approx(np.deg2rad(36.0), rel=1e-9)
     assert turn_about(batch, np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])) < 1e-9
+
+
+# -- kinematics only: the geometry from every sample's pose equations ------------------
+
+
+def _pen(rate_hz: float, seed: int, noise: NoiseModel) -> tuple[dict[str, object], Samples]:
+    sim = simulate_segment("point_on_plane", np.random.default_rng(seed),
+                           SimulationOptions(rate_hz=rate_hz, duration_s=6.0, noise=noise))
+    return dict(sim.params), kinematics_only(sim.samples)
+
+
+def test_kinematic_geometry_ignores_the_differentiated_velocities() -> None:
+    """Exact 10 Hz poses with the velocities a Savitzky-Golay filter differentiates from
+    them (as the loader does): the velocities carry no information the poses do not, only
+    the filter's error on a curved path, so the poses alone place the plane, exactly. The
+    fit of the pose and velocity equations carries that error (0.15 degrees here at the
+    fit's default velocity weight); the winner's geometry does not."""
+    truth, exact = _pen(10.0, 107_010, NoiseModel.none())
+    samples, _ = inject_outliers(exact, 0.0, np.random.default_rng(0))
+    model = MODELS["point_on_plane"]
+    batch = batch_from_samples(samples)
+    candidate = fit_model(model, batch, angle_weight_m=0.1, rng=np.random.default_rng(0))
+    pulled = angle_deg(model.report_parameters(candidate.alpha, batch)["plane_normal_world"],
+                       truth["plane_normal_world"])
+    assert pulled > 0.1
+    result = infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions())
+    assert result.constraint == "point_on_plane"
+    assert result.winner is not None
+    assert angle_deg(result.winner.parameters["plane_normal_world"],
+                     truth["plane_normal_world"]) < 0.01
+
+
+def test_kinematic_geometry_uses_every_sample_of_the_segment() -> None:
+    """At 120 Hz the candidates are fitted on ``fit_samples`` = 200 of the segment's 720;
+    the winner's geometry and its standard error come from all of them: the reported
+    normal is the one a fit on every sample gives, and its standard error shrinks about as
+    sqrt(200 / 720) against the subset's."""
+    _, samples = _pen(120.0, 1, MATRIX_NOISE)
+    subset = infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions())
+    every = infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions(fit_samples=0))
+    assert subset.constraint == every.constraint == "point_on_plane"
+    assert subset.winner is not None and every.winner is not None
+    assert angle_deg(subset.winner.parameters["plane_normal_world"],
+                     every.winner.parameters["plane_normal_world"]) < 0.2
+    se = subset.extra["parameters_se"]["plane_normal_world_deg"]
+    assert se == pytest.approx(every.extra["parameters_se"]["plane_normal_world_deg"],
+                               rel=0.05)
+    batch = batch_from_samples(samples.select(np.arange(0, len(samples), 4)[:200]))
+    model = MODELS["point_on_plane"]
+    fit = subset.winner.fit
+    few, _ = parameter_errors(model, batch, fit.alpha, 0.1)
+    assert se < 0.7 * few["plane_normal_world_deg"]

@@ -747,7 +747,9 @@ def tighten_fit(
     max_nfev: int = REFINE_NFEV,
 ) -> FitResult:
     """A converged robust fit continued with Tukey's constant ``tukey_c`` (the chosen
-    model's geometry, see :data:`GEOMETRY_TUKEY_C`). A fit that is not robust or has not
+    model's geometry, see :data:`GEOMETRY_TUKEY_C`) on ``batch`` (the inference passes
+    every sample of the segment and ``velocity_weight_s=0``: the pose equations alone), its
+    ``cost`` and ``n_fit_samples`` those of that refit. A fit that is not robust or has not
     converged is returned unchanged, as is one whose continuation does not converge.
     ``n_outliers`` keeps counting samples beyond ``OUTLIER_SCALES`` (gross outliers)."""
     if fit.loss != "tukey" or not fit.success:
@@ -761,6 +763,7 @@ def tighten_fit(
     scale = robust_scale(rho)
     return replace(
         fit, alpha=alpha, cost=cost, nfev=fit.nfev + cache.nfev, scale=scale,
+        n_fit_samples=len(batch),
         message=f"{fit.message}; geometry refitted at Tukey {tukey_c:g}: {msg}",
         n_outliers=int(np.count_nonzero(rho > OUTLIER_SCALES * scale)),
     )

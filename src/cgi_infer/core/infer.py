@@ -574,16 +574,22 @@ def infer_segment(
                     whole, fit.alpha))
     winner, final, extra = _decide(candidates, samples, mode, options)
     # The chosen model's geometry, refitted with the efficient Tukey constant; kept when
-    # the answer stays the same (it is the geometry that is refined, not the choice).
+    # the answer stays the same (it is the geometry that is refined, not the choice). The
+    # refit (a departure, with the robust fit) is on every sample of the segment, not the
+    # ``fit_samples`` the candidates were fitted and compared on (at 120 Hz a random 200
+    # of a 6 s segment's 720 left a pen's weakly determined plane normal several times
+    # worse), and on the pose equations alone: the velocities are differentiated from the
+    # same poses, so their equations add no information, only the differentiation's
+    # error (a Savitzky-Golay lag biased a pen's plane by 0.4 degrees on noise-free 10 Hz
+    # poses) and the spoilt velocities of a pose outlier's neighbours.
     chosen = next((j for j, c in enumerate(candidates) if c.constraint == winner), None)
     if options.loss == "tukey" and chosen is not None and candidates[chosen].fit.success:
         c = candidates[chosen]
-        fit = tighten_fit(c.model, fit_batch, c.fit, optimizer=options.optimizer,
-                          velocity_weight_s=options.velocity_weight_s,
-                          angle_weight_m=angle_weight)
+        fit = tighten_fit(c.model, whole, c.fit, optimizer=options.optimizer,
+                          velocity_weight_s=0.0, angle_weight_m=angle_weight)
         if fit.alpha is not c.fit.alpha:
             if polish:
-                fit = polish_on_criterion(c.model, fit_batch, fit, _criterion_length(options))
+                fit = polish_on_criterion(c.model, whole, fit, _criterion_length(options))
             trial = list(candidates)
             trial[chosen] = score_candidate(c.model, samples, fit,
                                             limits(c.constraint, fit.alpha), options,
@@ -595,7 +601,7 @@ def infer_segment(
                 limits(c.constraint, c.fit.alpha)
     win = next((c for c in final if c.constraint == winner), None)
     if win is not None:
-        se, unobservable = parameter_errors(win.model, fit_batch, win.fit.alpha, angle_weight)
+        se, unobservable = parameter_errors(win.model, whole, win.fit.alpha, angle_weight)
         reason = win.model.identifiable(whole, win.fit.alpha)
         if reason is not None:
             unobservable["geometry"] = reason
