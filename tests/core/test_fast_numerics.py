@@ -121,6 +121,26 @@ def test_normal_equations_are_those_of_the_stacked_residuals() -> None:
     np.testing.assert_allclose(g, jac.T @ res, rtol=1e-10, atol=1e-14)
 
 
+@pytest.mark.parametrize("constraint", sorted(MODELS))
+def test_pose_only_normal_equations_are_those_at_velocity_weight_zero(constraint: str) -> None:
+    """``pose_only`` leaves the velocity rows out: the same cost and normal equations as
+    the stacked rows with the velocity weight 0 (the winner's geometry refit)."""
+    model = MODELS[constraint]
+    batch = _batch(constraint, 3)
+    alpha = model.initial_guesses(batch)[0] + 0.01
+    sqrt_w = np.random.default_rng(1).uniform(0.2, 1.0, size=(len(batch), 2))
+    scale = _stack_scale(model, 0.0, 0.1) * sqrt_w.T[:, :, None]
+    full = _normal_equations(model, batch, alpha, scale)
+    pose = _normal_equations(model, batch, alpha, scale, pose_only=True)
+    assert pose[0] == pytest.approx(full[0], rel=1e-12)
+    np.testing.assert_allclose(pose[1], full[1], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(pose[2], full[2], rtol=1e-12, atol=1e-16)
+    weighted = _normal_equations(model, batch, alpha,
+                                 _stack_scale(model, 0.1, 0.1) * sqrt_w.T[:, :, None],
+                                 pose_only=True)
+    assert weighted[0] == pytest.approx(pose[0], rel=1e-12)  # only the pose rows count
+
+
 def test_batched_lstsq_is_the_pseudo_inverse() -> None:
     """Full-rank samples through Gram-Schmidt, rank-deficient ones (a zero column, two
     equal columns) through the SVD: both as ``np.linalg.pinv(rcond=1e-9)``."""

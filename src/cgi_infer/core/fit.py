@@ -204,18 +204,21 @@ def _residuals(
 
 def _normal_equations(
     model: ConstraintModel, batch: PoseBatch, alpha: FloatArray, scale: FloatArray,
+    pose_only: bool = False,
 ) -> tuple[float, FloatArray, FloatArray]:
     """The objective ``|res|^2`` of the stacked residuals ``res = [Phi, tau dPhi,
     sqrt(n) Phi_p]`` (the pose and velocity rows times ``scale``, (2, n, k) or
     broadcastable), and with their Jacobian J: ``J^T J`` and ``J^T res`` (all that
-    Levenberg-Marquardt needs; J itself is never stacked)."""
+    Levenberg-Marquardt needs; J itself is never stacked). ``pose_only``: the velocity
+    rows' weight is 0, so they are left out (the same numbers, half the products)."""
     ev = model.evaluate(batch, alpha, basis=False)
     assert ev.jac is not None
     pres, pjac = model.parameter_equations(alpha)
     n = len(batch)
-    rows = ev.rows
+    rows, jac = ev.rows, ev.jac
+    if pose_only:
+        rows, jac, scale = rows[0], jac[0], scale[0]
     rows *= scale  # the evaluation's own arrays: scaled in place
-    jac = ev.jac
     jac *= scale[..., None]
     rows, jac = rows.reshape(-1), jac.reshape(rows.size, -1)
     cost = float(rows @ rows) + n * float(pres @ pres)
@@ -271,7 +274,8 @@ class _Cache:
         """``(|res|^2, J^T J, J^T res)`` at ``alpha`` (see :func:`_normal_equations`)."""
         key = alpha.tobytes() + self.version.to_bytes(8, "little")
         if key != self.key:
-            self.value = _normal_equations(self.model, self.batch, alpha, self.scale)
+            self.value = _normal_equations(self.model, self.batch, alpha, self.scale,
+                                           pose_only=self.tau == 0.0)
             self.key = key
             self.nfev += 1
         return self.value
