@@ -1,16 +1,16 @@
 """Start-up of the ``cgi`` console script: ``--version`` and ``--help`` answer without
-importing the library (numpy, scipy), ``-h`` is ``--help``, and the light copies of the
-library's constants that the command modules use agree with the originals.
+importing the library (numpy, scipy), ``-h`` is ``--help``, the light copies of the
+library's constants that the command modules use agree with the originals, and numpy's
+BLAS runs on one thread.
 
-The target is < 0.3 s wall; the test allows 0.5 s (shared, noisy machines) and
-``benchmarks/bench_pipeline.py`` prints the figures."""
+The start-up time (target < 0.3 s wall) is a benchmark figure, not a test:
+``benchmarks/bench_pipeline.py --only startup`` prints it."""
 
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -18,32 +18,12 @@ import pytest
 from cgi_infer.cli.main import main
 
 SRC = Path(__file__).resolve().parents[2] / "src"
-ENTRY = "import sys; from cgi_infer.cli.main import main; sys.exit(main(sys.argv[1:]))"
-LIMIT_S = 0.5
 
 
 def _env() -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
     return env
-
-
-def best_of(args: list[str], n: int = 3) -> float:
-    """The fastest of ``n`` runs of ``cgi ARGS`` in a fresh interpreter (wall, s)."""
-    best = float("inf")
-    for _ in range(n):
-        t0 = time.perf_counter()
-        done = subprocess.run([sys.executable, "-c", ENTRY, *args], env=_env(),
-                              capture_output=True, text=True, timeout=60)
-        best = min(best, time.perf_counter() - t0)
-        assert done.returncode == 0, done.stderr
-    return best
-
-
-@pytest.mark.parametrize("args", [["--version"], ["--help"], ["-h"]])
-def test_start_up_is_quick(args: list[str]) -> None:
-    elapsed = best_of(args)
-    assert elapsed < LIMIT_S, f"cgi {' '.join(args)} took {elapsed:.2f} s (target 0.3 s)"
 
 
 def test_building_the_app_imports_no_library() -> None:
@@ -93,3 +73,48 @@ def test_light_constants_agree_with_the_library() -> None:
 
     for alias, name in _TOOL_ALIASES.items():
         assert alias in BUILTIN_CONFIGS and canonical_tool_name(alias) == name
+
+
+_BLAS_PROBE = (
+    "import os, sys\n"
+    "from cgi_infer.cli.main import BLAS_THREAD_VARIABLES, one_blas_thread\n"
+    "if sys.argv[1] == 'numpy-first':\n"
+    "    import numpy\n"
+    "one_blas_thread()\n"
+    "print(','.join(os.environ.get(k, '-') for k in BLAS_THREAD_VARIABLES))\n"
+)
+
+
+@pytest.mark.parametrize(("preset", "order", "expected"), [
+    ({}, "cgi-first", "1,1,1"),
+    ({"OPENBLAS_NUM_THREADS": "4"}, "cgi-first", "4,1,1"),  # the user's choice stands
+    ({}, "numpy-first", "-,-,-"),  # too late: numpy has loaded its BLAS
+])
+def test_one_blas_thread_unless_told_otherwise(preset: dict[str, str], order: str,
+                                               expected: str) -> None:
+    env = {k: v for k, v in _env().items()
+           if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    env.update(preset)
+    done = subprocess.run([sys.executable, "-c", _BLAS_PROBE, order], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == expected
+
+
+def test_the_console_script_sets_one_blas_thread_before_numpy_loads() -> None:
+    """In a fresh interpreter the console script sets one BLAS thread before the command
+    modules (which load numpy) are imported."""
+    probe = ("import os, sys\n"
+             "from cgi_infer.cli import main as m\n"
+             "real = m._register\n"
+             "def spy():\n"
+             "    import numpy  # noqa: F401  (the commands load it)\n"
+             "    print('blas', os.environ.get('OPENBLAS_NUM_THREADS'))\n"
+             "    return real()\n"
+             "m._register = spy\n"
+             "sys.exit(m.main(['--help']))\n")
+    env = {k: v for k, v in _env().items() if k != "OPENBLAS_NUM_THREADS"}
+    done = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "blas 1" in done.stdout

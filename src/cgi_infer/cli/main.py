@@ -39,9 +39,32 @@ def error_line(message: object) -> str:
     return f"cgi: error: {one_line(str(message))}"
 
 
+#: Thread-count variables of the BLAS libraries numpy may load.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_blas_thread() -> None:
+    """Run numpy's BLAS on one thread in this process (and the workers it forks), unless
+    the environment already says otherwise or numpy is loaded (too late to change).
+
+    cgi's matrices are small (a segment's normal equations are 10 x 10, its per-sample
+    solves 6 x 6); a BLAS thread per core only contends with the other processes of
+    ``--jobs`` and ``cgi batch``, which parallelise over segments and recordings. On this
+    2-core machine under load one thread made a segment's inference 1.5-1.7 times faster
+    (``benchmarks/bench_core.py``).
+    """
+    import os
+
+    if "numpy" in sys.modules:
+        return
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+
+
 def _run(argv: list[str] | None) -> int:
     import warnings
 
+    one_blas_thread()
     args = sys.argv[1:] if argv is None else argv
     if args[:1] == ["--version"]:  # answered before typer and the commands are imported
         from cgi_infer import __version__
