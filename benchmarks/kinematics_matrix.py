@@ -11,7 +11,8 @@ the worst excess of that error over the same model's plain least-squares fit to 
 segment without the outliers ("clean excess"): what the noise and the motion allow is
 the clean fit's error; the excess is what the outliers cost; and how many right answers
 have an axis more than 2 degrees off, how many of those the report flags as not
-observable (``not_observable``: standard error above 2 degrees), and how many of those the
+observable (``not_observable``: standard error above 1.16 degrees, not determined to 2
+degrees with 95 % probability), and how many of those the
 noise alone explains: an error within ``NOISE_EXPLAINS`` (2.5) times the axis's standard
 error at the true geometry on the outlier-free poses (:func:`noise_limit_deg`, about the
 Cramer-Rao bound: an axis error, two-dimensional, exceeds 2.5 times its rms once in 500).

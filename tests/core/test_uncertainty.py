@@ -11,7 +11,12 @@ from cgi_infer.core.models import MODELS
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS
-from cgi_infer.core.uncertainty import parameter_errors
+from cgi_infer.core.uncertainty import (
+    DIRECTION_CONFIDENCE,
+    DIRECTION_TOLERANCE_DEG,
+    MAX_DIRECTION_SE_DEG,
+    parameter_errors,
+)
 from tests.core.test_robust_fit import angle_deg
 
 KEY = {"planar": "plane_normal_world", "prismatic": "axis_direction_world",
@@ -82,3 +87,15 @@ def test_the_winner_reports_its_standard_errors() -> None:
     assert 0.0 < se["axis_direction_world_deg"] < 0.5
     assert "not_observable" not in result.extra
     assert result.to_report()["parameters_se"] == se
+
+
+def test_the_flag_is_two_degrees_at_95_percent() -> None:
+    """A direction's angular error with standard error (RMS) ``MAX_DIRECTION_SE_DEG``
+    exceeds ``DIRECTION_TOLERANCE_DEG`` in 5 % of draws: two Gaussian components of
+    variance se^2 / 2 each (Monte Carlo, 200,000 draws)."""
+    assert abs(MAX_DIRECTION_SE_DEG - 1.1555) < 1e-4
+    rng = np.random.default_rng(0)
+    e = np.hypot(*(rng.normal(scale=MAX_DIRECTION_SE_DEG / np.sqrt(2.0), size=(2, 200_000))))
+    assert np.sqrt(np.mean(e**2)) == pytest.approx(MAX_DIRECTION_SE_DEG, rel=0.01)
+    assert np.mean(e > DIRECTION_TOLERANCE_DEG) == pytest.approx(1.0 - DIRECTION_CONFIDENCE,
+                                                                abs=0.003)

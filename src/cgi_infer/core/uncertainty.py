@@ -15,13 +15,15 @@ Per report parameter: a direction (a key naming an ``axis_direction`` or a
 ``normal``) gets its angular standard error in degrees (RMS over the two directions
 perpendicular to it), a point its RMS standard error in metres, a scalar its standard
 error in its own unit (all are lengths); an axis point's error is taken across the axis
-(along it the point is a convention). A direction beyond :data:`MAX_DIRECTION_SE_DEG` is
-flagged not observable (the value stays in the report, whose fields outside tools
-parse, with the flag beside it).
+(along it the point is a convention). A direction beyond :data:`MAX_DIRECTION_SE_DEG` (the
+data do not determine it to 2 degrees with 95 % probability) is flagged not observable
+(the value stays in the report, whose fields outside tools parse, with the flag beside
+it).
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -36,8 +38,16 @@ _FREE_RCOND = 1e-10
 #: alpha is not determined.
 _FREE_MOVE = 1e-6
 
-#: A direction whose angular standard error exceeds this (degrees) is not observable.
-MAX_DIRECTION_SE_DEG = 2.0
+#: A direction is observable when the data determine it to within this angle (degrees)
+#: with :data:`DIRECTION_CONFIDENCE` ...
+DIRECTION_TOLERANCE_DEG = 2.0
+#: ... probability (a direction's angular error has two Gaussian components, so it
+#: exceeds ``t`` with probability ``exp(-t^2 / se^2)`` for an RMS (standard) error ``se``).
+DIRECTION_CONFIDENCE = 0.95
+#: The largest angular standard error (degrees) of an observable direction:
+#: ``DIRECTION_TOLERANCE_DEG / sqrt(-ln(1 - DIRECTION_CONFIDENCE))`` = 1.16 degrees; a
+#: direction beyond it is flagged not observable.
+MAX_DIRECTION_SE_DEG = DIRECTION_TOLERANCE_DEG / math.sqrt(-math.log(1.0 - DIRECTION_CONFIDENCE))
 
 
 def is_direction(key: str) -> bool:
@@ -133,6 +143,8 @@ def parameter_errors(
         se = scale * float(np.sqrt(max(float(np.trace(c)), 0.0)))
         errors[name] = se
         if name.endswith("_deg") and se > MAX_DIRECTION_SE_DEG:
-            unobservable[key] = (f"standard error {se:.2g} deg > {MAX_DIRECTION_SE_DEG:g} "
-                                 "deg: the motion does not determine it")
+            unobservable[key] = (
+                f"standard error {se:.2g} deg > {MAX_DIRECTION_SE_DEG:.2g} deg: the motion "
+                f"does not determine it to {DIRECTION_TOLERANCE_DEG:g} deg "
+                f"({100 * DIRECTION_CONFIDENCE:g} %)")
     return errors, unobservable
