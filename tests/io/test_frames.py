@@ -120,7 +120,9 @@ def test_group_sensors_shares_brackets_and_sums_only_sensors_alike() -> None:
     (both,) = group_sensors(clean.wrenches, clean.bodies, clean.object)
     assert both.members == (0, 1)
     # Both arms are tracked in the same frames (3 ms after the object's): one bracket.
-    assert both.body_at[0] is both.body_at[1]
+    assert both.body_frames[0] is both.body_frames[1]
+    object_at, body_at = both.brackets()
+    assert body_at[0] is body_at[1] and body_at[0] is not object_at
     # A second F/T clock: two groups, each with its own stamps.
     config, streams = _two_clock_tongs(300_000)
     clean = clean_streams(streams, config)
@@ -128,7 +130,9 @@ def test_group_sensors_shares_brackets_and_sums_only_sensors_alike() -> None:
     assert [g.members for g in groups] == [(0,), (1,)]
     # Sensors on the object share the object's bracket.
     solo = group_sensors(clean.wrenches[:1], [None], clean.object)
-    assert solo[0].body_at[0] is solo[0].object_at
+    assert solo[0].body_frames[0] is solo[0].object_frames
+    object_at, body_at = solo[0].brackets()
+    assert body_at[0] is object_at
 
 
 def test_two_f_t_clocks_give_the_object_wrench() -> None:

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property
+from itertools import pairwise
 
 import numpy as np
 
@@ -98,12 +99,14 @@ class WrenchTrack:
         """``(n-1,)`` the steps that are not gaps."""
         return steps_within(self.stream.t_ns, self.gap_ns)
 
-    def reading_rows(self, usable: BoolArray) -> FloatArray:
-        """``(6, n)`` the message force and torque rows, zero where not ``usable``."""
-        rows = np.empty((6, len(self.stream)))
-        rows[:3] = self.stream.force.T
-        rows[3:] = self.stream.torque.T
-        np.copyto(rows, 0.0, where=~usable)
+    def reading_rows(self, usable: BoolArray, span: slice = slice(None)) -> FloatArray:
+        """``(6, k)`` the message force and torque rows of the samples ``span`` (default
+        all), zero where not ``usable`` (``(n,)``, of the whole stream)."""
+        force, torque = self.stream.force[span], self.stream.torque[span]
+        rows = np.empty((6, force.shape[0]))
+        rows[:3] = force.T
+        rows[3:] = torque.T
+        np.copyto(rows, 0.0, where=~usable[span])
         return rows
 
 
@@ -138,34 +141,59 @@ class SensorGroup:
 
     ``stamps``: the first member's wrench track (the others' stamps equal its);
     ``members``: the sensors (config indices); ``usable`` (n,): the wrench samples with
-    the object's and every member's body pose; ``object_at`` and ``body_at``: where the
-    object's pose and each member's carrying body's pose fall at the wrench stamps.
+    the object's and every member's body pose; ``object_frames`` and ``body_frames``: the
+    pose track whose stamps (and gap) locate the object's pose and each member's carrying
+    body's pose at the wrench stamps — one track per distinct stamp array, so a member
+    whose body is ``object_frames`` shares the object's bracket (:meth:`brackets`).
     """
 
     stamps: WrenchTrack
     members: tuple[int, ...]
     usable: BoolArray
-    object_at: Bracket
-    body_at: tuple[Bracket, ...]
+    object_frames: PoseTrack
+    body_frames: tuple[PoseTrack, ...]
 
     @cached_property
     def step_ok(self) -> BoolArray:
         """``(n-1,)`` the steps inside runs of usable wrench samples."""
         return self.stamps.step_ok & self.usable[:-1] & self.usable[1:]
 
+    def brackets(self, span: slice = slice(None)) -> tuple[Bracket, tuple[Bracket, ...]]:
+        """Where the object's pose and each member's body pose fall at the wrench stamps
+        ``span`` (default all): each distinct pose track's bracket once."""
+        t_w = self.stamps.stream.t_ns[span]
+        object_at = self.object_frames.bracket(t_w)
+        done: dict[int, Bracket] = {id(self.object_frames): object_at}
+        for frames in self.body_frames:
+            if id(frames) not in done:
+                done[id(frames)] = frames.bracket(t_w)
+        return object_at, tuple(done[id(f)] for f in self.body_frames)
+
+
+_VALID_CHUNK = 1 << 18  # queries per block of the validity masks (bounded temporaries)
+
+
+def _valid_at(track: PoseTrack, t_query: IntArray) -> BoolArray:
+    """``(m,)`` whether ``track`` has a pose at each query (:meth:`PoseTrack.bracket`'s
+    ``valid``, computed in blocks of queries)."""
+    return np.concatenate([track.bracket(t_query[c0:c0 + _VALID_CHUNK]).valid
+                           for c0 in range(0, t_query.size, _VALID_CHUNK)] or
+                          [np.zeros(0, dtype=bool)])
+
 
 def group_sensors(
     wrenches: Sequence[WrenchTrack], bodies: Sequence[PoseTrack | None], obj: PoseTrack
 ) -> list[SensorGroup]:
-    """Where the poses fall at the wrench stamps, and which sensors go together.
+    """Where the poses are available at the wrench stamps, and which sensors go together.
 
-    Each distinct (pose stamps, wrench stamps) bracket is computed once: sensors on one
+    Each distinct (pose stamps, wrench stamps) pair is located once: sensors on one
     wrench clock share the object's, and bodies tracked in the same frames (same stamps
     and gap, e.g. every rigid body of one OptiTrack stream) share one. ``bodies[i]``
     None: sensor ``i`` is on the object. A sensor's usable samples have both poses
-    (:func:`~cgi_infer.io.sync.bracket`).
+    (:func:`~cgi_infer.io.sync.bracket`). Only the masks of usable samples are kept
+    here; the brackets themselves are computed block by block (:meth:`SensorGroup.brackets`).
     """
-    brackets: dict[tuple[int, int], Bracket] = {}
+    valid: dict[tuple[int, int], BoolArray] = {}
     clocks: list[WrenchTrack] = []  # one track per distinct wrench stamp array
 
     def clock(w: WrenchTrack) -> WrenchTrack:
@@ -177,32 +205,33 @@ def group_sensors(
 
     frames: list[PoseTrack] = [obj]  # one track per distinct pose stamp array (and gap)
 
-    def at(track: PoseTrack, w: WrenchTrack) -> Bracket:
+    def canonical(track: PoseTrack) -> PoseTrack:
         for f in frames:
             if f is track or (f.gap_ns == track.gap_ns
                               and _same_stamps(f.stream.t_ns, track.stream.t_ns)):
-                track = f
-                break
-        else:
-            frames.append(track)
+                return f
+        frames.append(track)
+        return track
+
+    def valid_at(track: PoseTrack, w: WrenchTrack) -> BoolArray:
         key = (id(track), id(w))
-        if key not in brackets:
-            brackets[key] = track.bracket(w.stream.t_ns)
-        return brackets[key]
+        if key not in valid:
+            valid[key] = _valid_at(track, w.stream.t_ns)
+        return valid[key]
 
     groups: list[SensorGroup] = []
     for i, (wrench, body) in enumerate(zip(wrenches, bodies, strict=True)):
         w = clock(wrench)
-        obj_at = at(obj, w)
-        body_at = obj_at if body is None else at(body, w)
-        usable = obj_at.valid if body_at is obj_at else obj_at.valid & body_at.valid
+        body_frames = obj if body is None else canonical(body)
+        obj_ok = valid_at(obj, w)
+        usable = obj_ok if body_frames is obj else obj_ok & valid_at(body_frames, w)
         for j, g in enumerate(groups):
             if g.stamps is w and np.array_equal(g.usable, usable):
-                groups[j] = SensorGroup(w, (*g.members, i), g.usable, obj_at,
-                                        (*g.body_at, body_at))
+                groups[j] = SensorGroup(w, (*g.members, i), g.usable, obj,
+                                        (*g.body_frames, body_frames))
                 break
         else:
-            groups.append(SensorGroup(w, (i,), usable, obj_at, (body_at,)))
+            groups.append(SensorGroup(w, (i,), usable, obj, (body_frames,)))
     return groups
 
 
@@ -213,30 +242,35 @@ def group_object_wrench(
     bodies: Sequence[PoseTrack | None],
     obj: PoseTrack,
     threads: int = 1,
+    span: slice = slice(None),
 ) -> FloatArray:
-    """``(6, n)`` the group's object force and moment rows summed over its members at its
-    wrench stamps (zero where not usable), block by block of samples (``threads`` > 1:
-    the blocks in that many threads).
+    """``(6, k)`` the group's object force and moment rows summed over its members at its
+    wrench stamps ``span`` (a slice of steps 1; default all; zero where not usable),
+    block by block of samples (``threads`` > 1: the blocks in that many threads).
 
     A member's lever ``o_s - r_obj`` comes from the interpolated position difference
     ``r_b - r_obj`` when its body shares the object's bracket (one interpolation).
     """
-    n = len(group.stamps.stream)
+    first, stop, _ = span.indices(len(group.stamps.stream))
+    n = max(stop - first, 0)
     out = np.zeros((6, n))
+    object_at, body_ats = group.brackets(slice(first, first + n))
+    usable = group.usable[first:first + n]
     members = []
-    for i, body_at in zip(group.members, group.body_at, strict=True):
+    for i, body_at in zip(group.members, body_ats, strict=True):
         body = bodies[i] or obj  # a sensor on the object is carried by it
         # r_b - r_obj at the pose stamps, when both are interpolated alike (None: apart).
         relative = (np.zeros((3, 1)) if body is obj else
-                    body.position_rows - obj.position_rows if body_at is group.object_at
+                    body.position_rows - obj.position_rows if body_at is object_at
                     else None)
         members.append((i, body, body_at, relative))
     need_obj = any(relative is None for *_, relative in members)
 
     def transfer(c0: int) -> None:
         block = slice(c0, min(c0 + _BLOCK, n))
-        keep = group.usable[block]
-        obj_pos = obj.position_at(group.object_at[block]) if need_obj else np.zeros((3, 1))
+        source = slice(first + c0, first + min(c0 + _BLOCK, n))  # in the whole stream
+        keep = usable[block]
+        obj_pos = obj.position_at(object_at[block]) if need_obj else np.zeros((3, 1))
         for i, body, body_at, relative in members:
             sensor, stream = sensors[i], wrenches[i].stream
             part = body_at[block]
@@ -246,8 +280,9 @@ def group_object_wrench(
                 base = relative if relative.shape[1] == 1 else part.linear_rows(relative)
                 origin = np.zeros((3, 1))
             force, moment = object_wrench_rows(
-                stream.force[block].T, stream.torque[block].T, base, body.quat_rows_at(part),
-                sensor.mount_translation, sensor.mount_quat_xyzw, origin, sensor.wrench_sign)
+                stream.force[source].T, stream.torque[source].T, base,
+                body.quat_rows_at(part), sensor.mount_translation, sensor.mount_quat_xyzw,
+                origin, sensor.wrench_sign)
             np.add(out[:3, block], force, out=out[:3, block], where=keep)
             np.add(out[3:, block], moment, out=out[3:, block], where=keep)
 
@@ -273,6 +308,57 @@ def filter_resample(
     return to_mocap.linear_rows(rows)
 
 
+#: Wrench samples of each stream per synchronisation block (4.4 minutes at 1 kHz): a
+#: longer recording is brought onto the mocap stamps block by block of those stamps
+#: (:func:`sensors_on_mocap`), so its 1 kHz temporaries are bounded by a block, not by
+#: the recording; a recording whose every wrench stream is at most this long is one
+#: block (the whole-array computation, bit for bit).
+SYNC_BLOCK_SAMPLES = 1 << 18
+#: The zero-phase filter's transient at a block's cut edge decays to this fraction of
+#: its size before it reaches the block's own samples (:func:`edge_margin`).
+EDGE_DECAY = 1e-20
+
+
+def edge_margin(sos: FloatArray | None) -> int:
+    """Wrench samples of overlap a block needs on either side so that the filter's
+    transient from a cut edge has decayed by :data:`EDGE_DECAY`: 1.1 x ``ln(EDGE_DECAY)
+    / ln(r)`` for ``r`` the largest pole radius of ``sos`` (the slowest mode of the
+    impulse response decays as ``r^k``; the tenth more covers the modes' weights, a
+    little above the response's peak), plus the filter's order; 0 without a filter
+    (linear resampling needs no neighbours beyond the bracketing pair)."""
+    if sos is None:
+        return 0
+    radius = max(float(np.max(np.abs(np.roots(section[3:])))) for section in sos)
+    if not radius < 1.0:  # not a stable filter: no finite margin, one block
+        return 1 << 62
+    order = 2 * int(sos.shape[0])
+    if radius == 0.0:
+        return order
+    return int(np.ceil(1.1 * np.log(EDGE_DECAY) / np.log(radius))) + order
+
+
+def sync_blocks(t_mocap: IntArray, stamps: Sequence[IntArray],
+                block_samples: int = SYNC_BLOCK_SAMPLES) -> list[tuple[int, int]]:
+    """``[(m0, m1), ...]``: the mocap sample ranges of the synchronisation blocks, which
+    partition ``t_mocap`` (m,). One block when every wrench stream of ``stamps`` has at
+    most ``block_samples`` samples; else ``ceil(n / block_samples)`` blocks for ``n``
+    the longest stream's length, cut at the mocap stamps where that stream's samples
+    are split evenly (so each block holds about ``n / blocks`` of them)."""
+    m = int(np.asarray(t_mocap).size)
+    longest = max(stamps, key=len, default=np.zeros(0, dtype=np.int64))
+    count = -(-len(longest) // max(int(block_samples), 1))
+    if count <= 1 or m < 2:
+        return [(0, m)]
+    cuts = np.asarray(longest)[(np.arange(1, count) * len(longest)) // count]
+    edges = np.unique(np.concatenate(([0], np.searchsorted(t_mocap, cuts), [m])))
+    return [(int(a), int(b)) for a, b in pairwise(edges.tolist())]
+
+
+#: A filter job of a block: the group, the sensor (None: the group's object wrench), its
+#: wrench samples, the block's mocap samples and the rows (None: the sensor's readings).
+_Job = tuple[SensorGroup, int | None, slice, int, int, FloatArray | None]
+
+
 def sensors_on_mocap(
     sensors: Sequence[SensorConfig],
     wrenches: Sequence[WrenchTrack],
@@ -281,6 +367,7 @@ def sensors_on_mocap(
     t_mocap: IntArray,
     cutoff_hz: float,
     threads: int = 1,
+    block_samples: int = SYNC_BLOCK_SAMPLES,
 ) -> SensorWrenches:
     """Move every sensor's cleaned wrench stream to the object and onto ``t_mocap``.
 
@@ -294,34 +381,70 @@ def sensors_on_mocap(
     when it is not inside a run of that sensor's usable wrench samples. Each stream's gaps
     are its own. ``threads`` > 1 moves the blocks of samples and filters the groups' and
     sensors' rows in that many threads.
+
+    In time blocks (:func:`sync_blocks`, ``block_samples``): each block of mocap stamps
+    takes the wrench samples that bracket them plus :func:`edge_margin` samples either
+    side (the filter runs over them; what a run cut at the overlap's edge gets wrong has
+    decayed by :data:`EDGE_DECAY` where the block's stamps are), so the result is the
+    whole-array one to rounding, and exactly it for a recording of one block.
     """
     groups = group_sensors(wrenches, bodies, obj)
     group_of = {i: g for g in groups for i in g.members}
+    t_mocap = np.asarray(t_mocap, dtype=np.int64)
     to_mocap = {id(g): bracket(g.stamps.stream.t_ns, t_mocap, g.step_ok, g.usable)
                 for g in groups}
     sos = {id(g): lowpass_sos(g.stamps.rate_hz, cutoff_hz) for g in groups}
-    rows = {id(g): group_object_wrench(g, sensors, wrenches, bodies, obj, threads)
-            for g in groups}
+    margin = {id(g): edge_margin(sos[id(g)]) for g in groups}
+    blocks = sync_blocks(t_mocap, [g.stamps.stream.t_ns for g in groups], block_samples)
+    m = t_mocap.size
+    total = np.zeros((6, m))
+    reading = np.zeros((len(sensors), m, 6))
 
-    def run(job: tuple[SensorGroup, int | None]) -> FloatArray:
+    def span_of(g: SensorGroup, m0: int, m1: int) -> slice:
+        """The wrench samples block ``m0:m1`` needs: those bracketing its stamps and the
+        filter's margin either side (all of them for one block)."""
+        n = len(g.stamps.stream)
+        if len(blocks) == 1:
+            return slice(0, n)
+        lower = to_mocap[id(g)].lower
+        return slice(max(int(lower[m0]) - margin[id(g)], 0),
+                     min(int(lower[m1 - 1]) + 2 + margin[id(g)], n))
+
+    def run(job: _Job) -> FloatArray:
         """Filter and resample a group's object wrench (None) or a sensor's readings."""
-        g, i = job
-        values = rows.pop(id(g)) if i is None else wrenches[i].reading_rows(g.usable)
-        return filter_resample(values, sos[id(g)], g.step_ok, to_mocap[id(g)], owned=True)
+        g, i, span, m0, m1, values = job
+        if values is None:
+            assert i is not None
+            values = wrenches[i].reading_rows(g.usable, span)
+        br = to_mocap[id(g)][m0:m1]
+        local = Bracket(br.lower - span.start, br.fraction, br.valid)
+        step_ok = g.step_ok[span.start:max(span.stop - 1, span.start)]
+        return filter_resample(values, sos[id(g)], step_ok, local, owned=True)
 
-    jobs: list[tuple[SensorGroup, int | None]] = [(g, None) for g in groups]
-    jobs += [(group_of[i], i) for i in range(len(sensors))]
-    if threads > 1 and len(jobs) > 1:
-        with ThreadPoolExecutor(max_workers=min(threads, len(jobs))) as pool:
-            done = list(pool.map(run, jobs))
-    else:
-        done = [run(job) for job in jobs]
-    total = np.zeros((6, np.asarray(t_mocap).size))
-    for resampled in done[:len(groups)]:
-        total += resampled
+    pool = (ThreadPoolExecutor(max_workers=min(threads, len(groups) + len(sensors)))
+            if threads > 1 else None)
+    try:
+        for m0, m1 in blocks:
+            spans = {id(g): span_of(g, m0, m1) for g in groups}
+            jobs: list[_Job] = [(g, None, spans[id(g)], m0, m1,
+                                  group_object_wrench(g, sensors, wrenches, bodies, obj,
+                                                      threads, spans[id(g)]))
+                                 for g in groups]
+            jobs += [(group_of[i], i, spans[id(group_of[i])], m0, m1, None)
+                     for i in range(len(sensors))]
+            done = (list(pool.map(run, jobs)) if pool is not None
+                    else [run(job) for job in jobs])
+            del jobs
+            for resampled in done[:len(groups)]:
+                total[:, m0:m1] += resampled
+            for i, resampled in enumerate(done[len(groups):]):
+                reading[i, m0:m1] = resampled.T
+    finally:
+        if pool is not None:
+            pool.shutdown()
     return SensorWrenches(
         force=total[:3].T.copy(), moment=total[3:].T.copy(),
-        reading=np.stack([r.T for r in done[len(groups):]]),
+        reading=reading,
         valid=np.stack([to_mocap[id(group_of[i])].valid for i in range(len(sensors))]),
         filtered=tuple(sos[id(group_of[i])] is not None for i in range(len(sensors))),
         usable=tuple(int(np.count_nonzero(group_of[i].usable)) for i in range(len(sensors))),

@@ -18,7 +18,7 @@ configuration), each stage a function over whole arrays:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +29,12 @@ from cgi_infer.core.samples import Samples, SensorReadings
 from cgi_infer.errors import show
 from cgi_infer.io.config import ToolConfig
 from cgi_infer.io.errors import RecordingError
-from cgi_infer.io.frames import WrenchTrack, sensor_readings, sensors_on_mocap
+from cgi_infer.io.frames import (
+    SYNC_BLOCK_SAMPLES,
+    WrenchTrack,
+    sensor_readings,
+    sensors_on_mocap,
+)
 from cgi_infer.io.readers._decode import normalize_msgtype
 from cgi_infer.io.streams import (
     PoseSource,
@@ -390,7 +395,8 @@ def wrench_cutoff_hz(options: SyncOptions, mocap_rate_hz: float | None) -> float
 
 
 def samples_from_streams(
-    streams: RecordingStreams, config: ToolConfig, threads: int = 1
+    streams: RecordingStreams, config: ToolConfig, threads: int = 1, *,
+    block_samples: int = SYNC_BLOCK_SAMPLES, release: bool = False,
 ) -> tuple[Samples, StreamSummary]:
     """Synchronise decoded streams into valid :class:`Samples` and a summary.
 
@@ -405,10 +411,18 @@ def samples_from_streams(
     ``config.sensors == ()`` (or a wrench-less CSV) gives kinematics-only samples.
     ``threads`` > 1 moves the sensors' samples to the object block by block and filters
     their rows in that many threads (numpy and scipy release the GIL).
+    ``block_samples``: the sensors are synchronised in time blocks of about this many
+    wrench samples (:func:`~cgi_infer.io.frames.sync_blocks`; a recording whose streams
+    are no longer is one block). ``release``: the caller gives ``streams`` up: their
+    arrays are dropped from it once cleaned (the wrenches' once synchronised), so that
+    peak memory does not hold the raw and the cleaned streams at once.
     Raises :class:`RecordingError` on bad data (naming the file and topic).
     """
     opts = config.sync
     clean = clean_streams(streams, config)
+    if release:  # the cleaned pose streams are copies; the wrench tracks may share arrays
+        streams.poses.clear()
+        streams.wrenches.clear()
     obj = clean.object
     t = obj.stream.t_ns
     n = t.size
@@ -428,7 +442,9 @@ def samples_from_streams(
     elif config.sensors:
         cutoff = wrench_cutoff_hz(opts, clean.object_cleaning.rate_hz)
         on_mocap = sensors_on_mocap(config.sensors, clean.wrenches, clean.bodies, obj, t,
-                                    cutoff, threads)
+                                    cutoff, threads, block_samples)
+        if release:  # the 1 kHz arrays are done with
+            clean = replace(clean, wrenches=())
         for i, sensor in enumerate(config.sensors):
             topic = sensor.wrench_topic
             topics[topic]["lowpass_hz"] = cutoff if on_mocap.filtered[i] else None
@@ -486,7 +502,7 @@ def load_recording(
     streams = reader.read(poses, wrenches)
     del reader  # the file's bytes and index are not needed past this point
     try:
-        samples, summary = samples_from_streams(streams, config, threads)
+        samples, summary = samples_from_streams(streams, config, threads, release=True)
     except CoreError as err:  # the core's checks do not know the file
         raise RecordingError(f"{show(path)}: {err}{VALUES_TOO_LARGE}") from err
     return LoadedRecording(path=path, format=streams.format, config=config, samples=samples,
