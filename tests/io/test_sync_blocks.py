@@ -22,7 +22,7 @@ from cgi_infer.io.config import ToolConfig
 from cgi_infer.io.frames import EDGE_DECAY, edge_margin, sync_blocks
 from cgi_infer.io.loading import StreamSummary, samples_from_streams
 from cgi_infer.io.streams import PoseStream, RecordingStreams, WrenchStream
-from cgi_infer.io.sync import lowpass_sos
+from cgi_infer.io.sync import PoseTrack, lowpass_sos
 from tests.io.test_frames import tongs_demo
 from tests.io.test_sync import NS, T0, uniform_stamps
 
@@ -184,3 +184,28 @@ def test_release_gives_up_the_streams_and_changes_nothing() -> None:
     assert not given.poses and not given.wrenches
     assert _worst_relative(kept, released) == 0.0
     assert isinstance(released_summary, StreamSummary) and released_summary == summary
+
+
+@pytest.mark.parametrize(("lo_s", "hi_s"), [(0.4, 0.9), (0.0, 0.3), (1.7, 2.0), (-0.5, 0.01)])
+def test_a_pose_window_brackets_and_interpolates_as_the_whole_track(lo_s: float,
+                                                                    hi_s: float) -> None:
+    # A 120 Hz track with a gap (0.6-0.8 s): queries at 1 kHz between lo_s and hi_s.
+    config, streams = tongs_demo(duration_s=2.0)
+    raw = streams.poses[config.object_pose.topic]
+    track = PoseTrack(_cut_poses(raw, 0.6, 0.8), 50_000_000)
+    t = uniform_stamps(1000, 2.6, -300_000_000)
+    t = t[(t >= T0 + lo_s * NS) & (t <= T0 + hi_s * NS)]
+    part = track.window(int(t[0]), int(t[-1]))
+    assert len(part.stream) < len(track.stream)
+    start = int(np.searchsorted(track.stream.t_ns, part.stream.t_ns[0]))
+    whole, local = track.bracket(t), part.bracket(t)
+    np.testing.assert_array_equal(local.valid, whole.valid)
+    assert whole.valid.any()
+    if lo_s < 0.0 or lo_s < 0.6 < hi_s:  # queries before the track or in its gap
+        assert not whole.valid.all()
+    ok = whole.valid
+    np.testing.assert_array_equal(local.lower[ok] + start, whole.lower[ok])
+    np.testing.assert_array_equal(local.fraction[ok], whole.fraction[ok])
+    np.testing.assert_array_equal(part.position_at(local), track.position_at(whole))
+    np.testing.assert_array_equal(part.quat_rows_at(local)[:, ok],
+                                  track.quat_rows_at(whole)[:, ok])

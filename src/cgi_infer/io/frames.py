@@ -158,16 +158,19 @@ class SensorGroup:
         """``(n-1,)`` the steps inside runs of usable wrench samples."""
         return self.stamps.step_ok & self.usable[:-1] & self.usable[1:]
 
-    def brackets(self, span: slice = slice(None)) -> tuple[Bracket, tuple[Bracket, ...]]:
+    def brackets(
+        self, span: slice = slice(None), windows: dict[int, PoseTrack] | None = None
+    ) -> tuple[Bracket, tuple[Bracket, ...]]:
         """Where the object's pose and each member's body pose fall at the wrench stamps
-        ``span`` (default all): each distinct pose track's bracket once."""
+        ``span`` (default all): each distinct pose track's bracket once. ``windows``:
+        per pose track (by ``id``), the window of it to locate the stamps in."""
         t_w = self.stamps.stream.t_ns[span]
-        object_at = self.object_frames.bracket(t_w)
-        done: dict[int, Bracket] = {id(self.object_frames): object_at}
-        for frames in self.body_frames:
+        windows = windows or {}
+        done: dict[int, Bracket] = {}
+        for frames in (self.object_frames, *self.body_frames):
             if id(frames) not in done:
-                done[id(frames)] = frames.bracket(t_w)
-        return object_at, tuple(done[id(f)] for f in self.body_frames)
+                done[id(frames)] = windows.get(id(frames), frames).bracket(t_w)
+        return done[id(self.object_frames)], tuple(done[id(f)] for f in self.body_frames)
 
 
 _VALID_CHUNK = 1 << 18  # queries per block of the validity masks (bounded temporaries)
@@ -251,14 +254,27 @@ def group_object_wrench(
     A member's lever ``o_s - r_obj`` comes from the interpolated position difference
     ``r_b - r_obj`` when its body shares the object's bracket (one interpolation).
     """
-    first, stop, _ = span.indices(len(group.stamps.stream))
+    total = len(group.stamps.stream)
+    first, stop, _ = span.indices(total)
     n = max(stop - first, 0)
     out = np.zeros((6, n))
-    object_at, body_ats = group.brackets(slice(first, first + n))
+    windows: dict[int, PoseTrack] = {}
+    if 0 < n < total:  # a block: the poses that bracket its stamps only (bounded caches)
+        t_w = group.stamps.stream.t_ns
+        for i, frames in zip(group.members, group.body_frames, strict=True):
+            for track, like in ((obj, group.object_frames), (bodies[i] or obj, frames)):
+                if id(track) not in windows:
+                    windows[id(track)] = track.window(int(t_w[first]), int(t_w[stop - 1]))
+                if id(like) not in windows:
+                    windows[id(like)] = like.window(int(t_w[first]), int(t_w[stop - 1]))
+    object_at, body_ats = group.brackets(slice(first, first + n), windows)
     usable = group.usable[first:first + n]
+    obj = windows.get(id(obj), obj)
     members = []
     for i, body_at in zip(group.members, body_ats, strict=True):
-        body = bodies[i] or obj  # a sensor on the object is carried by it
+        carrier = bodies[i]
+        # a sensor on the object is carried by it
+        body = obj if carrier is None else windows.get(id(carrier), carrier)
         # r_b - r_obj at the pose stamps, when both are interpolated alike (None: apart).
         relative = (np.zeros((3, 1)) if body is obj else
                     body.position_rows - obj.position_rows if body_at is object_at

@@ -18,6 +18,7 @@ configuration), each stage a function over whole arrays:
 
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -386,6 +387,18 @@ def clean_streams(streams: RecordingStreams, config: ToolConfig) -> CleanStreams
     )
 
 
+def return_freed_memory() -> None:
+    """Give the pages of freed heap memory back to the system (glibc's ``malloc_trim``;
+    nothing elsewhere). A recording's 1 kHz temporaries and raw streams, once freed, stay
+    in the allocator's heaps (blocks below its mmap threshold, which it raises as large
+    arrays are freed), and every later stage's peak would stack on top of them."""
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):  # not glibc
+        return
+    trim(0)
+
+
 def wrench_cutoff_hz(options: SyncOptions, mocap_rate_hz: float | None) -> float:
     """The wrench low-pass cutoff: ``sync.wrench_lowpass_hz``, else 0.4 x the mocap rate
     (inf: none, for a time base of fewer than two stamps)."""
@@ -445,6 +458,7 @@ def samples_from_streams(
                                     cutoff, threads, block_samples)
         if release:  # the 1 kHz arrays are done with
             clean = replace(clean, wrenches=())
+            return_freed_memory()
         for i, sensor in enumerate(config.sensors):
             topic = sensor.wrench_topic
             topics[topic]["lowpass_hz"] = cutoff if on_mocap.filtered[i] else None
@@ -505,5 +519,8 @@ def load_recording(
         samples, summary = samples_from_streams(streams, config, threads, release=True)
     except CoreError as err:  # the core's checks do not know the file
         raise RecordingError(f"{show(path)}: {err}{VALUES_TOO_LARGE}") from err
-    return LoadedRecording(path=path, format=streams.format, config=config, samples=samples,
+    fmt = streams.format
+    del streams
+    return_freed_memory()
+    return LoadedRecording(path=path, format=fmt, config=config, samples=samples,
                            summary=summary)

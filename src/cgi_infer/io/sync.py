@@ -742,6 +742,22 @@ class PoseTrack:
         """Where ``t_query`` falls in this track (its gaps break the steps)."""
         return bracket(self.stream.t_ns, t_query, self.step_ok)
 
+    def window(self, first_ns: int, last_ns: int) -> PoseTrack:
+        """The samples that bracket the stamps ``first_ns`` ... ``last_ns`` (views, with
+        their own caches): one before (or at) the first and two past the last, so that
+        :meth:`bracket` of those stamps is this track's shifted by the window's start,
+        and the interpolated poses are this track's."""
+        t = self.stream.t_ns
+        n = t.size
+        start = max(int(np.searchsorted(t, first_ns, side="right")) - 1, 0)
+        stop = min(max(int(np.searchsorted(t, last_ns, side="right")) + 1, start + 2), n)
+        if (start, stop) == (0, n):
+            return self
+        part = slice(start, stop)
+        s = self.stream
+        return PoseTrack(PoseStream(s.topic, t[part], s.position[part], s.quat_xyzw[part],
+                                    s.frame_id, s.child_frame_id), self.gap_ns)
+
     def position_at(self, br: Bracket) -> FloatArray:
         """``(3, m)`` positions at the queries of ``br`` (zero where invalid)."""
         return br.linear_rows(self.position_rows)
