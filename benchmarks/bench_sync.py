@@ -3,11 +3,14 @@
 The session of ``bench_pipeline.session_segmentation`` (``simulate_session`` with seed 3:
 a 10-minute tongs recording, 3 mocap bodies at 120 Hz, two 1 kHz sensors, 1.59 M
 messages) and the 20-interaction long recording of ``bench_pipeline.make_long_recording``
-(seed 7), both in memory. Per stage of ``samples_from_streams`` (best of 3): cleaning
-every stream, velocities, the sensors' pose brackets and grouping, the transfer to the
-object, the low-pass and resampling, the sensor frames on the mocap stamps; then the
-whole ``samples_from_streams`` (best of 3, wall and CPU seconds) against the target, and
-its peak of traced memory (``tracemalloc``, one more run).
+(seed 7), both in memory. Per stage of ``samples_from_streams`` (best of 3), each over
+the whole recording at once: cleaning every stream, velocities, the sensors' usable
+samples (poses at the wrench stamps) and grouping, the transfer to the object (with the
+pose brackets), the low-pass and resampling, the sensor frames on the mocap stamps; then
+the whole ``samples_from_streams`` (best of 3, wall and CPU seconds) against the target,
+and its peak of traced memory (``tracemalloc``, one more run). The session's sensors
+(600 k samples each) are synchronised there in 3 time blocks
+(``io.frames.SYNC_BLOCK_SAMPLES``), the long recording's in one.
 
 ``--baseline REV``: the same totals for the code of git revision REV, in a temporary
 worktree (a subprocess with that revision's ``src`` on ``PYTHONPATH``), measured just

@@ -24,6 +24,7 @@ from cgi_infer.core.timebase import seconds_to_ns
 from cgi_infer.errors import CgiError, show
 from cgi_infer.io.config import ToolConfig, resolve_config
 from cgi_infer.io.loading import VALUES_TOO_LARGE, LoadedRecording, load_recording
+from cgi_infer.io.memory import return_freed_memory
 from cgi_infer.parallel import process_pool
 from cgi_infer.report import Report, SegmentReport
 
@@ -279,6 +280,7 @@ def _run_inference(
     warnings = list(loaded.summary.warnings)
     streams: dict[str, Any] = {"format": loaded.format, **loaded.summary.to_dict()}
     loaded, bias_warnings, bias_summary = _without_sensor_bias(loaded)
+    return_freed_memory()  # the estimate's temporaries: not under the segmentation's peak
     if bias_summary:
         streams["sensor_bias"] = bias_summary
     warnings.extend(bias_warnings)
@@ -299,6 +301,7 @@ def _run_inference(
             s for s in segment(samples, config.segmentation) if s.n_samples >= MIN_SEGMENT_SAMPLES
         ]
         how = {"method": config.segmentation.method}
+    return_freed_memory()  # nor under the workers' (forked with this process's pages)
     results = _infer_segments(loaded, segs, jobs, progress)
     if not windows and not whole:
         segs, results, notes = _tidy_recognized(loaded, segs, results)

@@ -33,6 +33,7 @@ from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
 from cgi_infer.core.rotations import matrices_from_quat_rows_xyzw, matrices_from_quats_xyzw
 from cgi_infer.core.samples import SensorReadings
 from cgi_infer.io.config import SensorConfig
+from cgi_infer.io.memory import return_freed_memory
 from cgi_infer.io.streams import WrenchStream
 from cgi_infer.io.sync import Bracket, PoseTrack, bracket, filtfilt_rows, lowpass_sos, steps_within
 
@@ -455,6 +456,9 @@ def sensors_on_mocap(
                 total[:, m0:m1] += resampled
             for i, resampled in enumerate(done[len(groups):]):
                 reading[i, m0:m1] = resampled.T
+            del done
+            if len(blocks) > 1:  # the block's temporaries: not under the next block's
+                return_freed_memory()
     finally:
         if pool is not None:
             pool.shutdown()

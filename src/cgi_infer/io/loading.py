@@ -18,7 +18,6 @@ configuration), each stage a function over whole arrays:
 
 from __future__ import annotations
 
-import ctypes
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -36,6 +35,7 @@ from cgi_infer.io.frames import (
     sensor_readings,
     sensors_on_mocap,
 )
+from cgi_infer.io.memory import return_freed_memory
 from cgi_infer.io.readers._decode import normalize_msgtype
 from cgi_infer.io.streams import (
     PoseSource,
@@ -385,18 +385,6 @@ def clean_streams(streams: RecordingStreams, config: ToolConfig) -> CleanStreams
             wrenches[s.wrench_topic] for s in config.sensors),
         object_wrench=object_wrench, topics=topics, warnings=warnings,
     )
-
-
-def return_freed_memory() -> None:
-    """Give the pages of freed heap memory back to the system (glibc's ``malloc_trim``;
-    nothing elsewhere). A recording's 1 kHz temporaries and raw streams, once freed, stay
-    in the allocator's heaps (blocks below its mmap threshold, which it raises as large
-    arrays are freed), and every later stage's peak would stack on top of them."""
-    try:
-        trim = ctypes.CDLL(None).malloc_trim
-    except (OSError, AttributeError):  # not glibc
-        return
-    trim(0)
 
 
 def wrench_cutoff_hz(options: SyncOptions, mocap_rate_hz: float | None) -> float:
