@@ -258,9 +258,9 @@ def stages(path: Path, truth: list[tuple[int, int, str]], wall_ns: int) -> None:
     loaded = LoadedRecording(path=path, format=streams.format, config=cfg, samples=samples,
                              summary=summary)
     marks.append(time.perf_counter_ns())
-    loaded, _, _ = api._without_sensor_bias(loaded)
+    loaded, _, _, bias = api._without_sensor_bias(loaded)
     marks.append(time.perf_counter_ns())
-    segs = [s for s in segment(loaded.samples, cfg.segmentation)
+    segs = [s for s in segment(loaded.samples, cfg.segmentation, bias)
             if s.n_samples >= api.MIN_SEGMENT_SAMPLES]
     marks.append(time.perf_counter_ns())
     results = api._infer_segments(loaded, segs, jobs, None)

@@ -203,3 +203,28 @@ def test_a_written_session_through_the_cli(tmp_path, capsys) -> None:
     seg = scores["segmentation"]
     assert (seg["found"], seg["missed"], seg["invented"]) == (7, 0, 0)
     assert seg["iou"]["min"] >= 0.9
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_the_bias_removed_before_segmenting_is_used_not_estimated_again(
+        seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The pipeline removes the sensors' bias, then segments with that estimate (issue 12):
+    # the same segments as estimating the bias again from the cleaned readings, without
+    # the second estimate.
+    import cgi_infer.core.segment as seg
+    from cgi_infer.api import _without_sensor_bias
+
+    demo = _real_session(seed)
+    loaded = _loaded(demo)
+    cleaned, _, _, bias = _without_sensor_bias(loaded)
+    assert bias is not None and cleaned.samples is not loaded.samples
+    params = loaded.config.segmentation
+    again = segment(cleaned.samples, params)
+
+    def estimated_again(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the sensor bias was estimated again")
+
+    monkeypatch.setattr(seg, "sensor_bias", estimated_again)
+    passed = segment(cleaned.samples, params, bias)
+    assert passed == again
+    assert _match(passed, demo) == (len(demo.segments), 0)

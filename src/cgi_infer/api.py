@@ -34,6 +34,7 @@ if TYPE_CHECKING:
     from cgi_infer.core.options import InferenceOptions
     from cgi_infer.core.samples import Samples
     from cgi_infer.core.segment import Segment
+    from cgi_infer.core.sensor_bias import SensorBias
     from cgi_infer.core.thresholds import Thresholds
 
     _Task = tuple[Samples, dict[str, Thresholds], InferenceOptions, GravityEstimate | None]
@@ -174,10 +175,11 @@ def _infer_segments(
 
 def _without_sensor_bias(
     loaded: LoadedRecording,
-) -> tuple[LoadedRecording, list[str], dict[str, Any]]:
+) -> tuple[LoadedRecording, list[str], dict[str, Any], SensorBias | None]:
     """``loaded`` with the separately tracked sensors' idle bias tracks removed from their
     readings and the object wrench (``segmentation.sensor_bias_removal``), the warnings
-    of the estimate and its per-sensor summary for the report (empty when not done)."""
+    of the estimate, its per-sensor summary for the report (empty when not done) and the
+    estimate removed (None when not done), which the segmentation then uses."""
     from cgi_infer.core.segment import sensor_bias
     from cgi_infer.core.sensor_bias import remove_sensor_bias
 
@@ -186,14 +188,14 @@ def _without_sensor_bias(
     sensors = samples.sensors
     if (not params.sensor_bias_removal or sensors is None or not samples.has_wrench
             or not any(sensors.separate)):
-        return loaded, [], {}
+        return loaded, [], {}, None
     bias = sensor_bias(samples, params)
     if bias is None:
-        return loaded, [], {}
+        return loaded, [], {}, None
     names = tuple(n for n, sep in zip(sensors.names, sensors.separate, strict=True) if sep)
     summary = {k: v for k, v in bias.summary(sensors.names, samples.t_ns).items() if k in names}
     cleaned = replace(loaded, samples=remove_sensor_bias(samples, bias))
-    return cleaned, list(bias.warnings), summary
+    return cleaned, list(bias.warnings), summary, bias
 
 
 def _tidy_recognized(
@@ -279,7 +281,7 @@ def _run_inference(
         )
     warnings = list(loaded.summary.warnings)
     streams: dict[str, Any] = {"format": loaded.format, **loaded.summary.to_dict()}
-    loaded, bias_warnings, bias_summary = _without_sensor_bias(loaded)
+    loaded, bias_warnings, bias_summary, bias = _without_sensor_bias(loaded)
     return_freed_memory()  # the estimate's temporaries: not under the segmentation's peak
     if bias_summary:
         streams["sensor_bias"] = bias_summary
@@ -298,7 +300,8 @@ def _run_inference(
         how = {"method": "whole"}
     else:
         segs = [
-            s for s in segment(samples, config.segmentation) if s.n_samples >= MIN_SEGMENT_SAMPLES
+            s for s in segment(samples, config.segmentation, bias)
+            if s.n_samples >= MIN_SEGMENT_SAMPLES
         ]
         how = {"method": config.segmentation.method}
     return_freed_memory()  # nor under the workers' (forked with this process's pages)

@@ -606,7 +606,8 @@ def _long_runs(mask: BoolArray, t_ns: IntArray, block_start: IntArray, min_s: fl
     return starts[keep], ends[keep]
 
 
-def grasp_recognizer(samples: Samples, params: SegmentationParams) -> list[Segment]:
+def grasp_recognizer(samples: Samples, params: SegmentationParams,
+                     bias: SensorBias | None = None) -> list[Segment]:
     """Contact from the sensors on separately tracked bodies (the tongs' arms).
 
     Each such sensor's reading in its own frame is compared with its own idle bias
@@ -624,11 +625,17 @@ def grasp_recognizer(samples: Samples, params: SegmentationParams) -> list[Segme
 
     When a sensor's bias cannot be estimated (it never unloads), the object wrench
     decides, as for a rigid tool (:func:`threshold_recognizer` without ``sensor_contact``).
+
+    ``bias``: the estimate (:func:`sensor_bias`) already removed from ``samples`` by the
+    caller (``sensor_bias_removal``): its loaded score is used and it is neither estimated
+    nor removed again.
     """
     n = len(samples)
     t = samples.t_ns
     lo_b, _hi_b = _blocks(t, params.max_gap_s)
-    bias = sensor_bias(samples, params)
+    removed = bias is not None
+    if bias is None:
+        bias = sensor_bias(samples, params)
     assert bias is not None and samples.sensors is not None
     sep = np.flatnonzero(np.asarray(samples.sensors.separate))
     if not all(bias.estimated[i] for i in sep):
@@ -640,7 +647,7 @@ def grasp_recognizer(samples: Samples, params: SegmentationParams) -> list[Segme
     starts, ends = _contact_runs(loaded, enter, exit_, t, lo_b, params)
     grasp = _mask_from_runs(n, starts, ends)
     if params.gravity_compensation and np.any(grasp):
-        clean = remove_sensor_bias(samples, bias)
+        clean = samples if removed else remove_sensor_bias(samples, bias)
         moving = _motion_speed(clean, params, lo_b, _hi_b) >= params.rest_speed_mps
         cs = contact_score(clean, params, free_space_pool=grasp & moving)
         if cs.weight is not None and cs.free_space_residual is not None:
@@ -654,7 +661,8 @@ def grasp_recognizer(samples: Samples, params: SegmentationParams) -> list[Segme
     ]
 
 
-def threshold_recognizer(samples: Samples, params: SegmentationParams) -> list[Segment]:
+def threshold_recognizer(samples: Samples, params: SegmentationParams,
+                         bias: SensorBias | None = None) -> list[Segment]:
     """Training-free recognizer: hysteresis on :func:`contact_score`, merge, min duration.
 
     A sample is in contact when its wrench is explained neither by the idle bias nor
@@ -669,7 +677,7 @@ def threshold_recognizer(samples: Samples, params: SegmentationParams) -> list[S
     only separates periods of motion by periods of rest.
 
     With readings from sensors on separately tracked bodies (``sensor_contact``), the
-    contact evidence is theirs: see :func:`grasp_recognizer`.
+    contact evidence is theirs: see :func:`grasp_recognizer` (and for ``bias``).
     """
     n = len(samples)
     if n == 0:
@@ -677,7 +685,7 @@ def threshold_recognizer(samples: Samples, params: SegmentationParams) -> list[S
     if np.any(np.diff(samples.t_ns) <= 0):
         raise CoreError("sample stamps are not strictly increasing")
     if _uses_grasp(samples, params):
-        return grasp_recognizer(samples, params)
+        return grasp_recognizer(samples, params, bias)
     lo_b, hi_b = _blocks(samples.t_ns, params.max_gap_s)
     cs = contact_score(samples, params)
     starts, ends = _contact_runs(
@@ -706,16 +714,21 @@ def threshold_recognizer(samples: Samples, params: SegmentationParams) -> list[S
 RECOGNIZERS: dict[str, Recognizer] = {"threshold": threshold_recognizer}
 
 
-def segment(samples: Samples, params: SegmentationParams = SegmentationParams()) -> list[Segment]:
+def segment(samples: Samples, params: SegmentationParams = SegmentationParams(),
+            bias: SensorBias | None = None) -> list[Segment]:
     """The constrained segments of a whole recording, in time order, disjoint.
 
     ``samples`` is the recording on the mocap time base with the summed wrench applied
     to the object (about its origin, world axes), or without a wrench. The recognizer
     is ``RECOGNIZERS[params.method]``; see :func:`threshold_recognizer` for the default.
+    ``bias``: the sensors' bias (:func:`sensor_bias`) the caller already removed from
+    ``samples``, for the default recognizer to use rather than estimate again.
     Raises :class:`CoreError` for an unknown method or non-increasing stamps.
     """
     recognizer = RECOGNIZERS.get(params.method)
     if recognizer is None:
         known = ", ".join(sorted(RECOGNIZERS))
         raise CoreError(f"unknown segmentation method {params.method!r} (known: {known})")
+    if bias is not None and recognizer is threshold_recognizer:
+        return threshold_recognizer(samples, params, bias)
     return recognizer(samples, params)
