@@ -22,7 +22,7 @@ from cgi_infer.io.config import ToolConfig
 from cgi_infer.io.frames import EDGE_DECAY, edge_margin, sync_blocks
 from cgi_infer.io.loading import StreamSummary, samples_from_streams
 from cgi_infer.io.streams import PoseStream, RecordingStreams, WrenchStream
-from cgi_infer.io.sync import PoseTrack, lowpass_sos
+from cgi_infer.io.sync import PoseTrack, bracket, bracket_valid, lowpass_sos, steps_within
 from tests.io.test_frames import tongs_demo
 from tests.io.test_sync import NS, T0, uniform_stamps
 
@@ -209,3 +209,20 @@ def test_a_pose_window_brackets_and_interpolates_as_the_whole_track(lo_s: float,
     np.testing.assert_array_equal(part.position_at(local), track.position_at(whole))
     np.testing.assert_array_equal(part.quat_rows_at(local)[:, ok],
                                   track.quat_rows_at(whole)[:, ok])
+
+
+def test_bracket_valid_is_the_brackets_valid() -> None:
+    # Jittered source stamps with gaps, queries with exact hits on either side of a gap,
+    # before and after the source: the same mask as locating every query.
+    rng = np.random.default_rng(5)
+    t_src = np.cumsum(rng.integers(5, 15, 400)) * 1_000_000
+    step_ok = steps_within(t_src, 12_000_000)
+    assert 5 < np.count_nonzero(~step_ok) < 200
+    t_query = np.unique(np.concatenate([
+        rng.integers(t_src[0] - 50_000_000, t_src[-1] + 50_000_000, 3000), t_src[::3]]))
+    want = bracket(t_src, t_query, step_ok).valid
+    assert want.any() and not want.all()
+    np.testing.assert_array_equal(bracket_valid(t_src, t_query, step_ok), want)
+    for t_one in (t_src[:1], t_src[:0]):
+        np.testing.assert_array_equal(bracket_valid(t_one, t_query, step_ok[:0]),
+                                      bracket(t_one, t_query, step_ok[:0]).valid)

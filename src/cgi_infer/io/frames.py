@@ -33,9 +33,16 @@ from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
 from cgi_infer.core.rotations import matrices_from_quat_rows_xyzw, matrices_from_quats_xyzw
 from cgi_infer.core.samples import SensorReadings
 from cgi_infer.io.config import SensorConfig
-from cgi_infer.io.memory import return_freed_memory
 from cgi_infer.io.streams import WrenchStream
-from cgi_infer.io.sync import Bracket, PoseTrack, bracket, filtfilt_rows, lowpass_sos, steps_within
+from cgi_infer.io.sync import (
+    Bracket,
+    PoseTrack,
+    bracket,
+    bracket_valid,
+    filtfilt_rows,
+    lowpass_sos,
+    steps_within,
+)
 
 _BLOCK = 1 << 15  # wrench samples per block of the transfer (bounded temporaries)
 
@@ -174,17 +181,6 @@ class SensorGroup:
         return done[id(self.object_frames)], tuple(done[id(f)] for f in self.body_frames)
 
 
-_VALID_CHUNK = 1 << 18  # queries per block of the validity masks (bounded temporaries)
-
-
-def _valid_at(track: PoseTrack, t_query: IntArray) -> BoolArray:
-    """``(m,)`` whether ``track`` has a pose at each query (:meth:`PoseTrack.bracket`'s
-    ``valid``, computed in blocks of queries)."""
-    return np.concatenate([track.bracket(t_query[c0:c0 + _VALID_CHUNK]).valid
-                           for c0 in range(0, t_query.size, _VALID_CHUNK)] or
-                          [np.zeros(0, dtype=bool)])
-
-
 def group_sensors(
     wrenches: Sequence[WrenchTrack], bodies: Sequence[PoseTrack | None], obj: PoseTrack
 ) -> list[SensorGroup]:
@@ -220,7 +216,7 @@ def group_sensors(
     def valid_at(track: PoseTrack, w: WrenchTrack) -> BoolArray:
         key = (id(track), id(w))
         if key not in valid:
-            valid[key] = _valid_at(track, w.stream.t_ns)
+            valid[key] = bracket_valid(track.stream.t_ns, w.stream.t_ns, track.step_ok)
         return valid[key]
 
     groups: list[SensorGroup] = []
@@ -457,8 +453,6 @@ def sensors_on_mocap(
             for i, resampled in enumerate(done[len(groups):]):
                 reading[i, m0:m1] = resampled.T
             del done
-            if len(blocks) > 1:  # the block's temporaries: not under the next block's
-                return_freed_memory()
     finally:
         if pool is not None:
             pool.shutdown()

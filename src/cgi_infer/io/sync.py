@@ -696,6 +696,24 @@ def bracket(
     return Bracket(lower, fraction, valid)
 
 
+def bracket_valid(t_src: IntArray, t_query: IntArray, step_ok: BoolArray) -> BoolArray:
+    """``(m,)`` the ``valid`` of :func:`bracket` (every source sample usable) of sorted
+    queries, without locating each: a query has a value unless it lies outside
+    ``[t_src[0], t_src[-1]]`` or strictly inside a step that is not ``step_ok``; so only
+    the (few) bad steps are located among the queries."""
+    t_src = np.asarray(t_src, dtype=np.int64)
+    t_query = np.asarray(t_query, dtype=np.int64)
+    if t_src.size < 2:
+        return bracket(t_src, t_query, step_ok).valid
+    bad = np.flatnonzero(~step_ok)
+    delta = np.zeros(t_query.size + 1, dtype=np.int64)
+    np.add.at(delta, np.searchsorted(t_query, t_src[bad], side="right"), 1)
+    np.add.at(delta, np.searchsorted(t_query, t_src[bad + 1], side="left"), -1)
+    valid: BoolArray = np.cumsum(delta[:-1]) == 0
+    valid &= (t_query >= t_src[0]) & (t_query <= t_src[-1])
+    return valid
+
+
 @dataclass(frozen=True, eq=False)
 class PoseTrack:
     """A cleaned pose stream ready to be interpolated at other stamps.
