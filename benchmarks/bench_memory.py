@@ -18,6 +18,11 @@ For each recording, in its own fresh child process each (so the peak is that run
 
 ``--serial`` adds ``cgi infer -j 1`` (no worker processes), to tell the workers' share.
 
+The hour's sensors are synchronised in 14 time blocks (``io.frames.SYNC_BLOCK_SAMPLES``,
+the 10-minute session's in 3), so its peak is no longer the synchronisation of the whole
+hour at once; ``cgi infer`` also returns freed heap pages to the system between its
+stages (``io.memory.return_freed_memory``).
+
 Run: ``python benchmarks/bench_memory.py [--keep DIR] [--read-only] [--no-bags]
 [--no-hour] [--serial]``. Prints figures and ratios; asserts nothing.
 """

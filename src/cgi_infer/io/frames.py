@@ -17,6 +17,9 @@ stamps (each distinct bracket once, whatever the number of sensors sharing it), 
 readings moved to the object in blocks of samples, low-passed at the wrench rate and
 resampled onto the mocap stamps. Sensors that share wrench stamps and usable samples are
 summed before the filter (it is linear), so the object wrench is filtered once for them.
+A long recording goes through these steps in time blocks of the mocap stamps
+(:func:`sync_blocks`), each with the wrench samples that bracket its stamps and an overlap
+for the filter's edge transient (:func:`edge_margin`): its peak memory is a block's.
 """
 
 from __future__ import annotations

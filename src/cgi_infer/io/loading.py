@@ -10,7 +10,8 @@ configuration), each stage a function over whole arrays:
 3. velocities on the time base, the object pose's mocap stamps: Savitzky-Golay
    differentiation per contiguous run (:func:`~cgi_infer.io.sync.track_velocities`);
 4. bring the sensors to the object at the wrench stamps, low-pass, resample onto the time
-   base and sum (:func:`~cgi_infer.io.frames.sensors_on_mocap`);
+   base and sum (:func:`~cgi_infer.io.frames.sensors_on_mocap`; a long recording in time
+   blocks of the time base, so that its 1 kHz temporaries are a block's);
 5. ``Samples``: a time-base sample is kept when it has velocities (its run is at least
    one window long) and, with sensors, a wrench from every sensor
    (:func:`samples_from_streams`, which reads ``config.sync`` once for these stages).
