@@ -28,13 +28,14 @@ import time
 
 import numpy as np
 
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES as CONSTRAINT_TYPES
 from cgi_infer.core.fit import batch_from_samples, fit_model, fit_sample_indices
 from cgi_infer.core.infer import resolve_mode, score_candidate
 from cgi_infer.core.models import MODELS
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.select import select
-from cgi_infer.core.sim import CONSTRAINT_TYPES, SimulationOptions, simulate_segment
+from cgi_infer.core.sim import SimulationOptions, simulate_segment
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS
 
 BASE = InferenceOptions()
@@ -55,6 +56,9 @@ CONFIGS: dict[str, InferenceOptions] = {
         kinematic_orientation=False, velocity_weight_s=1.0),
 }
 
+#: The paper's six models: this ablation reproduces the paper's method and its variants.
+PAPER_MODELS = {name: MODELS[name] for name in CONSTRAINT_TYPES}
+
 
 def classify_all(samples: Samples, base: InferenceOptions) -> dict[str, str]:
     """The winner under every configuration for one segment (one fit per model)."""
@@ -67,7 +71,7 @@ def classify_all(samples: Samples, base: InferenceOptions) -> dict[str, str]:
         fits_by_weight[weight] = {
             name: fit_model(model, fit_batch, restarts=base.restarts,
                             optimizer=base.optimizer, rng=rng, velocity_weight_s=weight)
-            for name, model in MODELS.items()
+            for name, model in PAPER_MODELS.items()
         }
     out = {}
     for label, options in CONFIGS.items():
@@ -76,7 +80,7 @@ def classify_all(samples: Samples, base: InferenceOptions) -> dict[str, str]:
         votes = [
             score_candidate(model, samples, fits[name], PAPER_THRESHOLDS[name], options,
                             use_wrench=mode == "force").votes()
-            for name, model in MODELS.items()
+            for name, model in PAPER_MODELS.items()
         ]
         out[label] = select(votes, n, mode, min_fraction=options.min_eligible_fraction,
                             kinematic_fraction=options.kinematic_fraction)

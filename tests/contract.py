@@ -10,5 +10,7 @@ CONTRACT_PARAMETERS: dict[str, set[str]] = {
     "planar": {"plane_normal_world", "plane_offset", "normal_body"},
     "prismatic": {"axis_direction_world", "axis_point_world"},
     "axial_rotation": {"axis_direction_world", "axis_point_world", "radius"},
+    "point_on_line": {"line_direction_world", "line_point_world", "point_body"},
 }
-DIRECTION_PARAMETERS = {"plane_normal_world", "axis_direction_world", "normal_body"}
+DIRECTION_PARAMETERS = {"plane_normal_world", "axis_direction_world", "normal_body",
+                        "line_direction_world"}

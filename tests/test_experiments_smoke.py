@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from cgi_infer.core.thresholds import DEFAULT_THRESHOLDS
 from tests.scripts import load_script
 
 
@@ -177,14 +178,15 @@ def test_configured_replaces_options_and_thresholds(rp: ModuleType, tmp_path: Pa
     demo = rp.simulate_demonstration(("planar",), rng, tool="constraint_sabre")
     path = rp.write_demonstration(demo, tmp_path, "one", "mcap")
     loaded = rp.api.load(path)
-    assert loaded.config.thresholds == rp.PAPER_THRESHOLDS  # the demo's written config
+    # the demo's written config: Table 3, and cgi's defaults for the types it lacks
+    assert loaded.config.thresholds == DEFAULT_THRESHOLDS
     for cfg in ("paper", "cgi_justified", "cgi_free_space"):
         new = rp.configured(loaded, cfg)
         assert new.config.inference == rp.CONFIGS[cfg]
         assert new.config.thresholds == rp.thresholds_of(cfg)
         assert new.config.segmentation == loaded.config.segmentation
         assert new.samples is loaded.samples
-    assert loaded.config.thresholds == rp.PAPER_THRESHOLDS  # the original is unchanged
+    assert loaded.config.thresholds == DEFAULT_THRESHOLDS  # the original is unchanged
 
 
 def test_sampling_experiment(rp: ModuleType) -> None:

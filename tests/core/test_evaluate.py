@@ -402,6 +402,23 @@ def test_geometric_error_statistics_over_segments() -> None:
     assert stats.max == pytest.approx(6.0)
 
 
+def test_point_on_line_errors() -> None:
+    """The line's direction up to sign, its point nearest the origin, and the true point's
+    distance from the reported line; the body point."""
+    truth_params = {"line_direction_world": [0.0, 0.0, 1.0], "line_point_world": [0.1, 0.0, 0.0],
+                    "point_body": [0.0, 0.0, 0.05]}
+    tilt = np.radians(2.0)
+    reported = {"line_direction_world": [0.0, -np.sin(tilt), -np.cos(tilt)],  # flipped sign
+                "line_point_world": [0.1, 0.003, 0.0], "point_body": [0.0, 0.001, 0.05]}
+    truth = [truth_seg(0, 5, "point_on_line", truth_params)]
+    report = [rep_seg(0, 5, "point_on_line", reported)]
+    errors = only_type(run(truth, report), "point_on_line").errors
+    assert errors["line_direction_world_deg"].mean == pytest.approx(2.0)
+    assert errors["line_point_world_mm"].mean == pytest.approx(3.0)
+    assert errors["line_distance_mm"].mean == pytest.approx(3.0 * np.cos(tilt))
+    assert errors["point_body_mm"].mean == pytest.approx(1.0)
+
+
 # --------------------------------------------------------------------------- parsing
 
 

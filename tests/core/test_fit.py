@@ -73,7 +73,8 @@ def parameter_errors(sim: SimulatedSegment, fitted: dict[str, Any]) -> dict[str,
     truth: dict[str, Any] = dict(sim.params)
     near = sim.truth.position.mean(axis=0)
     errors: dict[str, float] = {}
-    for key in ("plane_normal_world", "axis_direction_world", "normal_body"):
+    for key in ("plane_normal_world", "axis_direction_world", "normal_body",
+                "line_direction_world"):
         if key in truth:
             errors[key] = angle_deg(fitted[key], truth[key])
     if "plane_offset" in truth:
@@ -86,6 +87,10 @@ def parameter_errors(sim: SimulatedSegment, fitted: dict[str, Any]) -> dict[str,
         errors["axis_point_world"] = line_distance(
             truth["axis_point_world"], truth["axis_direction_world"],
             fitted["axis_point_world"], fitted["axis_direction_world"], near)
+    if "line_point_world" in truth:
+        errors["line_point_world"] = line_distance(
+            truth["line_point_world"], truth["line_direction_world"],
+            fitted["line_point_world"], fitted["line_direction_world"], near)
     if "radius" in truth:
         errors["radius"] = abs(float(fitted["radius"]) - float(truth["radius"]))
     return errors

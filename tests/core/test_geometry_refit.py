@@ -157,15 +157,21 @@ def test_pen_tips_win_with_outliers_at_30_hz() -> None:
 def test_the_second_best_error_as_noise_loses_a_pen(monkeypatch: pytest.MonkeyPatch) -> None:
     """Seed 19: when the noise level was the second smallest model error (a wrong model's
     11 mm misfit for 2 mm noise), the hinge won; with the best error, at least twice the
-    white noise, the pen wins at 4 mm."""
+    white noise, the pen wins at 4 mm. (Among the paper's six models, as when it was
+    found: the line model's misfit would be the second smallest error here.)"""
+    from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
+
     samples = pen(19)
+    six = InferenceOptions(models=PAPER_CONSTRAINT_TYPES)
     monkeypatch.setattr(infer_module, "_WHITE_FACTOR", 1e6)  # = the second smallest
-    old = infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions())
+    old = infer_segment(samples, PAPER_THRESHOLDS, six)
     assert old.constraint != "point_on_plane"
     assert old.extra["kinematic_selection"]["noise"]["position_m"] > 8e-3
     monkeypatch.undo()
-    new = infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions())
+    new = infer_segment(samples, PAPER_THRESHOLDS, six)
     assert new.constraint == "point_on_plane"
+    assert infer_segment(samples, PAPER_THRESHOLDS, InferenceOptions()).constraint == \
+        "point_on_plane"
 
 
 # -- the collar's axis, body points that run off, the turn about an axis -----------------

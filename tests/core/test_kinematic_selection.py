@@ -35,7 +35,7 @@ from cgi_infer.core.sim import (
     SimulationOptions,
     simulate_segment,
 )
-from cgi_infer.core.thresholds import PAPER_THRESHOLDS
+from cgi_infer.core.thresholds import DEFAULT_THRESHOLDS, PAPER_THRESHOLDS
 from tests.core.test_robust_fit import angle_deg, inject_outliers
 
 NOISE_FREE = SimulationOptions(noise=NoiseModel.none())
@@ -234,7 +234,7 @@ def test_rotation_residual_vanishes_on_the_models_own_motion(constraint: str, se
     model = MODELS[constraint]
     batch = batch_from_samples(sim.truth)
     out = model.rotation_residual(batch, true_alpha(sim))
-    if constraint in ("fixed_point", "point_on_plane"):  # any rotation is allowed
+    if constraint in ("fixed_point", "point_on_plane", "point_on_line"):  # any rotation
         assert out is None
         return
     width = 3 if constraint == "prismatic" else 2
@@ -444,7 +444,8 @@ def test_description_length_selection_report(constraint: str, seed: int) -> None
     for c in result.candidates:
         entry = c.to_report()
         assert "description_length" in entry
-        cannot_win = not c.fit.success or c.not_determined is not None
+        cannot_win = (not c.fit.success or c.not_determined is not None
+                      or c.unsupported is not None)
         assert (entry["description_length"] is None) == cannot_win
         assert entry["description_length"] == lengths[c.constraint]
         if cannot_win:
@@ -454,7 +455,8 @@ def test_description_length_selection_report(constraint: str, seed: int) -> None
 
 
 AXIS_KEY = {"prismatic": "axis_direction_world", "axial_rotation": "axis_direction_world",
-            "concentric_cylinder": "axis_direction_world", "planar": "plane_normal_world"}
+            "concentric_cylinder": "axis_direction_world", "planar": "plane_normal_world",
+            "point_on_line": "line_direction_world"}
 RATES = (10.0, 30.0, 120.0)
 MATRIX_NOISE = NoiseModel(position_m=2e-3, orientation_rad=5e-3)
 
@@ -463,7 +465,7 @@ MATRIX_NOISE = NoiseModel(position_m=2e-3, orientation_rad=5e-3)
 def matrix() -> list[dict[str, Any]]:
     """Every type, kinematics only, 2 mm / 0.005 rad noise, 3 % gross outliers with the
     velocities differentiated from the corrupted poses, 6 s at 10, 30 and 120 Hz, two
-    seeded trials per type and rate: 36 inferences."""
+    seeded trials per type and rate: 6 inferences a type."""
     rows = []
     for rate in RATES:
         for k, constraint in enumerate(CONSTRAINT_TYPES):
@@ -487,14 +489,14 @@ def matrix() -> list[dict[str, Any]]:
 
 
 def test_matrix_true_type_wins(matrix: list[dict[str, Any]]) -> None:
-    assert len(matrix) == 36
+    assert len(matrix) == 6 * len(CONSTRAINT_TYPES)
     wrong = [r for r in matrix if r["answer"] != r["constraint"]]
     assert len(wrong) <= 1, wrong
 
 
 def test_matrix_axes_are_right(matrix: list[dict[str, Any]]) -> None:
     right = [r for r in matrix if r["axis_deg"] is not None]
-    assert len(right) >= 23  # 24 axis-type trials, at most one wrong answer
+    assert len(right) >= 6 * len(AXIS_KEY) - 1  # at most one wrong answer
     bad = [r for r in right if r["axis_deg"] > 3.0]
     assert not bad, bad
 
@@ -532,7 +534,7 @@ def test_kinematics_threshold_is_the_old_rule() -> None:
         assert c.description_length is None
         assert "description_length" not in c.to_report()
         np.testing.assert_array_equal(
-            c.position_ok, c.kinematic_error <= PAPER_THRESHOLDS[c.constraint].position)
+            c.position_ok, c.kinematic_error <= DEFAULT_THRESHOLDS[c.constraint].position)
     assert result.constraint == threshold_rule(result)
     assert result.constraint == "planar"
     # The planar segment passes the pen tip's criterion too: the rule takes fewer DOF.

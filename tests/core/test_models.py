@@ -192,3 +192,65 @@ def test_registry_covers_the_contract_types_in_order() -> None:
     from cgi_infer.core.constraint_types import CONSTRAINT_TYPES
 
     assert tuple(MODELS) == CONSTRAINT_TYPES
+
+
+# -- the models cgi adds: kinematic support ---------------------------------------------
+
+
+def test_misfit_ratio_tells_noise_from_a_smooth_misfit() -> None:
+    from cgi_infer.core.models.base import MISFIT_RATIO, misfit_ratio, misfit_reason
+
+    rng = np.random.default_rng(0)
+    noise = rng.normal(scale=2e-3, size=(600, 2))
+    assert 0.8 < misfit_ratio(noise) < 1.2
+    assert misfit_reason(noise, "rows") is None
+    t = np.linspace(0.0, 6.0, 600)
+    smooth = noise + 4e-3 * np.stack([np.sin(2.0 * t), np.cos(1.3 * t)], axis=1)
+    assert misfit_ratio(smooth) > MISFIT_RATIO
+    reason = misfit_reason(smooth, "rows")
+    assert reason is not None and reason.startswith("rows are not noise")
+    # gross outliers count in neither the spread nor the white noise
+    spiked = noise.copy()
+    spiked[rng.choice(600, 18, replace=False)] += 0.3
+    assert misfit_ratio(spiked) < 1.3
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_point_on_line_is_supported_by_its_own_motion_not_by_a_pen_tip(seed: int) -> None:
+    """On a bead's noisy motion the fitted line's residuals are noise; on a pen tip's
+    planar path the best line (some body point kept near a line) is a smooth misfit."""
+    from cgi_infer.core.fit import batch_from_samples, fit_model
+    from cgi_infer.core.sim import SimulationOptions, simulate_segment
+
+    model = MODELS["point_on_line"]
+    for constraint, supported in (("point_on_line", True), ("point_on_plane", False)):
+        sim = simulate_segment(constraint, np.random.default_rng(seed), SimulationOptions())
+        batch = batch_from_samples(sim.samples)
+        fit = fit_model(model, batch, rng=np.random.default_rng(seed))
+        reason = model.kinematic_support(batch, fit.alpha)
+        assert (reason is None) == supported, (constraint, reason)
+        assert model.identifiable(batch, fit.alpha) is None or not supported
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_line_through_a_ball_joint_is_not_determined(seed: int) -> None:
+    """A body point that stays put lies on every line through it: the point-on-line fit
+    to a ball joint's motion is marked not determined; a bead's is determined."""
+    from cgi_infer.core.fit import batch_from_samples
+    from cgi_infer.core.sim import SimulationOptions, simulate_segment
+
+    model = MODELS["point_on_line"]
+    for constraint, determined in (("fixed_point", False), ("point_on_line", True)):
+        sim = simulate_segment(constraint, np.random.default_rng(seed), SimulationOptions())
+        batch = batch_from_samples(sim.samples)
+        s_bar = np.asarray(sim.params["point_body"], float)
+        centre = (batch.r + batch.A @ s_bar).mean(axis=0)
+        alpha = model.alpha_from_report({"line_direction_world": [0.0, 0.6, 0.8],
+                                         "line_point_world": centre.tolist(),
+                                         "point_body": s_bar.tolist()})
+        if determined:
+            alpha = model.alpha_from_report(sim.params)
+        reason = model.identifiable(batch, alpha)
+        assert (reason is None) == determined, reason
+        if not determined:
+            assert "every line through it fits" in str(reason)

@@ -22,7 +22,7 @@ from cgi_infer.core.noise import (
 )
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment
-from cgi_infer.core.thresholds import PAPER_THRESHOLDS
+from cgi_infer.core.thresholds import DEFAULT_THRESHOLDS, PAPER_THRESHOLDS
 from cgi_infer.io.config import config_from_mapping
 from tests.io.test_config import tongs
 
@@ -103,7 +103,8 @@ def test_config_thresholds_auto() -> None:
     data["thresholds"] = "auto"
     cfg = config_from_mapping(data, "test")
     assert cfg.inference.auto_thresholds
-    assert cfg.thresholds == PAPER_THRESHOLDS  # force and moment: Table 3
+    assert cfg.thresholds == DEFAULT_THRESHOLDS  # force and moment: Table 3 (and the defaults
+    #                                            of the types Table 3 lacks)
     data.pop("thresholds")
     assert not config_from_mapping(data, "test").inference.auto_thresholds
 

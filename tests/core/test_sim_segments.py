@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.sim import (
     CONSTRAINT_TYPES,
@@ -92,6 +93,12 @@ def _check_geometry(seg: SimulatedSegment) -> None:
         np.testing.assert_allclose(np.einsum("nji,j->ni", a, n), np.tile(tb, (len(r), 1)),
                                    atol=1e-12)
         _assert_rotation_about(a, n)
+    elif c == "point_on_line":
+        d, p = _vec(seg, "line_direction_world"), _vec(seg, "line_point_world")
+        s = _vec(seg, "point_body")
+        assert abs(np.linalg.norm(d) - 1.0) < 1e-12
+        assert abs(p @ d) < 1e-12  # the foot of the perpendicular from the world origin
+        assert np.max(_distance_to_line(r + a @ s, p, d)) < tol
     else:
         axis, p = _vec(seg, "axis_direction_world"), _vec(seg, "axis_point_world")
         assert abs(np.linalg.norm(axis) - 1.0) < 1e-12
@@ -174,6 +181,10 @@ def _check_reaction_space(seg: SimulatedSegment) -> None:
         np.testing.assert_allclose(np.cross(f, n), 0.0, atol=tol)  # force along n
         np.testing.assert_allclose(m @ n, 0.0, atol=tol)  # moments perpendicular to n
         assert np.all(f @ n < 0.0)
+    elif c == "point_on_line":
+        d, s = _vec(seg, "line_direction_world"), _vec(seg, "point_body")
+        np.testing.assert_allclose(f @ d, 0.0, atol=tol)  # forces normal to the line ...
+        np.testing.assert_allclose(m, np.cross(a @ s, f), atol=tol)  # ... at the point
     else:
         axis, p = _vec(seg, "axis_direction_world"), _vec(seg, "axis_point_world")
         if c == "prismatic":
@@ -368,10 +379,11 @@ def test_point_on_plane_object_starts_on_the_outward_side() -> None:
 
 
 def test_constants_and_errors() -> None:
-    assert set(DOF) == set(CONSTRAINT_TYPES) and len(CONSTRAINT_TYPES) == 6
+    assert set(DOF) == set(CONSTRAINT_TYPES) and CONSTRAINT_TYPES[:6] == PAPER_CONSTRAINT_TYPES
     assert DOF["fixed_point"] == 3 and DOF["point_on_plane"] == 5
     assert DOF["concentric_cylinder"] == 2 and DOF["planar"] == 3
     assert DOF["prismatic"] == 1 and DOF["axial_rotation"] == 1
+    assert DOF["point_on_line"] == 4
     with pytest.raises(CoreError, match="hinge"):
         _sim("hinge", 0)
     with pytest.raises(CoreError, match="rate_hz"):

@@ -464,3 +464,35 @@ def test_segments_without_geometry_get_a_label(tmp_path: Path) -> None:
     meta = {kv.key: kv.value for kv in decoded(out, SEGMENTS_TOPIC)[0][1].metadata}
     assert (meta["constraint"], meta["confidence"], meta["fit_error_mean_m"]) == (
         "unknown", "null", "null")
+
+
+def test_point_on_line_draws_its_line_and_body_point() -> None:
+    """The line is drawn through the report's line point along its direction, spanning the
+    body point's slide; the body point rides on the object."""
+    from types import SimpleNamespace
+
+    from cgi_infer.core.models.point_on_line import PointOnLineParameters
+    from cgi_infer.io.annotate import segment_shapes
+
+    d = np.array([1.0, 2.0, 2.0]) / 3.0
+    foot = np.array([0.2, 0.2, -0.3])  # foot @ d == 0
+    body = (0.0, 0.0, 0.1)
+    slide = np.linspace(-0.1, 0.3, 40)
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (40, 1))
+    r = foot + slide[:, None] * d - np.array(body)  # identity orientation: r + body on line
+    params = PointOnLineParameters(line_direction_world=(d[0], d[1], d[2]),
+                                   line_point_world=(foot[0], foot[1], foot[2]),
+                                   point_body=body)
+    seg = SimpleNamespace(constraint="point_on_line", parameters=params)
+    shapes, centre = segment_shapes(seg, "segment 0", r, q)  # type: ignore[arg-type]
+    spheres = [s for s in shapes if s.kind == "sphere"]
+    assert len(spheres) == 1 and spheres[0].in_object and spheres[0].position == body
+    line = [s for s in shapes if s.kind == "line" and len(s.points) == 2]
+    assert len(line) == 1
+    ends = np.array(line[0].points)
+    for end in ends:
+        off = end - foot
+        assert np.linalg.norm(off - (off @ d) * d) < 1e-12  # on the line
+    along = np.sort((ends - foot) @ d)
+    assert along[0] < -0.1 and along[1] > 0.3  # covers the slide
+    assert abs((centre - foot) @ d - slide.mean()) < 1e-9

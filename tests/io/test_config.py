@@ -13,7 +13,7 @@ import yaml
 
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.segment import SegmentationParams
-from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
+from cgi_infer.core.thresholds import DEFAULT_THRESHOLDS, PAPER_THRESHOLDS, Thresholds
 from cgi_infer.io.config import (
     BUILTIN_CONFIGS,
     DEFAULT_TOOL,
@@ -51,7 +51,7 @@ def test_builtin_tongs_has_the_contract_topics_and_mounts() -> None:
     np.testing.assert_array_equal(right.mount_translation, [0.0, -0.02, 0.15])
     np.testing.assert_array_equal(right.mount_quat_xyzw, [1, 0, 0, 0])
     assert left.wrench_sign == right.wrench_sign == 1
-    assert cfg.thresholds == PAPER_THRESHOLDS
+    assert cfg.thresholds == DEFAULT_THRESHOLDS
     assert cfg.sync == SyncOptions()
     assert cfg.segmentation == SegmentationParams()
     assert cfg.inference == InferenceOptions()
@@ -173,6 +173,14 @@ def _edit(path: list[Any], value: Any, delete: bool = False) -> dict[str, Any]:
          "x.yaml: sensors[1].body_pose_topic.topik: unknown key"),
         (["sensors", 1, "name"], "left", False,
          "x.yaml: sensors[1].name: duplicate sensor name 'left'"),
+        (["inference"], {"models": ["planar", "hinge"]}, False,
+         "x.yaml: inference: models: 'hinge' is not one of fixed_point, point_on_plane"),
+        (["inference"], {"models": []}, False,
+         "x.yaml: inference: models: list at least one constraint type"),
+        (["inference"], {"models": ["planar", "planar"]}, False,
+         "x.yaml: inference: models: planar, planar lists a type twice"),
+        (["inference"], {"models": "planar"}, False,
+         "x.yaml: inference.models: expected a list"),
     ],
 )
 def test_each_rule_names_file_and_key(path: list[Any], value: Any, delete: bool,
@@ -257,3 +265,18 @@ def test_config_inference_paper_preset() -> None:
     cfg = config_from_mapping(data, "test")
     assert cfg.inference == PAPER_OPTIONS == InferenceOptions.paper()
     assert not cfg.inference.gravity and cfg.inference.loss == "linear"
+
+
+def test_config_inference_models() -> None:
+    """The candidate set: every registered type by default, the paper's six in the paper
+    preset, a config's own list otherwise (order kept)."""
+    from cgi_infer.core.constraint_types import CONSTRAINT_TYPES, PAPER_CONSTRAINT_TYPES
+    from cgi_infer.core.models import MODELS
+
+    data = tongs()
+    assert config_from_mapping(data, "x.yaml").inference.models == CONSTRAINT_TYPES
+    assert set(CONSTRAINT_TYPES) == set(MODELS)
+    data["inference"] = "paper"
+    assert config_from_mapping(data, "x.yaml").inference.models == PAPER_CONSTRAINT_TYPES
+    data["inference"] = {"models": ["point_on_line", "planar"]}
+    assert config_from_mapping(data, "x.yaml").inference.models == ("point_on_line", "planar")

@@ -12,6 +12,7 @@ import typer
 
 from cgi_infer.cli.app import app
 from cgi_infer.cli.choices import CONSTRAINT_TYPES, RECORDING_FORMATS, SIM_TOOLS
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from cgi_infer.errors import describe
 from cgi_infer.io.atomic import write_text_atomic
 from cgi_infer.io.errors import OutputError
@@ -66,7 +67,7 @@ def simulate_command(
         typer.Option(
             "--type",
             "-t",
-            help="Constraint type of an interaction; repeat for a sequence in one recording (default: all six). With --session: the types cycled through.",
+            help="Constraint type of an interaction; repeat for a sequence in one recording (default: the paper's six; point_on_line only when named). With --session: the types cycled through.",
         ),
     ] = None,
     tool: Annotated[
@@ -148,7 +149,7 @@ def simulate_command(
         raise typer.BadParameter(
             f"--tool {tool!r}: use one of {', '.join(SIM_TOOLS)} (or tongs, sabre)"
         )
-    kinds = list(types) if types else list(CONSTRAINT_TYPES)
+    kinds = list(types) if types else list(PAPER_CONSTRAINT_TYPES)
     for t in kinds:
         if t not in CONSTRAINT_TYPES:
             raise typer.BadParameter(f"--type {t!r}: use one of {', '.join(CONSTRAINT_TYPES)}")

@@ -1,9 +1,14 @@
-"""The constraint type names (docs/format.md; these six never change)."""
+"""The constraint type names (docs/format.md).
+
+The paper's six keep their names and their order; types cgi adds (issue 13) come after
+them and are additive: a reader that does not know a name treats it like ``unknown``.
+"""
 
 from __future__ import annotations
 
-#: In the order reports and tables list them.
-CONSTRAINT_TYPES: tuple[str, ...] = (
+#: The paper's six types (section 5), in the order reports and tables list them; the
+#: paper preset's candidate set (``InferenceOptions.paper()``).
+PAPER_CONSTRAINT_TYPES: tuple[str, ...] = (
     "fixed_point",
     "point_on_plane",
     "concentric_cylinder",
@@ -11,3 +16,11 @@ CONSTRAINT_TYPES: tuple[str, ...] = (
     "prismatic",
     "axial_rotation",
 )
+
+#: Types cgi adds to the paper's (a departure: docs/format.md, Constraint types).
+EXTENDED_CONSTRAINT_TYPES: tuple[str, ...] = (
+    "point_on_line",
+)
+
+#: Every type, the paper's first, in the order reports and tables list them.
+CONSTRAINT_TYPES: tuple[str, ...] = PAPER_CONSTRAINT_TYPES + EXTENDED_CONSTRAINT_TYPES

@@ -53,12 +53,14 @@ VECTOR_PARAMETERS: frozenset[str] = frozenset(
         "axis_point_world",
         "plane_normal_world",
         "normal_body",
+        "line_direction_world",
+        "line_point_world",
     }
 )
 SCALAR_PARAMETERS: frozenset[str] = frozenset({"plane_offset", "radius"})
 #: Direction parameters (non-zero, compared up to sign).
 DIRECTION_PARAMETERS: frozenset[str] = frozenset(
-    {"axis_direction_world", "plane_normal_world", "normal_body"}
+    {"axis_direction_world", "plane_normal_world", "normal_body", "line_direction_world"}
 )
 
 #: Geometric error metrics, in the order tables list them: name -> unit.
@@ -72,6 +74,9 @@ METRICS: dict[str, str] = {
     "point_world_mm": "mm",
     "point_body_mm": "mm",
     "radius_mm": "mm",
+    "line_direction_world_deg": "deg",
+    "line_point_world_mm": "mm",
+    "line_distance_mm": "mm",
 }
 
 
@@ -508,7 +513,8 @@ def geometric_errors(
     """The metrics of :data:`METRICS` computable from the parameters both carry.
 
     Angles in degrees, distances in millimetres. ``axis_line_distance_mm`` is the distance
-    of the true ``axis_point_world`` from the reported axis line.
+    of the true ``axis_point_world`` from the reported axis line, ``line_distance_mm``
+    that of the true ``line_point_world`` from the reported line (point_on_line).
     """
     out: dict[str, float] = {}
 
@@ -519,10 +525,11 @@ def geometric_errors(
         value: FloatArray = np.asarray(params[name], dtype=np.float64)
         return value
 
-    for name in ("axis_direction_world", "plane_normal_world", "normal_body"):
+    for name in ("axis_direction_world", "plane_normal_world", "normal_body",
+                 "line_direction_world"):
         if both(name):
             out[f"{name}_deg"] = float(direction_angle_deg(vec(truth, name), vec(reported, name)))
-    for name in ("axis_point_world", "point_world", "point_body"):
+    for name in ("axis_point_world", "point_world", "point_body", "line_point_world"):
         if both(name):
             out[f"{name}_mm"] = 1e3 * float(point_distance(vec(truth, name), vec(reported, name)))
     if both("axis_point_world") and "axis_direction_world" in reported:
@@ -531,6 +538,14 @@ def geometric_errors(
                 vec(truth, "axis_point_world"),
                 vec(reported, "axis_point_world"),
                 vec(reported, "axis_direction_world"),
+            )
+        )
+    if both("line_point_world") and "line_direction_world" in reported:
+        out["line_distance_mm"] = 1e3 * float(
+            point_line_distance(
+                vec(truth, "line_point_world"),
+                vec(reported, "line_point_world"),
+                vec(reported, "line_direction_world"),
             )
         )
     if both("plane_offset", "plane_normal_world"):

@@ -42,7 +42,7 @@ from cgi_infer.core.rotations import (
 )
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.select import Votes, all_tied, select, vote_counts
-from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
+from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds, thresholds_for
 from cgi_infer.core.uncertainty import parameter_errors
 
 
@@ -66,6 +66,9 @@ class CandidateResult:
     t_ns: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     description_length: float | None = None
     not_determined: str | None = None
+    #: Kinematics only: why the motion does not support the model (its
+    #: ``kinematic_support``), or None.
+    unsupported: str | None = None
 
     @property
     def constraint(self) -> str:
@@ -135,6 +138,8 @@ class CandidateResult:
             out["excluded"] = "fit did not converge: it cannot win"
         elif self.not_determined is not None:
             out["excluded"] = f"geometry not determined: {self.not_determined}"
+        elif self.unsupported is not None:
+            out["excluded"] = f"not supported by the motion: {self.unsupported}"
         if self.description_length is not None:  # nats; None: cannot win
             dl = self.description_length
             out["description_length"] = dl if np.isfinite(dl) else None
@@ -320,7 +325,9 @@ def kinematic_description_lengths(
     it let fewer-DOF models win 4 of 20 seeded pen trials at 30 Hz), floored at 10 um;
     s_o the white orientation noise times L
     (:func:`rotation_noise_rad`), and at least s_p. A fit that did not converge, or
-    whose geometry the motion does not determine (``model.identifiable``), gets inf.
+    whose geometry the motion does not determine (``model.identifiable``), or that the
+    motion does not support (``model.kinematic_support``: a type cgi adds to the paper's
+    whose residuals are a smooth misfit rather than noise), gets inf.
     """
     batch = batch_from_samples(samples)
     n = len(samples)
@@ -361,7 +368,7 @@ def kinematic_description_lengths(
                                     / np.sqrt(var_p * _TWO_PI_E))), 1.0)
         out: dict[str, float] = {}
         for c, p2, o2, kp, ko in errors:
-            if not c.fit.success or c.not_determined is not None:
+            if not c.fit.success or c.not_determined is not None or c.unsupported is not None:
                 out[c.constraint] = float("inf")
                 continue
             z2 = p2 / var_p + (o2 / var_o if ko > 0 else 0.0)
@@ -455,7 +462,7 @@ def infer_segment(
     thresholds: Mapping[str, Thresholds] = PAPER_THRESHOLDS,
     options: InferenceOptions | None = None,
     *,
-    models: Mapping[str, ConstraintModel] = MODELS,
+    models: Mapping[str, ConstraintModel] | None = None,
     gravity_prior: GravityEstimate | None = None,
     noise: NoiseLevels | None = None,
 ) -> SegmentResult:
@@ -465,6 +472,8 @@ def infer_segment(
     ``noise`` (the recording's; default: the segment's own, :func:`estimate_noise`) and
     its fitted geometry (:func:`~cgi_infer.core.noise.auto_position_threshold`)."""
     options = InferenceOptions() if options is None else options
+    if models is None:
+        models = {name: MODELS[name] for name in options.models}
     n = len(samples)
     if n < 10:
         raise CoreError(f"segment has {n} samples; at least 10 are needed")
@@ -495,21 +504,26 @@ def infer_segment(
         noise = estimate_noise(samples)
     derived: dict[str, float] = {}
 
+    chosen_limits: dict[str, Thresholds] = {}
+    for name in models:
+        limit = thresholds_for(name, thresholds)
+        if limit is None:
+            raise CoreError(f"no thresholds for constraint type {name!r}")
+        chosen_limits[name] = limit
+
     def limits(name: str, alpha: FloatArray) -> Thresholds:
         if not options.auto_thresholds or noise is None:
-            return thresholds[name]
+            return chosen_limits[name]
         derived[name] = auto_position_threshold(models[name], alpha, noise,
                                                 _criterion_length(options),
                                                 options.kinematic_orientation)
-        return with_auto_position(thresholds[name], derived[name])
+        return with_auto_position(chosen_limits[name], derived[name])
 
     # The whole segment's batch, held for the inference (the scores and checks share it
     # and the per-sample products it keeps).
     whole = batch_from_samples(samples)
     candidates = []
     for name, model in models.items():
-        if name not in thresholds:
-            raise CoreError(f"no thresholds for constraint type {name!r}")
         fit = fit_model(
             model,
             fit_batch,
@@ -640,7 +654,8 @@ def _decide(
     if mode == "kinematics":
         fit_samples = batch_from_samples(samples)
         candidates = [
-            replace(c, not_determined=c.model.identifiable(fit_samples, c.fit.alpha))
+            replace(c, not_determined=c.model.identifiable(fit_samples, c.fit.alpha),
+                    unsupported=c.model.kinematic_support(fit_samples, c.fit.alpha))
             for c in candidates
         ]
         lengths, noise_p, noise_o = kinematic_description_lengths(candidates, samples, options)

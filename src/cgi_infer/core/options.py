@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cgi_infer.core.choices import FRICTION_MODES, LOSSES, OPTIMIZERS, SELECTION_MODES
+from cgi_infer.core.constraint_types import CONSTRAINT_TYPES, PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.errors import InvalidOptionError
 
 GRAVITY_SOURCES = ("segment", "free_space")
@@ -74,6 +75,9 @@ class InferenceOptions:
         auto_thresholds: each model's position threshold derived from the recording's
             own noise and the model's fitted geometry (see :mod:`cgi_infer.core.noise`);
             set by a config's ``thresholds: auto``. A departure from the paper.
+        models: the candidate constraint types, fitted and voted on in every segment
+            (default: every registered type, :data:`CONSTRAINT_TYPES`; the paper
+            preset: the paper's six). Adding types is a departure from the paper.
         fit_max_nfev: evaluation budget of each model's final fit run; the fits that
             decide the selection and have not converged get
             :data:`~cgi_infer.core.fit.REFINE_NFEV` more, and a fit that still has not
@@ -102,6 +106,7 @@ class InferenceOptions:
     loss: str = "tukey"
     fit_max_nfev: int = 40
     auto_thresholds: bool = False
+    models: tuple[str, ...] = CONSTRAINT_TYPES
 
     @classmethod
     def paper(cls) -> InferenceOptions:
@@ -140,6 +145,14 @@ class InferenceOptions:
         if not (np.isfinite(self.min_motion_m) and self.min_motion_m >= 0.0):
             raise InvalidOptionError(
                 f"min_motion_m: must be zero or positive (got {self.min_motion_m})")
+        if not self.models:
+            raise InvalidOptionError("models: list at least one constraint type")
+        for name in self.models:
+            if name not in CONSTRAINT_TYPES:
+                raise InvalidOptionError(
+                    f"models: {name!r} is not one of {', '.join(CONSTRAINT_TYPES)}")
+        if len(set(self.models)) != len(self.models):
+            raise InvalidOptionError(f"models: {', '.join(self.models)} lists a type twice")
         if not self.rest_speed >= 0.0:
             raise InvalidOptionError(
                 f"rest_speed: must be zero or positive (got {self.rest_speed})")
@@ -147,7 +160,8 @@ class InferenceOptions:
 
 #: The paper's method exactly: every departure off (no weight model, unweighted moments,
 #: positions only in the kinematic criterion, velocity equations at weight 1, every
-#: segment classified, the fewest-DOF tie-break, plain least squares).
+#: segment classified, the fewest-DOF tie-break, plain least squares, the paper's six
+#: constraint types).
 PAPER_OPTIONS = InferenceOptions(
     gravity=False,
     moment_length_m=None,
@@ -158,4 +172,5 @@ PAPER_OPTIONS = InferenceOptions(
     undecided_ties=False,
     loss="linear",
     kinematic_criteria="paper",
+    models=PAPER_CONSTRAINT_TYPES,
 )

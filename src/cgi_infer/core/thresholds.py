@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 
@@ -14,7 +15,7 @@ class Thresholds:
     moment: float
 
 
-#: The paper's Table 3, the default of every shipped config.
+#: The paper's Table 3 (its six types), the default of every shipped config.
 PAPER_THRESHOLDS: dict[str, Thresholds] = {
     "fixed_point": Thresholds(position=0.0001, force=1.0, moment=0.2),
     "point_on_plane": Thresholds(position=0.0005, force=0.05, moment=0.5),
@@ -23,6 +24,25 @@ PAPER_THRESHOLDS: dict[str, Thresholds] = {
     "prismatic": Thresholds(position=0.001, force=0.1, moment=0.001),
     "axial_rotation": Thresholds(position=0.01, force=0.02, moment=0.2),
 }
+
+
+#: Defaults of the types cgi adds to the paper's (Table 3 has no row for them), each
+#: taken from the analogous Table 3 row:
+#:
+#: * point_on_line: position 0.5 mm and force 0.05 N from point_on_plane (the same
+#:   criterion, a body point's distance from a world set; the same point contact, whose
+#:   forces the reaction explains); moment 0.02 N m from the noise-justified fixed_point
+#:   row (a point contact carries no moment, so the residual moment is noise and the
+#:   friction left over; 0.02 N m is planar's threshold). Point_on_plane's 0.5 N m would
+#:   let a collar's or a drawer's carried moments (the simulator's 0.15 N m scale) pass
+#:   as a bead's.
+EXTENDED_THRESHOLDS: dict[str, Thresholds] = {
+    "point_on_line": Thresholds(position=0.0005, force=0.05, moment=0.02),
+}
+
+#: Every type's default: Table 3 for the paper's six, :data:`EXTENDED_THRESHOLDS` for the
+#: others (a config's ``thresholds`` overrides entries of this).
+DEFAULT_THRESHOLDS: dict[str, Thresholds] = {**PAPER_THRESHOLDS, **EXTENDED_THRESHOLDS}
 
 
 #: Table 3 with two fixed-point thresholds re-derived for mocap of about 0.1 mm per axis:
@@ -44,6 +64,13 @@ PAPER_THRESHOLDS: dict[str, Thresholds] = {
 #: fixed point's criteria and half of them are taken for ball joints (docs/results.md,
 #: "gentle interactions"). Thresholds stay a property of the tool and the task.
 NOISE_JUSTIFIED_THRESHOLDS: dict[str, Thresholds] = {
-    **PAPER_THRESHOLDS,
+    **DEFAULT_THRESHOLDS,
     "fixed_point": Thresholds(position=0.0005, force=1.0, moment=0.02),
 }
+
+
+def thresholds_for(name: str, thresholds: Mapping[str, Thresholds]) -> Thresholds | None:
+    """``thresholds[name]``, or for a type the paper does not have (absent from a Table 3
+    mapping) its :data:`EXTENDED_THRESHOLDS` default; None when neither has it."""
+    hit = thresholds.get(name)
+    return hit if hit is not None else EXTENDED_THRESHOLDS.get(name)

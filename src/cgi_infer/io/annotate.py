@@ -71,6 +71,7 @@ TYPE_RGB: dict[str, tuple[float, float, float]] = {
     "planar": (0.84, 0.15, 0.16),
     "prismatic": (0.58, 0.4, 0.74),
     "axial_rotation": (0.55, 0.34, 0.29),
+    "point_on_line": (0.89, 0.47, 0.76),
 }
 _GREY = (0.6, 0.6, 0.6)
 _MAGIC = b"\x89MCAP0\r\n"
@@ -269,7 +270,8 @@ def segment_shapes(seg: SegmentReport, where: str, r: np.ndarray, q: np.ndarray
     shapes: list[Shape] = []
     centre = r.mean(axis=0)
     traced = r
-    if "point_body" in p and kind in ("fixed_point", "point_on_plane", "concentric_cylinder"):
+    if "point_body" in p and kind in ("fixed_point", "point_on_plane", "concentric_cylinder",
+                                      "point_on_line"):
         body = _vec(p, "point_body", where)
         traced = r + _matrices(q) @ body
         step = max(1, len(traced) // 500)
@@ -285,6 +287,16 @@ def segment_shapes(seg: SegmentReport, where: str, r: np.ndarray, q: np.ndarray
         length = max(0.2, 1.5 * float(along.max() - along.min()))
         tail = a + d * (mid - length / 2)
         shapes.append(Shape("arrow", _t(tail), quat_from_to((1.0, 0.0, 0.0), d), size=length))
+        centre = a + d * mid
+    elif kind == "point_on_line":  # the line, over the body point's slide and beyond
+        d = _vec(p, "line_direction_world", where, unit=True)
+        a = _vec(p, "line_point_world", where)
+        along = (traced - a) @ d
+        mid = float(along.mean())
+        length = max(0.2, 1.5 * float(along.max() - along.min()))
+        shapes.append(Shape("line", (0.0, 0.0, 0.0), size=0.004,
+                            points=(_t(a + d * (mid - length / 2)),
+                                    _t(a + d * (mid + length / 2)))))
         centre = a + d * mid
     elif kind in ("point_on_plane", "planar"):
         n = _vec(p, "plane_normal_world", where)

@@ -31,7 +31,7 @@ import yaml
 
 from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.options import InferenceOptions
-from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds
+from cgi_infer.core.thresholds import DEFAULT_THRESHOLDS, Thresholds
 from cgi_infer.errors import CgiError, describe
 from cgi_infer.io.errors import ConfigError
 from cgi_infer.io.files import check_regular
@@ -262,14 +262,14 @@ AUTO = "auto"
 
 
 def _thresholds(chk: _Checker, value: Any) -> dict[str, Thresholds]:
-    out = dict(PAPER_THRESHOLDS)
+    out = dict(DEFAULT_THRESHOLDS)
     if value is None:
         return out
-    data = chk.mapping(value, "thresholds", set(PAPER_THRESHOLDS))
+    data = chk.mapping(value, "thresholds", set(DEFAULT_THRESHOLDS))
     for name, entry in data.items():
         path = f"thresholds.{name}"
         fields = chk.mapping(entry, path, set(_THRESHOLD_KEYS))
-        base = PAPER_THRESHOLDS[name]
+        base = DEFAULT_THRESHOLDS[name]
         values = {}
         for key in _THRESHOLD_KEYS:
             if key in fields:

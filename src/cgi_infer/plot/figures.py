@@ -58,6 +58,7 @@ TYPE_COLOURS: dict[str, str] = {
     "planar": "#d62728",
     "prismatic": "#9467bd",
     "axial_rotation": "#8c564b",
+    "point_on_line": "#e377c2",
     "unknown": "#7f7f7f",
 }
 _EXTRA_COLOURS = ("#e377c2", "#bcbd22", "#17becf", "#aec7e8")
@@ -363,6 +364,14 @@ def geometry_points(
         mid = p + 0.5 * (s.min() + s.max()) * d
         length = max(0.5 * float(np.ptp(s)) + 0.2 * half, half)
         return {"line": np.stack([mid - length * d, mid + length * d])}
+    if "line_direction_world" in parameters and "line_point_world" in parameters:
+        d = np.asarray(parameters["line_direction_world"], dtype=np.float64)
+        d /= np.linalg.norm(d)
+        p = np.asarray(parameters["line_point_world"], dtype=np.float64)
+        s = (path - p) @ d
+        mid = p + 0.5 * (s.min() + s.max()) * d
+        length = max(0.5 * float(np.ptp(s)) + 0.2 * half, half)
+        return {"line": np.stack([mid - length * d, mid + length * d])}
     if "plane_normal_world" in parameters and "plane_offset" in parameters:
         nrm = np.asarray(parameters["plane_normal_world"], dtype=np.float64)
         nrm /= np.linalg.norm(nrm)
@@ -389,9 +398,10 @@ def trajectory_figure(
     coloured by time (seconds since ``t0_ns``, the recording's first sample; default the
     segment's first sample), with a colorbar. An axis is drawn as a line (for a hinge
     through the arc's centre, with the radius to the body origin and the fitted arc),
-    a plane as a translucent patch, a fixed point as a star; for ``point_on_plane`` and
-    ``concentric_cylinder`` the world path of ``point_body`` (the contact point /
-    point on the axis) is drawn dashed. Axes are equal in scale.
+    a plane as a translucent patch, a fixed point as a star, a point-on-line's line as a
+    line; for ``point_on_plane``, ``concentric_cylinder`` and ``point_on_line`` the world
+    path of ``point_body`` (the contact point / point on the axis) is drawn dashed. Axes
+    are equal in scale.
     """
     fig = _new_figure(7.5, 6.5)
     ax = fig.add_subplot(projection="3d")
@@ -412,7 +422,8 @@ def trajectory_figure(
     params: Mapping[str, Any] = {} if win is None else win.parameters
     colour = type_colour(result.constraint)
     shown = [path]
-    if "point_body" in params and result.constraint in ("point_on_plane", "concentric_cylinder"):
+    if "point_body" in params and result.constraint in ("point_on_plane", "concentric_cylinder",
+                                                        "point_on_line"):
         pb = np.asarray(params["point_body"], dtype=np.float64)
         contact = path + np.einsum("nij,j->ni", samples.rotation, pb)
         ax.plot(contact[:, 0], contact[:, 1], contact[:, 2], color=colour, lw=1.0, ls="--",

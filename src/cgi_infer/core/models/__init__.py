@@ -11,6 +11,7 @@ from cgi_infer.core.models.base import ConstraintModel, ReportParameters
 from cgi_infer.core.models.concentric_cylinder import ConcentricCylinder
 from cgi_infer.core.models.fixed_point import FixedPoint
 from cgi_infer.core.models.planar import Planar
+from cgi_infer.core.models.point_on_line import PointOnLine
 from cgi_infer.core.models.point_on_plane import PointOnPlane
 from cgi_infer.core.models.prismatic import Prismatic
 
@@ -21,6 +22,7 @@ MODELS: dict[str, ConstraintModel] = {
     "planar": Planar(),
     "prismatic": Prismatic(),
     "axial_rotation": AxialRotation(),
+    "point_on_line": PointOnLine(),
 }
 
 __all__ = ["MODELS", "ConstraintModel", "Evaluation", "PoseBatch", "ReportParameters"]

@@ -131,6 +131,15 @@ class ConstraintModel(ABC):
                     f"(> {MAX_LEVER_M:g} m): the motion does not place it")
         return None
 
+    def kinematic_support(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
+        """Kinematics only: why the motion does not support this model although its fit
+        converged and its geometry is determined, or None. None for the paper's six (the
+        description length decides alone); the models cgi adds must also fit at the
+        noise (:func:`misfit_reason`), a departure, so that a model that constrains more
+        dimensions does not win by hiding a smooth misfit below the description
+        length's noise level (twice the white noise)."""
+        return None
+
     @abstractmethod
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
                  basis: bool = True) -> Evaluation:
@@ -411,6 +420,32 @@ def path_in_plane(points: FloatArray, normal: FloatArray) -> tuple[float, float,
     lo, hi = np.percentile(flat @ vt[:2].T, [5.0, 95.0], axis=0)
     noise = white_noise_d3(points)
     return float(hi[0] - lo[0]), float(hi[1] - lo[1]), max(noise, _PATH_NOISE_FLOOR_M)
+
+
+#: A constraint's residuals are noise when their robust spread is at most this many
+#: times their white noise (third differences): on the kinematics matrix's simulated
+#: segments (2 mm, 3 % gross outliers, 10-120 Hz) the true models' ratios stay below 1.5,
+#: the smooth misfits that beat the true model's description length lie above 2.
+MISFIT_RATIO = 2.0
+
+
+def misfit_ratio(rows: FloatArray) -> float:
+    """Robust spread (1.4826 MAD per column, RMS over columns) of ``(n, k)`` residual rows
+    over their white noise (:func:`~cgi_infer.core.noise.white_noise_d3`): about 1 for
+    white residuals, more for a smooth misfit (gross outliers count in neither)."""
+    med = np.median(rows, axis=0)
+    spread = 1.4826 * np.median(np.abs(rows - med), axis=0)
+    white = white_noise_d3(rows)
+    return float(np.sqrt(np.mean(spread**2)) / max(white, 1e-300))
+
+
+def misfit_reason(rows: FloatArray, what: str) -> str | None:
+    """Why residual ``rows`` (m) are not noise (:data:`MISFIT_RATIO`), or None."""
+    ratio = misfit_ratio(rows)
+    if ratio > MISFIT_RATIO:
+        return (f"{what} are not noise (spread {ratio:.2f} times their white noise, "
+                f"> {MISFIT_RATIO:g}): a smooth misfit")
+    return None
 
 
 def fixed_point_lstsq(batch: PoseBatch) -> tuple[FloatArray, FloatArray]:

@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from cgi_infer.core.arrays import BoolArray, FloatArray, IntArray
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.rotations import (
     conjugate_quats_xyzw,
@@ -688,7 +689,7 @@ def simulate_session(
     rate_hz: float = 120.0,
     ft_rate_hz: float = 1000.0,
     options: SimulationOptions | None = None,
-    types: Sequence[str] = CONSTRAINT_TYPES,
+    types: Sequence[str] = PAPER_CONSTRAINT_TYPES,
     gentle: bool = False,
     sensor_bias_axis: tuple[float, float] | None = (0.04, 0.002),
     sensor_drift_n_per_min: float = 0.03,
@@ -697,7 +698,7 @@ def simulate_session(
 ) -> SimulatedDemonstration:
     """A long recording session: ``n_interactions`` interactions, about ``duration_s`` long.
 
-    The interactions cycle through ``types`` (default: all six), each cycle in a fresh
+    The interactions cycle through ``types`` (default: the paper's six), each cycle in a fresh
     random order. Tongs: lead-in idle (1-2 s), then interactions of 1.5-4 s separated by
     releases (idle, tongs open) of 0.5-3 s, then a lead-out idle (1-2 s); free arms while
     open, no carry (each interaction starts where the previous one left the object), the

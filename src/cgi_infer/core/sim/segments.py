@@ -1,6 +1,6 @@
 """Synthetic demonstrations of single constrained segments, the ground truth of the tests.
 
-Each of the six constraint types is simulated from first principles, independently of
+Each constraint type is simulated from first principles, independently of
 the inference code: the motion is generated from the constraint's free coordinates
 (smooth random functions of time with exact analytic derivatives) and the wrench the
 tool applies is assembled quasi-statically from
@@ -53,6 +53,7 @@ DOF: dict[str, int] = {
     "planar": 3,
     "prismatic": 1,
     "axial_rotation": 1,
+    "point_on_line": 4,
 }
 
 # Geometry ranges (m, rad).
@@ -325,7 +326,7 @@ def _tilted(u: FloatArray, du: FloatArray, q0: FloatArray) -> tuple[FloatArray, 
 
 
 # ---------------------------------------------------------------------------------------
-# The six constraint types. Each gets the start pose (r0, q0), the time base and returns
+# The constraint types. Each gets the start pose (r0, q0), the time base and returns
 # the kinematics (free coordinates zero at t = 0, so the object starts at (r0, q0)) and
 # the carried wrench.
 
@@ -483,6 +484,36 @@ def _axial_rotation(rng: np.random.Generator, t: FloatArray, duration: float, r0
     return _Motion(params, position, q, velocity, omega, force, moment)
 
 
+def _point_on_line(rng: np.random.Generator, t: FloatArray, duration: float, r0: FloatArray,
+                   q0: FloatArray, opt: SimulationOptions) -> _Motion:
+    """A body point (a tip, a bead) slides along a world line while the body tilts
+    freely about it; the line carries two forces normal to it at the point."""
+    a0 = matrices_from_quats_xyzw(q0)
+    direction = random_direction(rng)
+    e1, e2 = _perpendicular_basis(direction, rng)
+    contact0 = r0 + rng.uniform(*_CONTACT_OFFSET_M) * _random_unit_vector(rng)
+    s_body = a0.T @ (contact0 - r0)
+
+    amp_tilt = rng.uniform(20.0, 35.0, size=3) * _DEG
+    u, du = _free_coordinates(rng, t, duration, amp_tilt, "peak")
+    x, dx = _free_coordinates(rng, t, duration, np.array([rng.uniform(0.08, 0.2)]), "range")
+    q, omega = _tilted(u, du, q0)
+    contact = contact0[None, :] + x[:, 0:1] * direction[None, :]
+    lever = np.einsum("nij,j->ni", matrices_from_quats_xyzw(q), s_body)  # s* - r
+    position = contact - lever
+    velocity = dx[:, 0:1] * direction[None, :] - np.cross(omega, lever)
+
+    w = _bounded_signals(rng, t, 2)
+    force = opt.reaction_force_n * (w @ np.stack([e1, e2]))
+    moment = np.cross(lever, force)
+    params: dict[str, list[float] | float] = {
+        "line_direction_world": _floats(direction),
+        "line_point_world": _floats(_foot_from_origin(contact0, direction)),
+        "point_body": _floats(s_body),
+    }
+    return _Motion(params, position, q, velocity, omega, force, moment)
+
+
 _BUILDERS = {
     "fixed_point": _fixed_point,
     "point_on_plane": _point_on_plane,
@@ -490,6 +521,7 @@ _BUILDERS = {
     "planar": _planar,
     "prismatic": _prismatic,
     "axial_rotation": _axial_rotation,
+    "point_on_line": _point_on_line,
 }
 
 
