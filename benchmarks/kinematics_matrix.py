@@ -41,7 +41,8 @@ from cgi_infer.io.sync import SyncOptions, pose_velocities
 
 AXES = {"prismatic": "axis_direction_world", "axial_rotation": "axis_direction_world",
         "concentric_cylinder": "axis_direction_world", "planar": "plane_normal_world",
-        "point_on_plane": "plane_normal_world", "point_on_line": "line_direction_world"}
+        "point_on_plane": "plane_normal_world", "point_on_line": "line_direction_world",
+        "screw": "axis_direction_world"}
 NOISE = NoiseModel(position_m=2e-3, orientation_rad=5e-3, velocity_mps=0.0,
                    angular_velocity_radps=0.0, force_n=0.0, moment_nm=0.0)
 

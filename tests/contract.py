@@ -11,6 +11,7 @@ CONTRACT_PARAMETERS: dict[str, set[str]] = {
     "prismatic": {"axis_direction_world", "axis_point_world"},
     "axial_rotation": {"axis_direction_world", "axis_point_world", "radius"},
     "point_on_line": {"line_direction_world", "line_point_world", "point_body"},
+    "screw": {"axis_direction_world", "axis_point_world", "pitch_m_per_rad"},
 }
 DIRECTION_PARAMETERS = {"plane_normal_world", "axis_direction_world", "normal_body",
                         "line_direction_world"}

@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from cgi_infer.cli.main import main
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from tests.contract import CONTRACT_PARAMETERS, DIRECTION_PARAMETERS
 
 # docs/format.md: parameter names by constraint type
@@ -273,7 +274,8 @@ def test_session_default_interactions_and_usage(
     (entry,) = read_truth(tmp_path / "a" / "truth.json")
     assert len(entry["segments"]) == 6  # 0.15 per second
     check_entry(entry, tmp_path / "a", [s["type"] for s in entry["segments"]], "constraint_sabre")
-    assert {s["type"] for s in entry["segments"]} == set(PARAMS)
+    # by default the paper's six types (the others only when named with --type)
+    assert {s["type"] for s in entry["segments"]} == set(PAPER_CONSTRAINT_TYPES)
     # --interactions without --session is a usage error; nothing written
     code, stdout, err = run(["simulate", "--out", str(tmp_path / "b"), "--interactions", "3"],
                             capsys)

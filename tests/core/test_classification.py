@@ -200,3 +200,33 @@ def test_full_criteria_beat_position_votes_on_ambiguous_cases() -> None:
         ).constraint == "fixed_point"
     assert full >= len(seeds) - 1
     assert full > votes_only
+
+
+# -- the screw and the hinge it nests -----------------------------------------------------
+
+
+def test_the_nested_screw_rule_decides_screw_against_hinge(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Screw trial 6: the hinge passes the screw's few-mm advance at Table 3's 10 mm and
+    carries its wrenches, so the votes differ by noise (499 to 498 when found); the
+    supported screw wins because it nests the hinge. Without the rule the hinge wins."""
+    import cgi_infer.core.infer as infer_module
+
+    seed = trial_seed("screw", 6)
+    result = run("screw", seed)
+    votes = result.votes
+    assert result.constraint == "screw"
+    assert abs(votes["screw"] - votes["axial_rotation"]) <= 0.05 * result.n_samples
+    assert result.to_report()["confidence"]["runner_up"] == "axial_rotation"
+    monkeypatch.setattr(infer_module, "NESTED_VOTE_SHARE", 2.0)  # never
+    assert run("screw", seed).constraint == "axial_rotation"
+
+
+@pytest.mark.parametrize("trial", range(5))
+def test_a_hinge_is_never_a_screw(trial: int) -> None:
+    """On a hinge the screw's pitch advances it by noise: not supported, excluded."""
+    result = run("axial_rotation", trial_seed("axial_rotation", trial))
+    assert result.constraint == "axial_rotation"
+    screw = next(c for c in result.candidates if c.constraint == "screw")
+    assert screw.unsupported is not None and "a hinge" in screw.unsupported
+    assert "not supported by the motion" in screw.to_report()["excluded"]

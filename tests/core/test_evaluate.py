@@ -419,6 +419,17 @@ def test_point_on_line_errors() -> None:
     assert errors["point_body_mm"].mean == pytest.approx(1.0)
 
 
+def test_screw_pitch_error_is_the_lead_error() -> None:
+    truth_params = {"axis_direction_world": [0.0, 0.0, 1.0], "axis_point_world": [0.1, 0.0, 0.0],
+                    "pitch_m_per_rad": 0.001}
+    reported = dict(truth_params, pitch_m_per_rad=0.0011)
+    truth = [truth_seg(0, 5, "screw", truth_params)]
+    report = [rep_seg(0, 5, "screw", reported)]
+    errors = only_type(run(truth, report), "screw").errors
+    assert errors["pitch_mm_per_turn"].mean == pytest.approx(2 * np.pi * 0.1)
+    assert errors["axis_direction_world_deg"].mean == pytest.approx(0.0)
+
+
 # --------------------------------------------------------------------------- parsing
 
 

@@ -93,6 +93,9 @@ def parameter_errors(sim: SimulatedSegment, fitted: dict[str, Any]) -> dict[str,
             fitted["line_point_world"], fitted["line_direction_world"], near)
     if "radius" in truth:
         errors["radius"] = abs(float(fitted["radius"]) - float(truth["radius"]))
+    if "pitch_m_per_rad" in truth:  # m/rad: compared in metres per radian of turn
+        errors["pitch_m_per_rad"] = abs(float(fitted["pitch_m_per_rad"])
+                                        - float(truth["pitch_m_per_rad"]))
     return errors
 
 

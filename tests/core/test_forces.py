@@ -156,7 +156,8 @@ def test_wrong_model_leaves_an_error(constraint: str) -> None:
 # absorbed friction force leaves a moment along the axis, removed as friction moment).
 # Fitting friction jointly with the multipliers (columns (v_hat, 0), (0, omega_hat)
 # appended to J) would remove it exactly.
-EXACT_SEQUENTIAL = ("planar", "prismatic", "axial_rotation")
+# The screw too (like the hinge); point_on_line leaks like point_on_plane.
+EXACT_SEQUENTIAL = ("planar", "prismatic", "axial_rotation", "screw")
 
 
 def _worst_friction_errors(constraint: str, friction: str) -> tuple[float, float]:

@@ -254,3 +254,94 @@ def test_a_line_through_a_ball_joint_is_not_determined(seed: int) -> None:
         assert (reason is None) == determined, reason
         if not determined:
             assert "every line through it fits" in str(reason)
+
+
+# -- the screw: the turn along the motion, its anchoring, its support -------------------
+
+
+def _screw_segment(seed: int, noise: bool = False):  # type: ignore[no-untyped-def]
+    from cgi_infer.core.sim import NoiseModel, SimulationOptions, simulate_segment
+
+    options = SimulationOptions() if noise else SimulationOptions(noise=NoiseModel.none())
+    return simulate_segment("screw", np.random.default_rng(seed), options)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_screw_equations_hold_over_several_turns_on_any_time_ordered_subset(seed: int
+                                                                           ) -> None:
+    """Phi = 0 on the true helix however many turns it makes, and the same equations on
+    every time-ordered subset (the turn is anchored to the thread, not to the first
+    sample); a wrong pitch violates them."""
+    from cgi_infer.core.fit import batch_from_samples
+    from cgi_infer.core.models.screw import PITCH, turn_angles
+
+    sim = _screw_segment(seed)
+    model = MODELS["screw"]
+    truth = sim.truth
+    alpha = model.alpha_from_report(sim.params, (truth.position[0], truth.quat_xyzw[0]))
+    batch = batch_from_samples(truth)
+    assert np.abs(model.phi(batch, alpha)).max() < 1e-9
+    assert np.abs(model.delta_phi(batch, alpha)).max() < 1e-9
+    theta = turn_angles(batch, alpha)
+    assert np.ptp(theta) > np.pi  # more than half a turn: the angle is unwrapped
+    rng = np.random.default_rng(seed)
+    for start in (1, len(batch) // 3, len(batch) // 2):
+        index = np.sort(rng.choice(np.arange(start, len(batch)), 80, replace=False))
+        sub = batch.take(index)
+        np.testing.assert_allclose(model.phi(sub, alpha), model.phi(batch, alpha)[index],
+                                   atol=1e-9)
+    wrong = alpha.copy()
+    wrong[PITCH] *= 1.1
+    assert np.abs(model.phi(batch, wrong)[:, 2]).max() > 1e-4
+
+
+def test_screw_pitch_sign_is_the_handedness_and_survives_a_flipped_axis() -> None:
+    """Right-handed (p > 0): turning positively about a advances along a; the report's
+    axis flipped gives the same pitch and the same equations."""
+    from cgi_infer.core.fit import batch_from_samples
+    from cgi_infer.core.rotations import rotvecs_from_matrices
+
+    model = MODELS["screw"]
+    for seed in range(6):
+        sim = _screw_segment(seed)
+        truth = sim.truth
+        batch = batch_from_samples(truth)
+        a = np.asarray(sim.params["axis_direction_world"])
+        advance = (truth.position[-1] - truth.position[0]) @ a
+        rel = np.einsum("nij,kj->nik", batch.A, batch.A[0])
+        turn = np.unwrap(rotvecs_from_matrices(rel) @ a)
+        pitch = float(sim.params["pitch_m_per_rad"])  # type: ignore[arg-type]
+        assert advance == pytest.approx(pitch * (turn[-1] - turn[0]), abs=1e-9)
+        flipped = dict(sim.params, axis_direction_world=(-a).tolist())
+        alpha = model.alpha_from_report(flipped, (truth.position[0], truth.quat_xyzw[0]))
+        assert np.abs(model.phi(batch, alpha)).max() < 1e-9
+        assert model.report_parameters(alpha, batch)["pitch_m_per_rad"] == pytest.approx(pitch)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
+def test_screw_pitch_is_recovered_at_the_default_noise(seed: int) -> None:
+    from cgi_infer.core.fit import batch_from_samples, fit_model
+
+    sim = _screw_segment(seed + 40, noise=True)
+    model = MODELS["screw"]
+    batch = batch_from_samples(sim.samples)
+    fit = fit_model(model, batch, rng=np.random.default_rng(seed))
+    got = model.report_parameters(fit.alpha, batch)["pitch_m_per_rad"]
+    want = float(sim.params["pitch_m_per_rad"])  # type: ignore[arg-type]
+    assert got == pytest.approx(want, rel=0.02)
+    assert model.kinematic_support(batch, fit.alpha) is None
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_screw_fitted_to_a_hinge_is_a_hinge(seed: int) -> None:
+    """On a hinge's motion the screw's pitch advances it by noise only: not supported, so
+    the hinge (the same DOF, one parameter fewer) keeps the segment."""
+    from cgi_infer.core.fit import batch_from_samples, fit_model
+    from cgi_infer.core.sim import SimulationOptions, simulate_segment
+
+    sim = simulate_segment("axial_rotation", np.random.default_rng(seed), SimulationOptions())
+    model = MODELS["screw"]
+    batch = batch_from_samples(sim.samples)
+    fit = fit_model(model, batch, rng=np.random.default_rng(seed))
+    reason = model.kinematic_support(batch, fit.alpha)
+    assert reason is not None and reason.endswith("a hinge")

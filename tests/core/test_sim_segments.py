@@ -106,6 +106,18 @@ def _check_geometry(seg: SimulatedSegment) -> None:
         if c == "prismatic":
             assert np.max(_distance_to_line(r, p, axis)) < tol
             assert np.max(np.abs(a - a[0])) < 1e-12
+        elif c == "screw":
+            pitch = _scalar(seg, "pitch_m_per_rad")
+            _assert_rotation_about(a, axis)
+            # the body origin stays at its distance from the axis ...
+            dist = _distance_to_line(r, p, axis)
+            assert np.max(np.abs(dist - dist[0])) < tol
+            # ... and advances along it by the pitch times the turn about it
+            turn = np.unwrap(_relative_rotvecs(a) @ axis)  # continuous over the turns
+            rel = np.einsum("nij,kj->nik", a, a[0])
+            along = np.einsum("nij,j->ni", rel, r[0] - p) + np.outer(pitch * turn, axis)
+            np.testing.assert_allclose(r - p, along, atol=1e-9)
+            assert 3e-3 <= abs(2 * np.pi * pitch) <= 10e-3  # the lead, m per turn
         elif c == "concentric_cylinder":
             s = _vec(seg, "point_body")
             s_world = a @ s
@@ -194,6 +206,12 @@ def _check_reaction_space(seg: SimulatedSegment) -> None:
             s_world = a @ _vec(seg, "point_body")
             np.testing.assert_allclose(f @ axis, 0.0, atol=tol)
             np.testing.assert_allclose((m - np.cross(s_world, f)) @ axis, 0.0, atol=tol)
+        elif c == "screw":
+            # the axial moment about the axis is -pitch times the axial force
+            pitch = _scalar(seg, "pitch_m_per_rad")
+            np.testing.assert_allclose((m - np.cross(p - r, f)) @ axis, -pitch * (f @ axis),
+                                       atol=tol)
+            assert np.min(np.abs(f @ axis)) >= 0.0 and np.max(np.abs(f @ axis)) > 0.1
         else:
             np.testing.assert_allclose((m - np.cross(p - r, f)) @ axis, 0.0, atol=tol)
     # a real, non-trivial load
@@ -325,6 +343,12 @@ def test_motion_excites_the_geometry(seed: int) -> None:
     travel = (seg.truth.position - seg.truth.position[0]) @ _vec(seg, "axis_direction_world")
     assert 0.08 - 1e-9 <= span(travel) <= 0.25 + 1e-9
 
+    seg = _sim("screw", seed)
+    ang = _signed_angles(_matrices(seg.truth.quat_xyzw), _vec(seg, "axis_direction_world"))
+    assert 150 * DEG <= span(ang) <= 750 * DEG  # the steady turn, give or take the wobble
+    advance = (seg.truth.position - seg.truth.position[0]) @ _vec(seg, "axis_direction_world")
+    assert span(advance) >= 0.5 * 3e-3 - 1e-12  # at least half a turn of a 3 mm lead
+
     seg = _sim("concentric_cylinder", seed)
     axis = _vec(seg, "axis_direction_world")
     a = _matrices(seg.truth.quat_xyzw)
@@ -383,7 +407,7 @@ def test_constants_and_errors() -> None:
     assert DOF["fixed_point"] == 3 and DOF["point_on_plane"] == 5
     assert DOF["concentric_cylinder"] == 2 and DOF["planar"] == 3
     assert DOF["prismatic"] == 1 and DOF["axial_rotation"] == 1
-    assert DOF["point_on_line"] == 4
+    assert DOF["point_on_line"] == 4 and DOF["screw"] == 1
     with pytest.raises(CoreError, match="hinge"):
         _sim("hinge", 0)
     with pytest.raises(CoreError, match="rate_hz"):

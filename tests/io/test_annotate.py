@@ -496,3 +496,26 @@ def test_point_on_line_draws_its_line_and_body_point() -> None:
     along = np.sort((ends - foot) @ d)
     assert along[0] < -0.1 and along[1] > 0.3  # covers the slide
     assert abs((centre - foot) @ d - slide.mean()) < 1e-9
+
+
+def test_screw_draws_an_arrow_on_its_axis() -> None:
+    from types import SimpleNamespace
+
+    from cgi_infer.core.models.screw import ScrewParameters
+    from cgi_infer.io.annotate import segment_shapes
+
+    d = np.array([2.0, -1.0, 2.0]) / 3.0
+    foot = np.array([0.1, 0.2, 0.0])  # foot @ d == 0
+    r = foot + np.linspace(0.0, 0.01, 30)[:, None] * d + np.array([0.1, 0.2, 0.0])
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (30, 1))
+    params = ScrewParameters(axis_direction_world=(d[0], d[1], d[2]),
+                             axis_point_world=(foot[0], foot[1], foot[2]),
+                             pitch_m_per_rad=0.001)
+    seg = SimpleNamespace(constraint="screw", parameters=params)
+    shapes, _ = segment_shapes(seg, "segment 0", r, q)  # type: ignore[arg-type]
+    (arrow,) = [s for s in shapes if s.kind == "arrow"]
+    off = np.array(arrow.position) - foot
+    assert np.linalg.norm(off - (off @ d) * d) < 1e-12  # the tail on the axis
+    x, y, z, w = arrow.orientation
+    x_axis = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)])
+    assert parallel(x_axis, d) and arrow.size >= 0.2

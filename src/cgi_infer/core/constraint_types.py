@@ -20,6 +20,7 @@ PAPER_CONSTRAINT_TYPES: tuple[str, ...] = (
 #: Types cgi adds to the paper's (a departure: docs/format.md, Constraint types).
 EXTENDED_CONSTRAINT_TYPES: tuple[str, ...] = (
     "point_on_line",
+    "screw",
 )
 
 #: Every type, the paper's first, in the order reports and tables list them.

@@ -57,7 +57,7 @@ VECTOR_PARAMETERS: frozenset[str] = frozenset(
         "line_point_world",
     }
 )
-SCALAR_PARAMETERS: frozenset[str] = frozenset({"plane_offset", "radius"})
+SCALAR_PARAMETERS: frozenset[str] = frozenset({"plane_offset", "radius", "pitch_m_per_rad"})
 #: Direction parameters (non-zero, compared up to sign).
 DIRECTION_PARAMETERS: frozenset[str] = frozenset(
     {"axis_direction_world", "plane_normal_world", "normal_body", "line_direction_world"}
@@ -77,6 +77,7 @@ METRICS: dict[str, str] = {
     "line_direction_world_deg": "deg",
     "line_point_world_mm": "mm",
     "line_distance_mm": "mm",
+    "pitch_mm_per_turn": "mm",
 }
 
 
@@ -557,6 +558,9 @@ def geometric_errors(
                 vec(reported, "plane_offset"),
             )
         )
+    if both("pitch_m_per_rad"):  # the error of the lead, the advance per turn
+        out["pitch_mm_per_turn"] = 1e3 * 2.0 * math.pi * abs(
+            float(reported["pitch_m_per_rad"]) - float(truth["pitch_m_per_rad"]))
     if both("radius"):
         out["radius_mm"] = 1e3 * abs(float(reported["radius"]) - float(truth["radius"]))
     return {k: out[k] for k in METRICS if k in out}

@@ -66,8 +66,8 @@ class CandidateResult:
     t_ns: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     description_length: float | None = None
     not_determined: str | None = None
-    #: Kinematics only: why the motion does not support the model (its
-    #: ``kinematic_support``), or None.
+    #: Why the motion does not support the model (its ``kinematic_support``: None for
+    #: the paper's six), or None; such a model cannot win.
     unsupported: str | None = None
 
     @property
@@ -102,7 +102,7 @@ class CandidateResult:
             moment_ok=None if self.moment_ok is None else int(self.moment_ok.sum()),
             eligible=int(self.eligible.sum()),
             fit_error_mean=self.fit_error["mean"],
-            converged=self.fit.success,
+            converged=self.fit.success and self.unsupported is None,
         )
 
     def to_report(self) -> dict[str, Any]:
@@ -446,6 +446,7 @@ def score_candidate(
     return CandidateResult(
         model=model,
         fit=fit,
+        unsupported=model.kinematic_support(batch, alpha),
         record=model.parameters(alpha, batch),
         kinematic_error=kin,
         criteria=criteria,
@@ -633,6 +634,26 @@ def infer_segment(
     )
 
 
+#: A model cgi adds that nests the vote winner (``ConstraintModel.nests``: the screw
+#: nests the hinge) wins instead when the motion supports it and it has at least this
+#: share of the winner's votes: with Table 3's 10 mm hinge threshold the hinge passes
+#: a screw's advance of a few mm, and its reaction carries the screw's wrenches, so the
+#: votes cannot separate them (they differ by noise); the determined pitch does. A
+#: departure (the paper has no nested models).
+NESTED_VOTE_SHARE = 0.95
+
+
+def _prefer_nesting(candidates: Sequence[CandidateResult], winner: str, mode: str) -> str:
+    """The voted ``winner``, or the supported model nesting it (:data:`NESTED_VOTE_SHARE`)."""
+    counts = vote_counts([c.votes() for c in candidates], mode)
+    won = counts.get(winner, 0)
+    nesting = [c for c in candidates if c.model.nests == winner and c.votes().converged
+               and counts[c.constraint] > 0 and counts[c.constraint] >= NESTED_VOTE_SHARE * won]
+    if not nesting:
+        return winner
+    return max(nesting, key=lambda c: counts[c.constraint]).constraint
+
+
 def _decide(
     candidates: Sequence[CandidateResult], samples: Samples, mode: str,
     options: InferenceOptions,
@@ -650,6 +671,8 @@ def _decide(
         kinematic_fraction=options.kinematic_fraction,
         undecided_ties=options.undecided_ties,
     )
+    if mode != "kinematics":
+        winner = _prefer_nesting(candidates, winner, mode)
     extra: dict[str, Any] = {}
     if mode == "kinematics":
         fit_samples = batch_from_samples(samples)
@@ -673,7 +696,8 @@ def _decide(
     elif any(c.constraint == winner for c in candidates):
         counts = vote_counts([c.votes() for c in candidates], mode)
         runner, margin, share = vote_margin(
-            {c.constraint: counts[c.constraint] for c in candidates if c.fit.success}, winner,
+            {c.constraint: counts[c.constraint] for c in candidates
+             if c.fit.success and c.unsupported is None}, winner,
             n)
         extra["confidence"] = segment_confidence("votes", runner, margin, share).to_report()
     return winner, candidates, extra

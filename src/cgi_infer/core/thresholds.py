@@ -36,8 +36,14 @@ PAPER_THRESHOLDS: dict[str, Thresholds] = {
 #:   friction left over; 0.02 N m is planar's threshold). Point_on_plane's 0.5 N m would
 #:   let a collar's or a drawer's carried moments (the simulator's 0.15 N m scale) pass
 #:   as a bead's.
+#: * screw: position 2 mm from concentric_cylinder (the same criterion: a body point on
+#:   the axis against its place there; the hinge's 10 mm, made for the hinge's circle
+#:   criterion, let a screw take a collar's turn-and-slide, 174 votes to the collar's
+#:   154, and a ball joint), force and moment from axial_rotation (the screw carries the
+#:   hinge's wrenches but for the axial coupling).
 EXTENDED_THRESHOLDS: dict[str, Thresholds] = {
     "point_on_line": Thresholds(position=0.0005, force=0.05, moment=0.02),
+    "screw": Thresholds(position=0.002, force=0.02, moment=0.2),
 }
 
 #: Every type's default: Table 3 for the paper's six, :data:`EXTENDED_THRESHOLDS` for the

@@ -72,6 +72,7 @@ TYPE_RGB: dict[str, tuple[float, float, float]] = {
     "prismatic": (0.58, 0.4, 0.74),
     "axial_rotation": (0.55, 0.34, 0.29),
     "point_on_line": (0.89, 0.47, 0.76),
+    "screw": (0.74, 0.74, 0.13),
 }
 _GREY = (0.6, 0.6, 0.6)
 _MAGIC = b"\x89MCAP0\r\n"
@@ -279,7 +280,7 @@ def segment_shapes(seg: SegmentReport, where: str, r: np.ndarray, q: np.ndarray
         shapes.append(Shape("line", (0.0, 0.0, 0.0), size=0.003,
                             points=tuple(_t(x) for x in traced[::step])))
         centre = traced.mean(axis=0)
-    if kind in ("axial_rotation", "prismatic", "concentric_cylinder"):
+    if kind in ("axial_rotation", "prismatic", "concentric_cylinder", "screw"):
         d = _vec(p, "axis_direction_world", where, unit=True)
         a = _vec(p, "axis_point_world", where)
         along = (traced - a) @ d

@@ -59,6 +59,7 @@ TYPE_COLOURS: dict[str, str] = {
     "prismatic": "#9467bd",
     "axial_rotation": "#8c564b",
     "point_on_line": "#e377c2",
+    "screw": "#bcbd22",
     "unknown": "#7f7f7f",
 }
 _EXTRA_COLOURS = ("#e377c2", "#bcbd22", "#17becf", "#aec7e8")

@@ -14,6 +14,7 @@ from cgi_infer.core.models.planar import Planar
 from cgi_infer.core.models.point_on_line import PointOnLine
 from cgi_infer.core.models.point_on_plane import PointOnPlane
 from cgi_infer.core.models.prismatic import Prismatic
+from cgi_infer.core.models.screw import Screw
 
 MODELS: dict[str, ConstraintModel] = {
     "fixed_point": FixedPoint(),
@@ -23,6 +24,7 @@ MODELS: dict[str, ConstraintModel] = {
     "prismatic": Prismatic(),
     "axial_rotation": AxialRotation(),
     "point_on_line": PointOnLine(),
+    "screw": Screw(),
 }
 
 __all__ = ["MODELS", "ConstraintModel", "Evaluation", "PoseBatch", "ReportParameters"]

@@ -85,6 +85,11 @@ class ConstraintModel(ABC):
     #: The slice of ``alpha`` holding the body point s_bar the position criterion
     #: measures (None: it measures the body origin).
     body_point_slice: ClassVar[slice | None] = None
+    #: The paper model this one contains as a special case (the screw: the hinge, pitch
+    #: 0), or None. When the votes go to that model and this one, supported by the motion
+    #: (:meth:`kinematic_support`: its extra parameter determined), has nearly as many
+    #: (:data:`NESTED_VOTE_SHARE`), this one wins (see ``core.infer``).
+    nests: ClassVar[str | None] = None
 
     def criterion_lever(self, alpha: FloatArray) -> float:
         """Distance (m) from the body origin to the body point the position criterion
@@ -132,12 +137,14 @@ class ConstraintModel(ABC):
         return None
 
     def kinematic_support(self, batch: PoseBatch, alpha: FloatArray) -> str | None:
-        """Kinematics only: why the motion does not support this model although its fit
-        converged and its geometry is determined, or None. None for the paper's six (the
-        description length decides alone); the models cgi adds must also fit at the
-        noise (:func:`misfit_reason`), a departure, so that a model that constrains more
-        dimensions does not win by hiding a smooth misfit below the description
-        length's noise level (twice the white noise)."""
+        """Why the motion does not support this model although its fit converged, or
+        None; a model it does not support cannot win (in every selection mode). None for
+        the paper's six (their votes and description lengths decide alone). The models
+        cgi adds (a departure) must fit at the noise (:func:`misfit_reason`: a model that
+        constrains more dimensions must not win by hiding a smooth misfit below the
+        description length's noise level, twice the white noise), and one that nests a
+        paper model must differ from it (a screw whose pitch does not advance it is a
+        hinge)."""
         return None
 
     @abstractmethod

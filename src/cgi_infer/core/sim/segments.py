@@ -54,6 +54,7 @@ DOF: dict[str, int] = {
     "prismatic": 1,
     "axial_rotation": 1,
     "point_on_line": 4,
+    "screw": 1,
 }
 
 # Geometry ranges (m, rad).
@@ -514,6 +515,47 @@ def _point_on_line(rng: np.random.Generator, t: FloatArray, duration: float, r0:
     return _Motion(params, position, q, velocity, omega, force, moment)
 
 
+def _screw(rng: np.random.Generator, t: FloatArray, duration: float, r0: FloatArray,
+           q0: FloatArray, opt: SimulationOptions) -> _Motion:
+    """A screw (a vice's spindle, a cap) turned steadily one way about its axis by half
+    a turn to two turns (with a wobble of 10-30 degrees), advancing along it by the
+    pitch times the turn (lead 3-10 mm per turn, 30 % left-handed); it carries every
+    wrench that does no work on that twist."""
+    axis = random_direction(rng)
+    e1, e2 = _perpendicular_basis(axis, rng)
+    radius = rng.uniform(*_HINGE_RADIUS_M)
+    centre = r0 + radius * e1  # s* at the start: the axis point closest to the body origin
+    lead = rng.uniform(0.003, 0.010) * (1.0 if rng.uniform() < 0.7 else -1.0)
+    pitch = lead / (2.0 * np.pi)
+    # one steady turn (minimum jerk) with a hand's wobble on it: a screw is driven one way
+    total = rng.uniform(180.0, 720.0) * _DEG * (1.0 if rng.uniform() < 0.5 else -1.0)
+    s, ds = _min_jerk(t / duration)
+    wobble, dwobble = _free_coordinates(rng, t, duration,
+                                        np.array([rng.uniform(10.0, 30.0) * _DEG]), "range")
+    theta = total * s[:, None] + wobble
+    dtheta = total * (ds / duration)[:, None] + dwobble
+    q = _rotations_about(axis, theta[:, 0], q0)
+    q_rel = quats_xyzw_from_rotvecs(theta[:, 0:1] * axis[None, :])
+    arm = np.einsum("nij,j->ni", matrices_from_quats_xyzw(q_rel), r0 - centre)  # r - s*
+    s_star = centre[None, :] + pitch * theta[:, 0:1] * axis[None, :]
+    position = s_star + arm
+    omega = dtheta[:, 0:1] * axis[None, :]
+    velocity = pitch * omega + np.cross(omega, arm)
+
+    w = _bounded_signals(rng, t, 5)
+    force = opt.reaction_force_n * w[:, :3]
+    # about s*: moments normal to the axis, and -p times the axial force about it
+    moment_s = (opt.reaction_moment_nm * (w[:, 3:] @ np.stack([e1, e2]))
+                - pitch * (force @ axis)[:, None] * axis[None, :])
+    moment = moment_s + np.cross(-arm, force)
+    params: dict[str, list[float] | float] = {
+        "axis_direction_world": _floats(axis),
+        "axis_point_world": _floats(_foot_from_origin(centre, axis)),
+        "pitch_m_per_rad": float(pitch),
+    }
+    return _Motion(params, position, q, velocity, omega, force, moment)
+
+
 _BUILDERS = {
     "fixed_point": _fixed_point,
     "point_on_plane": _point_on_plane,
@@ -522,6 +564,7 @@ _BUILDERS = {
     "prismatic": _prismatic,
     "axial_rotation": _axial_rotation,
     "point_on_line": _point_on_line,
+    "screw": _screw,
 }
 
 
