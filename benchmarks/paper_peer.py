@@ -58,6 +58,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from cgi_infer.core.arrays import FloatArray
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.fit import batch_from_samples, fit_sample_indices, objective
 from cgi_infer.core.forces import constraint_wrench_basis, unit_or_zero, wrench_criteria
 from cgi_infer.core.infer import infer_segment
@@ -66,6 +67,9 @@ from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.sim import CONSTRAINT_TYPES, SimulationOptions, simulate_segment
 from cgi_infer.core.thresholds import PAPER_THRESHOLDS
+
+#: The paper's six models: the peer is the paper's computation.
+PAPER_MODELS = {name: MODELS[name] for name in PAPER_CONSTRAINT_TYPES}
 
 RATE_HZ = 120.0
 NS = 1_000_000_000
@@ -176,7 +180,7 @@ def peer_infer(samples: Samples, *, peer_samples: int = 0, fd: bool = False,
     fit_ns = crit_ns = rest_ns = 0
     votes: dict[str, int] = {}
     alphas: dict[str, FloatArray] = {}
-    for name, model in MODELS.items():
+    for name, model in PAPER_MODELS.items():
         t0 = time.perf_counter_ns()
         alpha, _ = peer_fit(model, fit_batch)
         t1 = time.perf_counter_ns()
@@ -193,7 +197,7 @@ def peer_infer(samples: Samples, *, peer_samples: int = 0, fd: bool = False,
         crit_ns += round((t2 - t1) * n / m)
         rest_ns += t3 - t2
         alphas[name] = alpha
-    winner = min(MODELS, key=lambda c: (-votes[c], MODELS[c].dof))
+    winner = min(PAPER_MODELS, key=lambda c: (-votes[c], PAPER_MODELS[c].dof))
     return PeerResult(winner, votes, fit_ns, crit_ns, m, rest_ns, alphas)
 
 
@@ -214,7 +218,7 @@ def agreement(samples: Samples, alphas: dict[str, FloatArray], *, fd: bool = Fal
     f_scale = max(float(np.abs(samples.force).max()), 1e-12)
     n_scale = max(float(np.abs(samples.moment).max()), 1e-12)
     out = []
-    for name, model in MODELS.items():
+    for name, model in PAPER_MODELS.items():
         alpha = alphas[name]
         peer = peer_criteria(model, batch, alpha, samples.force, samples.moment, fd=fd,
                              index=index, gtol=gtol)

@@ -29,7 +29,7 @@ TRUTH = {e["file"]: e for e in json.loads((SAMPLE_DATA / "truth.json").read_text
 # docs/format.md (parameters) and the README's DOF column
 PARAMS = CONTRACT_PARAMETERS
 DOF = {"fixed_point": 3, "point_on_plane": 5, "concentric_cylinder": 2, "planar": 3,
-       "prismatic": 1, "axial_rotation": 1}
+       "prismatic": 1, "axial_rotation": 1, "point_on_line": 4, "screw": 1}
 REPORT_KEYS = {"schema_version", "generated_by", "recording", "config", "tool", "segments"}
 SEGMENT_KEYS = {"start", "end", "n_samples", "constraint", "dof", "parameters", "fit_error",
                 "votes", "candidates"}
@@ -87,7 +87,10 @@ def test_report_has_the_contract_keys(tongs_report: Report) -> None:
                                            cand["moment_ok"]) <= seg["n_samples"]
             assert 0 <= cand["fit_error"]["mean"] <= cand["fit_error"]["max"]
         # the winner: most eligible samples, ties to fewer degrees of freedom
-        best = max(cands.values(), key=lambda c: (c["eligible"], -DOF[c["constraint"]]))
+        # (among the models that can win: a type cgi adds the motion does not support is
+        # excluded)
+        best = max((c for c in cands.values() if "excluded" not in c),
+                   key=lambda c: (c["eligible"], -DOF[c["constraint"]]))
         assert kind == best["constraint"]
         assert seg["parameters"] == cands[kind]["parameters"]
         assert seg["fit_error"] == cands[kind]["fit_error"]

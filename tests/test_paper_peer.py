@@ -9,12 +9,15 @@ import numpy as np
 import pytest
 
 from cgi_infer.core.arrays import FloatArray
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.fit import batch_from_samples, fit_model
 from cgi_infer.core.forces import wrench_criteria
 from cgi_infer.core.models import MODELS
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.sim import SimulationOptions, simulate_segment
 from tests.scripts import load_script
+
+PAPER_MODELS = {name: MODELS[name] for name in PAPER_CONSTRAINT_TYPES}
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +31,7 @@ def fitted(ctype: str, seed: int) -> tuple[Samples, dict[str, FloatArray]]:
                            SimulationOptions(rate_hz=120.0, duration_s=0.25))
     batch = batch_from_samples(sim.samples)
     return sim.samples, {name: fit_model(model, batch, restarts=0, loss="linear").alpha
-                         for name, model in MODELS.items()}
+                         for name, model in PAPER_MODELS.items()}
 
 
 def test_per_sample_multipliers_equal_the_batched_solve(peer: ModuleType) -> None:
@@ -38,7 +41,7 @@ def test_per_sample_multipliers_equal_the_batched_solve(peer: ModuleType) -> Non
     samples, alphas = fitted("concentric_cylinder", 5)
     assert samples.force is not None and samples.moment is not None
     batch = batch_from_samples(samples)
-    for name, model in MODELS.items():
+    for name, model in PAPER_MODELS.items():
         alpha = alphas[name]
         got = peer.peer_criteria(model, batch, alpha, samples.force, samples.moment, gtol=1e-10)
         want = wrench_criteria(model, batch, alpha, samples.force, samples.moment,

@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cgi_infer.core.infer import SegmentResult, infer_segment
+from cgi_infer.core.infer import NESTED_VOTE_SHARE, SegmentResult, infer_segment
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.sim import CONSTRAINT_TYPES, SimulationOptions, simulate_segment
 from cgi_infer.core.thresholds import NOISE_JUSTIFIED_THRESHOLDS, PAPER_THRESHOLDS, Thresholds
@@ -89,7 +89,14 @@ def test_true_type_wins(constraint: str, trial: int) -> None:
     assert result.winner is not None and result.winner.constraint == constraint
     report = result.to_report()
     assert report["constraint"] == constraint
-    assert report["votes"][constraint] == max(report["votes"].values())
+    # the most votes among the models that can win; a model that nests the vote winner
+    # (the screw, the hinge) wins with nearly as many (core.infer.NESTED_VOTE_SHARE)
+    votes = report["votes"]
+    best = max(votes[c.constraint] for c in result.candidates if c.votes().converged)
+    if result.winner.model.nests is None:
+        assert votes[constraint] == best
+    else:
+        assert votes[constraint] >= NESTED_VOTE_SHARE * best
 
 
 # -- the paper's ambiguous pairs --------------------------------------------------------

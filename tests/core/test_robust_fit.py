@@ -364,8 +364,9 @@ def test_inference_refines_the_winner_under_a_tiny_budget(constraint: str) -> No
         assert "excluded" in report and "converge" in report["excluded"]
         assert c.votes().converged is False
     for c in result.candidates:
-        if c.fit.success:
-            assert c.votes().converged is True
+        if c.fit.success:  # can vote, unless the motion does not support it (a screw on a
+            # hinge: its pitch advances it by noise)
+            assert c.votes().converged is (c.unsupported is None)
 
 
 def test_votes_of_an_unconverged_fit_never_win() -> None:

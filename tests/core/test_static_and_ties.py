@@ -8,6 +8,7 @@ import pytest
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.infer import STATIC, infer_segment, motion_extent
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
@@ -216,6 +217,8 @@ def test_simulated_moving_segment_is_not_static(constraint: str) -> None:
 
 
 N = 1000
+#: The selection functions do not depend on the types; synthetic votes of the paper's six.
+SIX = PAPER_CONSTRAINT_TYPES
 # Distinct fit errors decide between the two 1-DOF models in the paper's tie-break.
 FIT_ERROR = {"prismatic": 2e-4, "axial_rotation": 3e-4, "planar": 1e-4,
              "fixed_point": 1e-4, "point_on_plane": 1e-5, "concentric_cylinder": 5e-5}
@@ -223,7 +226,7 @@ FIT_ERROR = {"prismatic": 2e-4, "axial_rotation": 3e-4, "planar": 1e-4,
 
 def _votes(counts: dict[str, int], field: str) -> list[Votes]:
     out = []
-    for name in CONSTRAINT_TYPES:
+    for name in SIX:
         c = counts[name]
         if field == "eligible":  # force mode: eligible decides, position counts differ
             out.append(Votes(name, DOF[name], position_ok=N - 7 * DOF[name], force_ok=c,
@@ -236,12 +239,12 @@ def _votes(counts: dict[str, int], field: str) -> list[Votes]:
 
 def _fewest_dof() -> str:
     """The paper's tie-break: fewest DOF, then the lower fit error."""
-    return min(CONSTRAINT_TYPES, key=lambda name: (DOF[name], FIT_ERROR[name]))
+    return min(SIX, key=lambda name: (DOF[name], FIT_ERROR[name]))
 
 
 @pytest.mark.parametrize(("mode", "field"), [("force", "eligible"), ("kinematics", "position")])
 def test_all_tied_votes_are_undecided(mode: str, field: str) -> None:
-    tied = _votes(dict.fromkeys(CONSTRAINT_TYPES, 950), field)
+    tied = _votes(dict.fromkeys(SIX, 950), field)
     assert all_tied(tied, mode)
     kw = {"min_fraction": 0.0, "kinematic_fraction": 0.9}
     assert select(tied, N, mode, undecided_ties=True, **kw) == "unknown"
@@ -255,7 +258,7 @@ def test_all_tied_votes_are_undecided(mode: str, field: str) -> None:
 @pytest.mark.parametrize(("mode", "field"), [("force", "eligible"), ("kinematics", "position")])
 def test_unequal_votes_are_not_tied_and_undecided_ties_has_no_effect(
         mode: str, field: str) -> None:
-    counts = dict.fromkeys(CONSTRAINT_TYPES, 950)
+    counts = dict.fromkeys(SIX, 950)
     counts["prismatic"] = 500  # fewest DOF, but not explaining enough in either mode
     counts["axial_rotation"] = 200
     counts["fixed_point"] = 990
@@ -271,12 +274,12 @@ def test_unequal_votes_are_not_tied_and_undecided_ties_has_no_effect(
 
 def test_all_tied_uses_the_modes_own_count() -> None:
     # Equal eligible counts but different position counts: tied in force mode only.
-    force_tied = _votes(dict.fromkeys(CONSTRAINT_TYPES, 800), "eligible")
+    force_tied = _votes(dict.fromkeys(SIX, 800), "eligible")
     assert all_tied(force_tied, "force")
     assert not all_tied(force_tied, "kinematics")
     assert not all_tied(force_tied, "position_votes")
     # Equal position counts, different eligible counts: tied in kinematics modes only.
-    kin_tied = _votes(dict.fromkeys(CONSTRAINT_TYPES, 800), "position")
+    kin_tied = _votes(dict.fromkeys(SIX, 800), "position")
     assert all_tied(kin_tied, "kinematics")
     assert all_tied(kin_tied, "position_votes")
     assert not all_tied(kin_tied, "force")

@@ -135,6 +135,8 @@ class Screw(DirectionalModel):
     orientation_rows: ClassVar[tuple[tuple[int, bool], ...]] = ((3, True), (4, False))
     rotation_freedom: ClassVar[str] = "axis"
     nests: ClassVar[str | None] = "axial_rotation"
+    #: The criterion measures s* = r + A s_bar (its lever carries the orientation noise).
+    body_point_slice: ClassVar[slice | None] = S
     #: Below this turn (rad) of the body about the axis its pitch is not determined.
     min_turn_rad: ClassVar[float] = np.deg2rad(10.0)
     #: A screw whose advance over the segment, |p| times the turn, is below this (m) is
