@@ -345,3 +345,17 @@ def test_a_screw_fitted_to_a_hinge_is_a_hinge(seed: int) -> None:
     fit = fit_model(model, batch, rng=np.random.default_rng(seed))
     reason = model.kinematic_support(batch, fit.alpha)
     assert reason is not None and reason.endswith("a hinge")
+
+
+def test_point_on_line_batched_frames_are_the_models_frames() -> None:
+    """The candidate search's batched R(d) is the model's exp(skew([wx, wy, 0])) of d."""
+    from cgi_infer.core.models._terms import Frame
+    from cgi_infer.core.models.point_on_line import _frames_of
+    from cgi_infer.core.rotations import exp_coords_from_axis
+
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(50, 3))
+    d[:, 2] = np.abs(d[:, 2])
+    d = np.vstack([d, [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]])
+    want = np.stack([Frame.from_w(exp_coords_from_axis(x)).R for x in d])
+    np.testing.assert_allclose(_frames_of(d), want, atol=1e-12)

@@ -34,7 +34,7 @@ from cgi_infer.core.models.base import (
 )
 from cgi_infer.core.models.point_on_plane import _hemisphere
 from cgi_infer.core.noise import white_noise_d3
-from cgi_infer.core.rotations import exp_coords_from_axis, matrices_from_rotvecs
+from cgi_infer.core.rotations import exp_coords_from_axis, matrices_from_rotvecs, skew
 
 S = slice(0, 3)
 DX, DY = 3, 4
@@ -114,9 +114,8 @@ class PointOnLine(DirectionalModel):
         """Best ``(s_bar, dx, dy)`` for each candidate direction ``(c, 3)``: ``(c, 5)``
         and the rms distance from the line."""
         n, c = len(batch), directions.shape[0]
-        frames = [_frame_of(d) for d in directions]
-        ex = np.stack([f[:, 0] for f in frames])  # (c, 3)
-        ey = np.stack([f[:, 1] for f in frames])
+        frames = _frames_of(directions)
+        ex, ey = frames[:, :, 0], frames[:, :, 1]  # (c, 3)
         design = np.zeros((c, 2 * n, 5))
         # Rows [ (A_i^T e)^T, -1 (dx or dy) ] x = -e . r_i.
         design[:, :n, :3] = np.moveaxis((batch.at_rows @ ex.T).reshape(n, 3, c), 2, 0)
@@ -178,3 +177,15 @@ def _frame_of(direction: FloatArray) -> FloatArray:
     w = exp_coords_from_axis(direction)
     out: FloatArray = matrices_from_rotvecs(np.array([w[0], w[1], 0.0]))
     return out
+
+
+def _frames_of(directions: FloatArray) -> FloatArray:
+    """:func:`_frame_of` of ``(c, 3)`` unit directions with a non-negative z, at once:
+    the rotation about ``e_z x d`` taking ``e_z`` onto ``d``,
+    ``R = I + K + K^2 / (1 + d_z)`` with ``K = skew(e_z x d)``."""
+    d = directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    k = np.stack([-d[:, 1], d[:, 0], np.zeros(len(d))], axis=1)
+    kk = skew(k)
+    out: FloatArray = np.eye(3) + kk + (kk @ kk) / (1.0 + d[:, 2])[:, None, None]
+    return out
+
