@@ -58,7 +58,8 @@ from cgi_infer.io.sync import SyncOptions, clean_pose_stream, pose_velocities
 
 AXES = {"prismatic": "axis_direction_world", "axial_rotation": "axis_direction_world",
         "concentric_cylinder": "axis_direction_world", "planar": "plane_normal_world",
-        "point_on_plane": "plane_normal_world"}
+        "point_on_plane": "plane_normal_world", "point_on_line": "line_direction_world",
+        "screw": "axis_direction_world"}
 #: An axis error within this many times the noise's own limit is the noise's doing.
 NOISE_EXPLAINS = 2.5
 NOISE = NoiseModel(position_m=2e-3, orientation_rad=5e-3, velocity_mps=0.0,

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.sim import (
     CONSTRAINT_TYPES,
@@ -92,6 +93,12 @@ def _check_geometry(seg: SimulatedSegment) -> None:
         np.testing.assert_allclose(np.einsum("nji,j->ni", a, n), np.tile(tb, (len(r), 1)),
                                    atol=1e-12)
         _assert_rotation_about(a, n)
+    elif c == "point_on_line":
+        d, p = _vec(seg, "line_direction_world"), _vec(seg, "line_point_world")
+        s = _vec(seg, "point_body")
+        assert abs(np.linalg.norm(d) - 1.0) < 1e-12
+        assert abs(p @ d) < 1e-12  # the foot of the perpendicular from the world origin
+        assert np.max(_distance_to_line(r + a @ s, p, d)) < tol
     else:
         axis, p = _vec(seg, "axis_direction_world"), _vec(seg, "axis_point_world")
         assert abs(np.linalg.norm(axis) - 1.0) < 1e-12
@@ -99,6 +106,18 @@ def _check_geometry(seg: SimulatedSegment) -> None:
         if c == "prismatic":
             assert np.max(_distance_to_line(r, p, axis)) < tol
             assert np.max(np.abs(a - a[0])) < 1e-12
+        elif c == "screw":
+            pitch = _scalar(seg, "pitch_m_per_rad")
+            _assert_rotation_about(a, axis)
+            # the body origin stays at its distance from the axis ...
+            dist = _distance_to_line(r, p, axis)
+            assert np.max(np.abs(dist - dist[0])) < tol
+            # ... and advances along it by the pitch times the turn about it
+            turn = np.unwrap(_relative_rotvecs(a) @ axis)  # continuous over the turns
+            rel = np.einsum("nij,kj->nik", a, a[0])
+            along = np.einsum("nij,j->ni", rel, r[0] - p) + np.outer(pitch * turn, axis)
+            np.testing.assert_allclose(r - p, along, atol=1e-9)
+            assert 3e-3 <= abs(2 * np.pi * pitch) <= 10e-3  # the lead, m per turn
         elif c == "concentric_cylinder":
             s = _vec(seg, "point_body")
             s_world = a @ s
@@ -174,6 +193,10 @@ def _check_reaction_space(seg: SimulatedSegment) -> None:
         np.testing.assert_allclose(np.cross(f, n), 0.0, atol=tol)  # force along n
         np.testing.assert_allclose(m @ n, 0.0, atol=tol)  # moments perpendicular to n
         assert np.all(f @ n < 0.0)
+    elif c == "point_on_line":
+        d, s = _vec(seg, "line_direction_world"), _vec(seg, "point_body")
+        np.testing.assert_allclose(f @ d, 0.0, atol=tol)  # forces normal to the line ...
+        np.testing.assert_allclose(m, np.cross(a @ s, f), atol=tol)  # ... at the point
     else:
         axis, p = _vec(seg, "axis_direction_world"), _vec(seg, "axis_point_world")
         if c == "prismatic":
@@ -183,6 +206,12 @@ def _check_reaction_space(seg: SimulatedSegment) -> None:
             s_world = a @ _vec(seg, "point_body")
             np.testing.assert_allclose(f @ axis, 0.0, atol=tol)
             np.testing.assert_allclose((m - np.cross(s_world, f)) @ axis, 0.0, atol=tol)
+        elif c == "screw":
+            # the axial moment about the axis is -pitch times the axial force
+            pitch = _scalar(seg, "pitch_m_per_rad")
+            np.testing.assert_allclose((m - np.cross(p - r, f)) @ axis, -pitch * (f @ axis),
+                                       atol=tol)
+            assert np.min(np.abs(f @ axis)) >= 0.0 and np.max(np.abs(f @ axis)) > 0.1
         else:
             np.testing.assert_allclose((m - np.cross(p - r, f)) @ axis, 0.0, atol=tol)
     # a real, non-trivial load
@@ -314,6 +343,12 @@ def test_motion_excites_the_geometry(seed: int) -> None:
     travel = (seg.truth.position - seg.truth.position[0]) @ _vec(seg, "axis_direction_world")
     assert 0.08 - 1e-9 <= span(travel) <= 0.25 + 1e-9
 
+    seg = _sim("screw", seed)
+    ang = _signed_angles(_matrices(seg.truth.quat_xyzw), _vec(seg, "axis_direction_world"))
+    assert 150 * DEG <= span(ang) <= 750 * DEG  # the steady turn, give or take the wobble
+    advance = (seg.truth.position - seg.truth.position[0]) @ _vec(seg, "axis_direction_world")
+    assert span(advance) >= 0.5 * 3e-3 - 1e-12  # at least half a turn of a 3 mm lead
+
     seg = _sim("concentric_cylinder", seed)
     axis = _vec(seg, "axis_direction_world")
     a = _matrices(seg.truth.quat_xyzw)
@@ -368,10 +403,11 @@ def test_point_on_plane_object_starts_on_the_outward_side() -> None:
 
 
 def test_constants_and_errors() -> None:
-    assert set(DOF) == set(CONSTRAINT_TYPES) and len(CONSTRAINT_TYPES) == 6
+    assert set(DOF) == set(CONSTRAINT_TYPES) and CONSTRAINT_TYPES[:6] == PAPER_CONSTRAINT_TYPES
     assert DOF["fixed_point"] == 3 and DOF["point_on_plane"] == 5
     assert DOF["concentric_cylinder"] == 2 and DOF["planar"] == 3
     assert DOF["prismatic"] == 1 and DOF["axial_rotation"] == 1
+    assert DOF["point_on_line"] == 4 and DOF["screw"] == 1
     with pytest.raises(CoreError, match="hinge"):
         _sim("hinge", 0)
     with pytest.raises(CoreError, match="rate_hz"):

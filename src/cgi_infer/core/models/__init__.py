@@ -11,8 +11,10 @@ from cgi_infer.core.models.base import ConstraintModel, ReportParameters
 from cgi_infer.core.models.concentric_cylinder import ConcentricCylinder
 from cgi_infer.core.models.fixed_point import FixedPoint
 from cgi_infer.core.models.planar import Planar
+from cgi_infer.core.models.point_on_line import PointOnLine
 from cgi_infer.core.models.point_on_plane import PointOnPlane
 from cgi_infer.core.models.prismatic import Prismatic
+from cgi_infer.core.models.screw import Screw
 
 MODELS: dict[str, ConstraintModel] = {
     "fixed_point": FixedPoint(),
@@ -21,6 +23,8 @@ MODELS: dict[str, ConstraintModel] = {
     "planar": Planar(),
     "prismatic": Prismatic(),
     "axial_rotation": AxialRotation(),
+    "point_on_line": PointOnLine(),
+    "screw": Screw(),
 }
 
 __all__ = ["MODELS", "ConstraintModel", "Evaluation", "PoseBatch", "ReportParameters"]
