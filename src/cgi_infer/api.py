@@ -231,7 +231,32 @@ def _tidy_recognized(
     merged = merge_adjacent(samples, kept_s, kept_r, infer_union, config.segmentation,
                             config.thresholds, opts, prior)
     notes.extend(merged.notes)
-    return list(merged.segments), list(merged.results), notes
+    if not config.segmentation.change_detection:
+        return list(merged.segments), list(merged.results), notes
+    from cgi_infer.core.changepoint import split_run
+
+    out_s: list[Segment] = []
+    out_r: list[SegmentResult] = []
+    for seg, res in zip(merged.segments, merged.results, strict=True):
+        split = split_run(samples, seg, res, infer_union, config.segmentation,
+                          config.thresholds, opts, prior)
+        if split is None:
+            out_s.append(seg)
+            out_r.append(res)
+            continue
+        notes.append(split.note)
+        start = (seg.start_ns - t0) * 1e-9
+        end = (seg.end_ns - t0) * 1e-9
+        for k, (piece, piece_res) in enumerate(zip(split.segments, split.results, strict=True)):
+            out_s.append(piece)
+            out_r.append(replace(piece_res, extra={
+                **piece_res.extra,
+                "split_from": {"start": seg.start_ns * 1e-9, "end": seg.end_ns * 1e-9,
+                               "constraint": res.constraint, "piece": k,
+                               "pieces": len(split.segments),
+                               "reason": f"the best-explaining model changes within "
+                                         f"{start:.2f}-{end:.2f} s"}}))
+    return out_s, out_r, notes
 
 
 def run_inference(

@@ -98,6 +98,16 @@ class SegmentationParams:
             type (a short piece at the end of a motion is typed by its noise).
         merge_explained_fraction: the merged model must explain each part at least this
             fraction as well as the part's own winner did.
+        change_detection: split a segment where the best-explaining model changes (a
+            chain of constraints without letting go; :mod:`cgi_infer.core.changepoint`,
+            the pipeline's job, after merging). An extension (off in the ``inference:
+            paper`` preset).
+        change_penalty_s: cost of one more piece, in seconds' worth of samples: a split
+            must explain at least this many more seconds of samples than the whole.
+        change_min_piece_s: the shortest piece (s) a split may make.
+        change_window_s: length (s) of the windows each model is fitted on.
+        change_max_fraction: only segments whose winner explains less than this fraction
+            of their samples are examined.
     """
 
     method: str = "threshold"
@@ -131,6 +141,20 @@ class SegmentationParams:
     merge_max_gap_s: float = 2.0
     merge_short_s: float = 2.0
     merge_explained_fraction: float = 0.8
+    change_detection: bool = True
+    change_penalty_s: float = 0.5
+    change_min_piece_s: float = 1.0
+    change_window_s: float = 1.0
+    change_max_fraction: float = 0.8
+
+    def __post_init__(self) -> None:
+        for name in ("change_penalty_s", "change_min_piece_s", "change_window_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name}: must be positive (got {value})")
+        if not 0.0 <= self.change_max_fraction <= 1.0:
+            raise ValueError("change_max_fraction: must be within [0, 1] "
+                             f"(got {self.change_max_fraction})")
 
 
 @dataclass(frozen=True)

@@ -612,6 +612,7 @@ def simulate_demonstration(
     inertia: bool = False,
     dropout_rate_hz: float = 0.0,
     dropout_max_s: float = 0.03,
+    chain: bool = False,
 ) -> SimulatedDemonstration:
     """Simulate a demonstration of the given interactions in order (see the module doc).
 
@@ -654,6 +655,13 @@ def simulate_demonstration(
             stream (``SimulatedDemonstration.pose_keep``); each loses 1 to
             ``floor(dropout_max_s * rate)`` consecutive frames, never the first or last.
         dropout_max_s: the longest dropout (s).
+        chain: the interactions back to back without letting go: no release, idle or
+            free-space period between them; each starts at the pose where the previous one
+            left the object (pose continuous), its constraint placed to pass through it (:func:`simulate_segment`'s ``start_pose``: a pen
+            tip's fixed point at the tip's current position, a hinge through the current
+            pose, ...). The truth has one segment per interaction, each starting one
+            sample after the previous one ends. Idle / free-space periods are only at
+            the two ends.
     """
     if tool not in TOOLS:
         raise CoreError(f"unknown tool {tool!r}; expected one of {', '.join(TOOLS)}")
@@ -676,7 +684,8 @@ def simulate_demonstration(
         interactions, rng, draw, tool=tool, options=options, ft_rate_hz=ft_rate_hz,
         gentle=gentle, sensor_bias_n=sensor_bias_n, sensor_bias_axis=sensor_bias_axis,
         sensor_drift_n_per_min=sensor_drift_n_per_min, free_arms=free_arms, carry=carry,
-        inertia=inertia, dropout_rate_hz=dropout_rate_hz, dropout_max_s=dropout_max_s)
+        inertia=inertia, dropout_rate_hz=dropout_rate_hz, dropout_max_s=dropout_max_s,
+        chain=chain)
 
 
 def simulate_session(
@@ -800,11 +809,13 @@ def _simulate(
     inertia: bool,
     dropout_rate_hz: float,
     dropout_max_s: float,
+    chain: bool = False,
 ) -> SimulatedDemonstration:
     """The simulator behind :func:`simulate_demonstration` and :func:`simulate_session`.
 
     ``n_samples(kind)`` gives the sample count of the next ``"idle"``, ``"free"`` or
     ``"interaction"`` period, called in timeline order (it may draw from ``rng``).
+    ``chain``: no period between the interactions (see :func:`simulate_demonstration`).
     """
     if tool not in TOOLS:
         raise CoreError(f"unknown tool {tool!r}; expected one of {', '.join(TOOLS)}")
@@ -830,14 +841,15 @@ def _simulate(
         pieces.append(_idle(n_samples("idle"), r, q))
 
     for k, constraint in enumerate(interactions):
-        if not tongs or (k > 0 and carry):
+        linked = chain and k > 0  # back to back: it starts where the last one stopped
+        if not linked and (not tongs or (k > 0 and carry)):
             r1, q1 = _next_pose(rng, r, q)
             if tongs:
                 idle()
             pieces.append(_free(n_samples("free"), rate, r, q, r1, q1, mass, com_body,
                                 gravity))
             r, q = r1, pieces[-1].quat_xyzw[-1]
-        if tongs:
+        if tongs and not linked:
             idle()
         if gentle:
             seg_opt = replace(options, reaction_force_n=float(rng.uniform(0.3, 0.5)),

@@ -1,0 +1,379 @@
+"""Model-based change detection: splitting a contact run where the constraint changes.
+
+Real demonstrations chain constraints without letting go (a pen slides on the paper,
+then pivots on its tip; a drawer runs out, then its knob is turned): the recognizer
+(:mod:`cgi_infer.core.segment`) finds one contact run, and no single model explains it.
+This module is the counterpart of :mod:`cgi_infer.core.merge` (which joins neighbours
+one constraint explains); it splits a run where the best-explaining model changes:
+
+1. **Windows.** The run is cut into ``K`` windows of about ``change_window_s``. Every
+   model is fitted on every window (the fit of a model over a stretch that straddles a
+   switch is wrong for both sides; a window lies within one constraint but at most
+   one per switch), and each of the ``6 K`` fits is scored on every window of the run
+   with the selection's own criteria (:func:`~cgi_infer.core.infer.score_candidate`:
+   kinematic, force and moment thresholds; the weight estimate of the fit's own window).
+   ``miss[c, k]`` counts the samples of window ``k`` that fit ``c`` does not explain (not
+   eligible: the votes a segment's selection counts, ``1 - eligible`` per sample).
+2. **Optimal partitioning.** A piece ``[a, b)`` of windows costs
+   ``min_c sum_{k=a}^{b-1} miss[c, k]`` over the fits ``c`` made on its own windows (its
+   best-explaining model, with geometry from its own data), plus a penalty of
+   ``change_penalty_s`` seconds' worth of samples per piece; dynamic programming gives
+   the partition of least total cost whose pieces last at least ``change_min_piece_s``
+   (:func:`optimal_partition`; exact, ``O(K^2)`` pieces).
+3. **Refinement.** The pieces are inferred (:func:`~cgi_infer.core.infer.infer_segment`,
+   the caller's ``infer``); each boundary moves, within a window of its first place, to
+   the sample that maximizes the samples the left piece's winner explains before it
+   plus those the right one's explains after it (:func:`refine_boundary`); the pieces
+   are inferred again.
+4. **Keeping the split.** A boundary is kept only when the two pieces' winners differ
+   (neither undecided), each piece lasts at least ``change_min_piece_s``, the pieces'
+   winners explain at least the penalty's worth of samples more than the whole run's
+   winner does, and :mod:`cgi_infer.core.merge` would not join the two pieces again
+   (its test is the veto: the splitter never makes a split the merger undoes).
+
+Only runs whose winner explains less than ``change_max_fraction`` of their samples and
+that last at least twice the minimum piece are examined (a run one model explains is
+one constraint: no fits are spent on it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cgi_infer.core.arrays import BoolArray, FloatArray
+from cgi_infer.core.errors import CoreError
+from cgi_infer.core.fit import batch_from_samples, fit_model, fit_sample_indices
+from cgi_infer.core.forces import GravityEstimate
+from cgi_infer.core.infer import (
+    STATIC,
+    CandidateResult,
+    SegmentResult,
+    _angle_weight,
+    score_candidate,
+)
+from cgi_infer.core.merge import _try_merge, _winner_ok
+from cgi_infer.core.models import MODELS
+from cgi_infer.core.options import InferenceOptions
+from cgi_infer.core.samples import Samples
+from cgi_infer.core.segment import Segment, SegmentationParams
+from cgi_infer.core.thresholds import Thresholds
+
+InferFn = Callable[[Samples], SegmentResult]
+
+_UNDECIDED = ("unknown", STATIC)
+
+
+@dataclass(frozen=True)
+class Split:
+    """The pieces a run was split into (in time order), their results and a note."""
+
+    segments: tuple[Segment, ...]
+    results: tuple[SegmentResult, ...]
+    note: str
+
+
+def optimal_partition(
+    cost: FloatArray, origin: NDArray[np.intp], penalty: float, min_windows: int
+) -> list[int]:
+    """The partition of ``K`` windows into pieces of least total cost.
+
+    ``cost[c, k]``: the cost of candidate ``c`` on window ``k``; candidate ``c`` was made
+    on window ``origin[c]`` and may only explain a piece that contains it (a piece's
+    geometry comes from its own data). A piece ``[a, b)`` costs
+    ``min_c sum_{a <= k < b} cost[c, k] + penalty``; every piece has at least
+    ``min_windows`` windows. Returns the inner boundaries (window indices, increasing;
+    empty: one piece).
+    """
+    n_cand, k_win = cost.shape
+    if origin.shape != (n_cand,):
+        raise CoreError(f"origin has shape {origin.shape}, expected ({n_cand},)")
+    if np.any((origin < 0) | (origin >= k_win)):
+        raise CoreError("origin: window indices out of range")
+    min_windows = max(1, min_windows)
+    # cum[c, b] = sum_{k < b} cost[c, k]
+    cum = np.concatenate((np.zeros((n_cand, 1)), np.cumsum(cost, axis=1)), axis=1)
+    best = np.full(k_win + 1, np.inf)
+    best[0] = 0.0
+    back = np.zeros(k_win + 1, dtype=np.intp)
+    for b in range(min_windows, k_win + 1):
+        starts = np.arange(0, b - min_windows + 1)
+        # the piece [a, b) for every start a: every candidate's cost, masked to its origin
+        piece_cost = cum[:, b][:, None] - cum[:, starts]  # (n_cand, n_starts)
+        inside = (origin[:, None] >= starts[None, :]) & (origin[:, None] < b)
+        piece = np.where(inside, piece_cost, np.inf).min(axis=0)
+        total = best[starts] + piece + penalty
+        j = int(np.argmin(total))
+        best[b], back[b] = float(total[j]), int(starts[j])
+    if not np.isfinite(best[k_win]):
+        return []
+    cuts = []
+    b = k_win
+    while b > 0:
+        a = int(back[b])
+        if a > 0:
+            cuts.append(a)
+        b = a
+    return sorted(cuts)
+
+
+def refine_boundary(left_cost: FloatArray, right_cost: FloatArray, lo: int, hi: int) -> int:
+    """The boundary ``b`` in ``[lo, hi]`` minimizing ``sum(left_cost[:b]) +
+    sum(right_cost[b:])``: the left piece's model costs the samples before it and the
+    right one's those from it on (per-sample costs over the same samples). Ties: the one
+    nearest the middle of the range."""
+    n = left_cost.shape[0]
+    if right_cost.shape != (n,):
+        raise CoreError("refine_boundary: cost arrays of different lengths")
+    lo, hi = max(0, lo), min(n, hi)
+    if hi < lo:
+        raise CoreError(f"refine_boundary: empty range [{lo}, {hi}]")
+    left = np.concatenate(([0.0], np.cumsum(left_cost)))
+    right = np.concatenate(([0.0], np.cumsum(right_cost)))
+    b = np.arange(lo, hi + 1)
+    score = left[b] + (right[n] - right[b])
+    top = np.flatnonzero(score <= score.min() + 1e-9)
+    mid = 0.5 * (lo + hi)
+    return int(b[top[np.argmin(np.abs(b[top] - mid))]])
+
+
+#: Cap (in squared threshold units) of a sample's cost: a sample no model explains, or
+#: an outlier, costs a bounded amount.
+COST_CAP = 9.0
+
+
+def sample_costs(candidate: CandidateResult, thresholds: Thresholds, mode: str) -> FloatArray:
+    """``(n,)`` per-sample cost of ``candidate``: the sum of its criteria's squared errors
+    in units of their thresholds (position; with forces deciding also force and moment),
+    each capped at :data:`COST_CAP`. A sample that passes every criterion costs at most
+    one per criterion; a fit that did not converge costs the cap everywhere."""
+    n = candidate.kinematic_error.shape[0]
+    parts = [(candidate.kinematic_error, thresholds.position)]
+    if mode not in ("kinematics", "position_votes") and candidate.criteria is not None:
+        parts += [(candidate.criteria.f_error, thresholds.force),
+                  (candidate.criteria.n_error, thresholds.moment)]
+    if not candidate.fit.success:
+        return np.full(n, COST_CAP * len(parts))
+    total = np.zeros(n)
+    for err, limit in parts:
+        total += np.minimum(np.square(err / limit), COST_CAP)
+    return total
+
+
+def _window_edges(t_ns: NDArray[np.int64], window_s: float) -> NDArray[np.intp]:
+    """Sample indices ``(K + 1,)`` cutting the run into ``K`` windows of equal time."""
+    duration = (int(t_ns[-1]) - int(t_ns[0])) * 1e-9
+    k = max(1, int(np.floor(duration / window_s)))
+    cuts = int(t_ns[0]) + np.round(np.linspace(0.0, duration, k + 1) * 1e9).astype(np.int64)
+    edges = np.searchsorted(t_ns, cuts[1:-1], side="left")
+    out: NDArray[np.intp] = np.concatenate(([0], edges, [t_ns.shape[0]])).astype(np.intp)
+    return out
+
+
+def _per_window(per_sample: FloatArray, edges: NDArray[np.intp]) -> FloatArray:
+    cum = np.concatenate(([0.0], np.cumsum(per_sample)))
+    out: FloatArray = cum[edges[1:]] - cum[edges[:-1]]
+    return out
+
+
+def window_costs(
+    samples: Samples,
+    edges: NDArray[np.intp],
+    thresholds: Mapping[str, Thresholds],
+    options: InferenceOptions,
+    mode: str,
+    gravity_prior: GravityEstimate | None = None,
+) -> tuple[FloatArray, NDArray[np.intp]]:
+    """``(6 K, K)`` costs and ``(6 K,)`` origins: the cost (:func:`sample_costs`) on
+    window ``k`` (columns) of the fit of model ``m`` on window ``j`` (row ``m K + j``,
+    origin ``j``), each fit scored once on the whole run."""
+    k_win = edges.shape[0] - 1
+    use_wrench = mode == "force"
+    rng = np.random.default_rng(options.seed)
+    angle_weight = _angle_weight(options, mode)
+    rows = []
+    for name, model in MODELS.items():
+        for k in range(k_win):
+            win = samples.select(slice(int(edges[k]), int(edges[k + 1])))
+            idx = fit_sample_indices(len(win), options.fit_samples, rng)
+            fit = fit_model(model, batch_from_samples(win.select(idx)),
+                            restarts=options.restarts, optimizer=options.optimizer, rng=rng,
+                            velocity_weight_s=options.velocity_weight_s, loss=options.loss,
+                            max_nfev=options.fit_max_nfev, angle_weight_m=angle_weight)
+            scored = score_candidate(model, samples, fit, thresholds[name], options,
+                                     use_wrench=use_wrench, gravity_prior=gravity_prior)
+            rows.append(_per_window(sample_costs(scored, thresholds[name], mode), edges))
+    origin = np.tile(np.arange(k_win), len(MODELS)).astype(np.intp)
+    return np.asarray(rows, dtype=np.float64), origin
+
+
+def _explained(result: SegmentResult) -> int:
+    win = result.winner
+    if win is None or result.constraint in _UNDECIDED:
+        return 0
+    return int(np.sum(_winner_ok(win, result.mode)))
+
+
+def split_run(
+    samples: Samples,
+    seg: Segment,
+    result: SegmentResult,
+    infer: InferFn,
+    params: SegmentationParams,
+    thresholds: Mapping[str, Thresholds],
+    options: InferenceOptions,
+    gravity_prior: GravityEstimate | None = None,
+) -> Split | None:
+    """Split the run ``seg`` (``result`` its inference) where the best-explaining model
+    changes (see the module docstring), or None when it is one constraint.
+
+    ``samples`` are the recording's (``seg`` indexes them); ``infer`` infers a piece's
+    samples the way ``result`` was made."""
+    if not params.change_detection or result.constraint == STATIC:
+        return None
+    duration = (seg.end_ns - seg.start_ns) * 1e-9
+    min_piece = params.change_min_piece_s
+    if duration < 2.0 * min_piece:
+        return None
+    if _explained(result) >= params.change_max_fraction * result.n_samples:
+        return None
+    run = samples.select(slice(seg.start_index, seg.end_index))
+    n = len(run)
+    rate = (n - 1) / max(duration, 1e-9)
+    penalty = params.change_penalty_s * rate
+    edges = _window_edges(run.t_ns, params.change_window_s)
+    k_win = edges.shape[0] - 1
+    if k_win < 2:
+        return None
+    min_windows = max(1, int(np.ceil(min_piece / (duration / k_win) - 1e-9)))
+    min_samples = max(10, int(np.ceil(min_piece * rate)))
+    mode = result.mode
+    use_wrench = mode == "force"
+    cost, origin = window_costs(run, edges, thresholds, options, mode, gravity_prior)
+
+    def run_costs(c: CandidateResult) -> FloatArray:
+        scored = score_candidate(c.model, run, c.fit, thresholds[c.constraint], options,
+                                 use_wrench=use_wrench, gravity_prior=gravity_prior)
+        return sample_costs(scored, thresholds[c.constraint], mode)
+
+    cuts = optimal_partition(cost, origin, penalty, min_windows)
+    pieces: list[SegmentResult] = []
+    bounds: list[int] = [0, n]
+    for _ in range(_PASSES):
+        if not cuts:
+            return None
+        bounds = [0, *(int(edges[c]) for c in cuts), n]
+        pieces = [infer(run.select(slice(a, b)))
+                  for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        # Segment -> fit -> re-split: every piece's fits (made on the whole piece, a
+        # better geometry than a window's) join the candidates, at the piece's middle.
+        rows, mids = [cost], [origin]
+        for (a, b), piece in zip(zip(bounds[:-1], bounds[1:], strict=True), pieces,
+                                 strict=True):
+            mid = int(np.searchsorted(edges, (a + b) // 2, side="right")) - 1
+            extra = [_per_window(run_costs(c), edges) for c in piece.candidates]
+            if extra:
+                rows.append(np.asarray(extra))
+                mids.append(np.full(len(extra), min(max(mid, 0), k_win - 1), dtype=np.intp))
+        cost, origin = np.concatenate(rows), np.concatenate(mids)
+        again = optimal_partition(cost, origin, penalty, min_windows)
+        if again == cuts:
+            break
+        cuts = again
+    else:
+        if not cuts:
+            return None
+        bounds = [0, *(int(edges[c]) for c in cuts), n]
+        pieces = [infer(run.select(slice(a, b)))
+                  for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    # Refine each boundary with its neighbours' winners, within a window of it.
+    half = int(np.max(np.diff(edges)))
+    moved = False
+    for i in range(1, len(bounds) - 1):
+        left, right = pieces[i - 1].winner, pieces[i].winner
+        if left is None or right is None:
+            continue
+        a, b = bounds[i - 1], bounds[i + 1]
+        lo = max(bounds[i] - half, a + min_samples)
+        hi = min(bounds[i] + half, b - min_samples)
+        if hi < lo:
+            continue
+        new = a + refine_boundary(run_costs(left)[a:b], run_costs(right)[a:b], lo - a, hi - a)
+        if new != bounds[i]:
+            bounds[i], moved = new, True
+    if moved:
+        pieces = [infer(run.select(slice(a, b)))
+                  for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return _kept(samples, seg, result, run, bounds, pieces, infer, params, thresholds,
+                 options, gravity_prior, penalty, run_costs)
+
+
+_PASSES = 3  # rounds of segment -> fit -> re-split
+
+
+def _kept(
+    samples: Samples,
+    seg: Segment,
+    result: SegmentResult,
+    run: Samples,
+    bounds: Sequence[int],
+    pieces: Sequence[SegmentResult],
+    infer: InferFn,
+    params: SegmentationParams,
+    thresholds: Mapping[str, Thresholds],
+    options: InferenceOptions,
+    gravity_prior: GravityEstimate | None,
+    penalty: float,
+    run_costs: Callable[[CandidateResult], FloatArray],
+) -> Split | None:
+    """The split of ``seg`` at ``bounds`` (run indices) if it is kept (the module
+    docstring, step 4): neighbours that fail the test are joined and inferred again."""
+    bounds, pieces = list(bounds), list(pieces)
+    i = 1
+    while i < len(bounds) - 1:
+        a, b, c = bounds[i - 1], bounds[i], bounds[i + 1]
+        left, right = pieces[i - 1], pieces[i]
+        sa = _sub(seg, run, a, b)
+        sb = _sub(seg, run, b, c)
+        undecided = left.constraint in _UNDECIDED or right.constraint in _UNDECIDED
+        short = min(sa.end_ns - sa.start_ns, sb.end_ns - sb.start_ns) * 1e-9 < (
+            params.change_min_piece_s)
+        join = (undecided or short or left.constraint == right.constraint
+                or _try_merge(samples, sa, sb, left, right, infer, params, thresholds,
+                              options, gravity_prior) is not None)
+        if not join:
+            i += 1
+            continue
+        del bounds[i]
+        pieces[i - 1:i + 1] = [infer(run.select(slice(a, c)))]
+        i = max(1, i - 1)
+    if len(pieces) < 2:
+        return None
+    # The pieces' winners must explain the run better than the whole's winner by the
+    # penalty per extra piece (the same cost as the partition's).
+    whole = result.winner
+    if whole is not None:
+        whole_cost = float(np.sum(run_costs(whole)))
+        pieces_cost = 0.0
+        for (a, b), p in zip(zip(bounds[:-1], bounds[1:], strict=True), pieces, strict=True):
+            w = p.winner
+            pieces_cost += (COST_CAP * (b - a) if w is None
+                            else float(np.sum(run_costs(w)[a:b])))
+        if whole_cost - pieces_cost < penalty * (len(pieces) - 1):
+            return None
+    segs = tuple(_sub(seg, run, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True))
+    t0 = int(samples.t_ns[0])
+    text = ", ".join(f"{(s.start_ns - t0) * 1e-9:.2f}-{(s.end_ns - t0) * 1e-9:.2f} s "
+                     f"({p.constraint})" for s, p in zip(segs, pieces, strict=True))
+    note = (f"segment {(seg.start_ns - t0) * 1e-9:.2f}-{(seg.end_ns - t0) * 1e-9:.2f} s "
+            f"({result.constraint}) split where the constraint changes: {text}")
+    return Split(segs, tuple(pieces), note)
+
+
+def _sub(seg: Segment, run: Samples, a: int, b: int) -> Segment:
+    """The piece ``[a, b)`` of the run ``seg`` (run indices) as a recording segment."""
+    return Segment(seg.start_index + a, seg.start_index + b, int(run.t_ns[a]),
+                   int(run.t_ns[b - 1]))
