@@ -599,3 +599,36 @@ def test_new_options_are_checked() -> None:
         simulate_session(rng, types=["hinge"])
     with pytest.raises(CoreError, match="tool"):
         simulate_session(rng, tool="spoon")
+
+
+@pytest.mark.parametrize("tool", ["instrumented_tongs", "constraint_sabre"])
+def test_chains_run_back_to_back_through_the_switch_pose(tool: str) -> None:
+    from cgi_infer.core.infer import infer_segment
+
+    kinds = ["point_on_plane", "fixed_point", "prismatic"]
+    demo = simulate_demonstration(kinds, np.random.default_rng(4), tool=tool, chain=True)
+    assert [s.constraint for s in demo.segments] == kinds
+    tr = demo.truth
+    for a, b in zip(demo.segments[:-1], demo.segments[1:], strict=True):
+        # no release, idle or free space: the next one starts with the next sample,
+        # where the last one left the object (at rest: both motions allow it)
+        assert b.start_index == a.end_index
+        j = b.start_index
+        np.testing.assert_allclose(tr.position[j], tr.position[j - 1], atol=1e-12)
+        assert abs(float(np.dot(tr.quat_xyzw[j], tr.quat_xyzw[j - 1]))) == pytest.approx(1.0)
+        assert np.allclose(tr.velocity[j - 1: j + 1], 0.0, atol=1e-9)
+    if tool == "instrumented_tongs":  # grasped throughout the chain
+        pinch = demo.pinch[demo.segments[0].start_index: demo.segments[-1].end_index]
+        assert np.all(pinch > 0.0)
+    # Each piece's noise-free motion and wrench is its constraint's: the inference on it
+    # (geometry refitted from scratch) answers the simulated type.
+    for s in demo.segments:
+        res = infer_segment(tr.select(slice(s.start_index, s.end_index)))
+        assert res.constraint == s.constraint
+
+
+def test_chain_without_chain_releases_between() -> None:
+    kinds = ["planar", "axial_rotation"]
+    demo = simulate_demonstration(kinds, np.random.default_rng(4))
+    a, b = demo.segments
+    assert b.start_index > a.end_index  # an idle period between

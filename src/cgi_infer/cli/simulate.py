@@ -132,6 +132,13 @@ def simulate_command(
             help="Number of interactions of a --session (default: 0.15 per second, 90 for 600 s).",
         ),
     ] = None,
+    chain: Annotated[
+        bool,
+        typer.Option(
+            "--chain",
+            help="Chain the --type interactions back to back without letting go: no release or free space between them, each constraint placed through the pose where the last one stopped (truth: one segment each).",
+        ),
+    ] = False,
     dropouts: Annotated[
         float,
         typer.Option(
@@ -154,6 +161,9 @@ def simulate_command(
             raise typer.BadParameter(f"--type {t!r}: use one of {', '.join(CONSTRAINT_TYPES)}")
     if interactions is not None and session is None:
         raise typer.BadParameter("--interactions needs --session")
+    if chain and session is not None:
+        raise typer.BadParameter("--chain: not with --session (a session releases between "
+                                 "its interactions)")
     formats = list(fmt) if fmt else ["mcap"]
     for f in formats:
         if f not in RECORDING_FORMATS:
@@ -198,6 +208,7 @@ def simulate_command(
                 ft_rate_hz=ft_rate_hz,
                 gentle=gentle,
                 dropout_rate_hz=dropouts,
+                chain=chain,
             )
         stem = name if count == 1 else f"{name}_{s}"
         for f in formats:

@@ -38,13 +38,14 @@ one constraint: no fits are spent on it).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cgi_infer.core.arrays import BoolArray, FloatArray
+from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.errors import CoreError
 from cgi_infer.core.fit import batch_from_samples, fit_model, fit_sample_indices
 from cgi_infer.core.forces import GravityEstimate
@@ -120,11 +121,22 @@ def optimal_partition(
     return sorted(cuts)
 
 
-def refine_boundary(left_cost: FloatArray, right_cost: FloatArray, lo: int, hi: int) -> int:
+def refine_boundary(
+    left_cost: FloatArray,
+    right_cost: FloatArray,
+    lo: int,
+    hi: int,
+    speed: FloatArray | None = None,
+) -> int:
     """The boundary ``b`` in ``[lo, hi]`` minimizing ``sum(left_cost[:b]) +
     sum(right_cost[b:])``: the left piece's model costs the samples before it and the
-    right one's those from it on (per-sample costs over the same samples). Ties: the one
-    nearest the middle of the range."""
+    right one's those from it on (per-sample costs over the same samples).
+
+    With ``speed`` (per sample, smoothed), only its local minima below half its median
+    are candidates (when there are any in range): the twist at a switch must be one
+    both constraints allow, which for two different constraints is (near) rest, and
+    near rest the costs are flat (a sample at rest satisfies both); which stop it is,
+    the costs decide. Ties: the one nearest the middle of the range."""
     n = left_cost.shape[0]
     if right_cost.shape != (n,):
         raise CoreError("refine_boundary: cost arrays of different lengths")
@@ -134,6 +146,15 @@ def refine_boundary(left_cost: FloatArray, right_cost: FloatArray, lo: int, hi: 
     left = np.concatenate(([0.0], np.cumsum(left_cost)))
     right = np.concatenate(([0.0], np.cumsum(right_cost)))
     b = np.arange(lo, hi + 1)
+    if speed is not None:
+        if speed.shape != (n,):
+            raise CoreError("refine_boundary: speed of a different length")
+        inner = b[(b > 0) & (b < n - 1)]
+        s = speed[inner]
+        stop = (s <= speed[inner - 1]) & (s <= speed[inner + 1]) & (
+            s < 0.5 * float(np.median(speed)))
+        if np.any(stop):
+            b = inner[stop]
     score = left[b] + (right[n] - right[b])
     top = np.flatnonzero(score <= score.min() + 1e-9)
     mid = 0.5 * (lo + hi)
@@ -203,8 +224,15 @@ def window_costs(
                             restarts=options.restarts, optimizer=options.optimizer, rng=rng,
                             velocity_weight_s=options.velocity_weight_s, loss=options.loss,
                             max_nfev=options.fit_max_nfev, angle_weight_m=angle_weight)
+            prior = gravity_prior
+            if use_wrench and options.gravity and prior is None:
+                # the weight estimated on the fit's own window, not over a run that
+                # holds another constraint's samples
+                own = score_candidate(model, win, fit, thresholds[name], options,
+                                      use_wrench=True)
+                prior = None if own.criteria is None else own.criteria.gravity
             scored = score_candidate(model, samples, fit, thresholds[name], options,
-                                     use_wrench=use_wrench, gravity_prior=gravity_prior)
+                                     use_wrench=use_wrench, gravity_prior=prior)
             rows.append(_per_window(sample_costs(scored, thresholds[name], mode), edges))
     origin = np.tile(np.arange(k_win), len(MODELS)).astype(np.intp)
     return np.asarray(rows, dtype=np.float64), origin
@@ -243,7 +271,11 @@ def split_run(
     run = samples.select(slice(seg.start_index, seg.end_index))
     n = len(run)
     rate = (n - 1) / max(duration, 1e-9)
-    penalty = params.change_penalty_s * rate
+    # Proposal: a piece costs change_penalty_s of samples at their thresholds (the
+    # partition may over-split); acceptance: each boundary must save that long of
+    # samples unexplained (at the cap), checked against the union's own inference.
+    proposal = params.change_penalty_s * rate
+    penalty = proposal * COST_CAP
     edges = _window_edges(run.t_ns, params.change_window_s)
     k_win = edges.shape[0] - 1
     if k_win < 2:
@@ -255,31 +287,47 @@ def split_run(
     cost, origin = window_costs(run, edges, thresholds, options, mode, gravity_prior)
 
     def run_costs(c: CandidateResult) -> FloatArray:
+        # with the weight its own inference estimated (the run holds other constraints)
+        prior = gravity_prior
+        if prior is None and c.criteria is not None:
+            prior = c.criteria.gravity
         scored = score_candidate(c.model, run, c.fit, thresholds[c.constraint], options,
-                                 use_wrench=use_wrench, gravity_prior=gravity_prior)
+                                 use_wrench=use_wrench, gravity_prior=prior)
         return sample_costs(scored, thresholds[c.constraint], mode)
 
-    cuts = optimal_partition(cost, origin, penalty, min_windows)
+    memo: dict[tuple[int, int], SegmentResult] = {}
+
+    def piece(a: int, b: int) -> SegmentResult:
+        if (a, b) not in memo:
+            memo[a, b] = infer(run.select(slice(a, b)))
+        return memo[a, b]
+
+    def infer_all(bounds: Sequence[int]) -> list[SegmentResult]:
+        return [piece(a, b) for a, b in itertools.pairwise(bounds)]
+
+    cuts = optimal_partition(cost, origin, proposal, min_windows)
+    # The windows' fits must already show a gain of one boundary's worth over the best
+    # of them explaining the whole run (else it is one constraint: no inference spent).
+    if cuts and _partition_gain(cost, origin, cuts) < penalty:
+        return None
     pieces: list[SegmentResult] = []
     bounds: list[int] = [0, n]
     for _ in range(_PASSES):
         if not cuts:
             return None
         bounds = [0, *(int(edges[c]) for c in cuts), n]
-        pieces = [infer(run.select(slice(a, b)))
-                  for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        pieces = infer_all(bounds)
         # Segment -> fit -> re-split: every piece's fits (made on the whole piece, a
         # better geometry than a window's) join the candidates, at the piece's middle.
         rows, mids = [cost], [origin]
-        for (a, b), piece in zip(zip(bounds[:-1], bounds[1:], strict=True), pieces,
-                                 strict=True):
+        for (a, b), part in zip(itertools.pairwise(bounds), pieces, strict=True):
             mid = int(np.searchsorted(edges, (a + b) // 2, side="right")) - 1
-            extra = [_per_window(run_costs(c), edges) for c in piece.candidates]
+            extra = [_per_window(run_costs(c), edges) for c in part.candidates]
             if extra:
                 rows.append(np.asarray(extra))
                 mids.append(np.full(len(extra), min(max(mid, 0), k_win - 1), dtype=np.intp))
         cost, origin = np.concatenate(rows), np.concatenate(mids)
-        again = optimal_partition(cost, origin, penalty, min_windows)
+        again = optimal_partition(cost, origin, proposal, min_windows)
         if again == cuts:
             break
         cuts = again
@@ -287,31 +335,46 @@ def split_run(
         if not cuts:
             return None
         bounds = [0, *(int(edges[c]) for c in cuts), n]
-        pieces = [infer(run.select(slice(a, b)))
-                  for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-    # Refine each boundary with its neighbours' winners, within a window of it.
-    half = int(np.max(np.diff(edges)))
-    moved = False
-    for i in range(1, len(bounds) - 1):
-        left, right = pieces[i - 1].winner, pieces[i].winner
-        if left is None or right is None:
-            continue
-        a, b = bounds[i - 1], bounds[i + 1]
-        lo = max(bounds[i] - half, a + min_samples)
-        hi = min(bounds[i] + half, b - min_samples)
-        if hi < lo:
-            continue
-        new = a + refine_boundary(run_costs(left)[a:b], run_costs(right)[a:b], lo - a, hi - a)
-        if new != bounds[i]:
-            bounds[i], moved = new, True
-    if moved:
-        pieces = [infer(run.select(slice(a, b)))
-                  for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-    return _kept(samples, seg, result, run, bounds, pieces, infer, params, thresholds,
-                 options, gravity_prior, penalty, run_costs)
+        pieces = infer_all(bounds)
+    # Refine each boundary with its neighbours' winners, within two windows of it;
+    # the pieces are inferred again and the boundaries refined again while they move.
+    reach = 2 * int(np.max(np.diff(edges)))
+    speed = _smoothed_speed(run, params.motion_smoothing_s, params.moment_length_m)
+    for _ in range(_PASSES):
+        moved = False
+        for i in range(1, len(bounds) - 1):
+            left, right = pieces[i - 1].winner, pieces[i].winner
+            if left is None or right is None:
+                continue
+            a, b = bounds[i - 1], bounds[i + 1]
+            lo = max(bounds[i] - reach, a + min_samples)
+            hi = min(bounds[i] + reach, b - min_samples)
+            if hi < lo:
+                continue
+            new = a + refine_boundary(run_costs(left)[a:b], run_costs(right)[a:b], lo - a,
+                                      hi - a, speed[a:b])
+            if new != bounds[i]:
+                bounds[i], moved = new, True
+        if not moved:
+            break
+        pieces = infer_all(bounds)
+    return _kept(samples, seg, result, run, bounds, pieces, piece, infer, params,
+                 thresholds, options, gravity_prior, penalty)
 
 
-_PASSES = 3  # rounds of segment -> fit -> re-split
+_PASSES = 2  # rounds of segment -> fit -> re-split, and of boundary refinement
+
+
+def _partition_gain(cost: FloatArray, origin: NDArray[np.intp], cuts: Sequence[int]) -> float:
+    """How much less the pieces at ``cuts`` cost (each its best candidate made on it)
+    than the best single candidate over all the windows (no penalties)."""
+    k_win = cost.shape[1]
+    bounds = [0, *cuts, k_win]
+    apart = 0.0
+    for a, b in itertools.pairwise(bounds):
+        inside = (origin >= a) & (origin < b)
+        apart += float(cost[inside, a:b].sum(axis=1).min())
+    return float(cost.sum(axis=1).min()) - apart
 
 
 def _kept(
@@ -321,13 +384,13 @@ def _kept(
     run: Samples,
     bounds: Sequence[int],
     pieces: Sequence[SegmentResult],
+    piece: Callable[[int, int], SegmentResult],
     infer: InferFn,
     params: SegmentationParams,
     thresholds: Mapping[str, Thresholds],
     options: InferenceOptions,
     gravity_prior: GravityEstimate | None,
     penalty: float,
-    run_costs: Callable[[CandidateResult], FloatArray],
 ) -> Split | None:
     """The split of ``seg`` at ``bounds`` (run indices) if it is kept (the module
     docstring, step 4): neighbours that fail the test are joined and inferred again."""
@@ -341,36 +404,54 @@ def _kept(
         undecided = left.constraint in _UNDECIDED or right.constraint in _UNDECIDED
         short = min(sa.end_ns - sa.start_ns, sb.end_ns - sb.start_ns) * 1e-9 < (
             params.change_min_piece_s)
+        union: SegmentResult | None = None
         join = (undecided or short or left.constraint == right.constraint
                 or _try_merge(samples, sa, sb, left, right, infer, params, thresholds,
                               options, gravity_prior) is not None)
+        if not join and left.winner is not None and right.winner is not None:
+            # The boundary must save the penalty over one model of the union.
+            # (each winner's criteria as its own inference scored them)
+            union = piece(a, c)
+            joint = _total_cost(union, thresholds, c - a)
+            apart = _total_cost(left, thresholds, b - a) + _total_cost(right, thresholds, c - b)
+            join = joint - apart < penalty
         if not join:
             i += 1
             continue
         del bounds[i]
-        pieces[i - 1:i + 1] = [infer(run.select(slice(a, c)))]
+        pieces[i - 1:i + 1] = [union if union is not None else piece(a, c)]
         i = max(1, i - 1)
     if len(pieces) < 2:
         return None
-    # The pieces' winners must explain the run better than the whole's winner by the
-    # penalty per extra piece (the same cost as the partition's).
-    whole = result.winner
-    if whole is not None:
-        whole_cost = float(np.sum(run_costs(whole)))
-        pieces_cost = 0.0
-        for (a, b), p in zip(zip(bounds[:-1], bounds[1:], strict=True), pieces, strict=True):
-            w = p.winner
-            pieces_cost += (COST_CAP * (b - a) if w is None
-                            else float(np.sum(run_costs(w)[a:b])))
-        if whole_cost - pieces_cost < penalty * (len(pieces) - 1):
-            return None
-    segs = tuple(_sub(seg, run, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True))
+    segs = tuple(_sub(seg, run, a, b) for a, b in itertools.pairwise(bounds))
     t0 = int(samples.t_ns[0])
     text = ", ".join(f"{(s.start_ns - t0) * 1e-9:.2f}-{(s.end_ns - t0) * 1e-9:.2f} s "
                      f"({p.constraint})" for s, p in zip(segs, pieces, strict=True))
     note = (f"segment {(seg.start_ns - t0) * 1e-9:.2f}-{(seg.end_ns - t0) * 1e-9:.2f} s "
             f"({result.constraint}) split where the constraint changes: {text}")
     return Split(segs, tuple(pieces), note)
+
+
+def _smoothed_speed(run: Samples, window_s: float, length_m: float) -> FloatArray:
+    """``(n,)`` the speed ``|v| + L |omega|`` (m/s) averaged over ``window_s``."""
+    raw = (np.linalg.norm(run.velocity, axis=1)
+           + length_m * np.linalg.norm(run.angular_velocity, axis=1))
+    n = raw.shape[0]
+    period = float(np.median(np.diff(run.t_ns))) * 1e-9 if n > 1 else 1.0
+    half = max(0, round(0.5 * window_s / max(period, 1e-12)))
+    cum = np.concatenate(([0.0], np.cumsum(raw)))
+    idx = np.arange(n)
+    lo, hi = np.maximum(idx - half, 0), np.minimum(idx + half + 1, n)
+    out: FloatArray = (cum[hi] - cum[lo]) / (hi - lo)
+    return out
+
+
+def _total_cost(result: SegmentResult, thresholds: Mapping[str, Thresholds], n: int) -> float:
+    """The cost of a piece's samples under its winner (the cap each without one)."""
+    win = result.winner
+    if win is None or result.constraint in _UNDECIDED:
+        return COST_CAP * 3.0 * n
+    return float(np.sum(sample_costs(win, thresholds[win.constraint], result.mode)))
 
 
 def _sub(seg: Segment, run: Samples, a: int, b: int) -> Segment:

@@ -142,7 +142,7 @@ class SegmentationParams:
     merge_short_s: float = 2.0
     merge_explained_fraction: float = 0.8
     change_detection: bool = True
-    change_penalty_s: float = 0.5
+    change_penalty_s: float = 1.0
     change_min_piece_s: float = 1.0
     change_window_s: float = 1.0
     change_max_fraction: float = 0.8

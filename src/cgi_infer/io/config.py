@@ -378,13 +378,19 @@ def config_from_mapping(data: Mapping[str, Any], source: str) -> ToolConfig:
         inference = _options(chk, raw_inference, "inference", InferenceOptions)
     if auto:
         inference = dataclasses.replace(inference, auto_thresholds=True)
+    segmentation = _options(chk, top.get("segmentation"), "segmentation", SegmentationParams)
+    raw_segmentation = top.get("segmentation")
+    if raw_inference == PAPER_PRESET and not (
+            isinstance(raw_segmentation, dict) and "change_detection" in raw_segmentation):
+        # the paper has free space between constraints: no change detection unless asked
+        segmentation = dataclasses.replace(segmentation, change_detection=False)
     return ToolConfig(
         tool=chk.string(top["tool"], "tool"),
         object_pose=chk.pose_source(top["object_pose_topic"], "object_pose_topic"),
         sensors=sensors,
         thresholds=_thresholds(chk, None if auto else raw_thresholds),
         sync=_options(chk, top.get("sync"), "sync", SyncOptions),
-        segmentation=_options(chk, top.get("segmentation"), "segmentation", SegmentationParams),
+        segmentation=segmentation,
         inference=inference,
         source=source,
     )

@@ -656,12 +656,12 @@ def simulate_demonstration(
             ``floor(dropout_max_s * rate)`` consecutive frames, never the first or last.
         dropout_max_s: the longest dropout (s).
         chain: the interactions back to back without letting go: no release, idle or
-            free-space period between them; each starts at the pose where the previous one
-            left the object (pose continuous), its constraint placed to pass through it (:func:`simulate_segment`'s ``start_pose``: a pen
-            tip's fixed point at the tip's current position, a hinge through the current
-            pose, ...). The truth has one segment per interaction, each starting one
-            sample after the previous one ends. Idle / free-space periods are only at
-            the two ends.
+            free-space period between them; each starts at the pose where the previous
+            one left the object (pose continuous, at rest), its constraint placed to pass
+            through it (:func:`simulate_segment`'s ``start_pose``: a pen tip's fixed point
+            at the tip's current position, a hinge through the current pose, ...). The
+            truth has one segment per interaction, each starting with the sample after
+            the previous one's last. Idle / free-space periods only at the two ends.
     """
     if tool not in TOOLS:
         raise CoreError(f"unknown tool {tool!r}; expected one of {', '.join(TOOLS)}")
