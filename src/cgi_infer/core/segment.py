@@ -143,7 +143,7 @@ class SegmentationParams:
     merge_explained_fraction: float = 0.8
     change_detection: bool = True
     change_penalty_s: float = 1.0
-    change_min_piece_s: float = 1.0
+    change_min_piece_s: float = 2.5
     change_window_s: float = 1.0
     change_max_fraction: float = 0.8
 
