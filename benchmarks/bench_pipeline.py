@@ -10,6 +10,9 @@
   and how many it classifies as simulated; a per-stage breakdown from the library in
   this process (read, synchronise, sensor bias, segment (the recognizer, target 0.5 s),
   infer (per segment), merge and report).
+* Change detection (issue 13): the same ``cgi infer --jobs 2`` with
+  ``segmentation.change_detection`` off and on, alternating fresh runs (target: on adds
+  at most 30 %), and the segments each reports.
 * Batch: ``cgi batch`` over eight one-minute tongs recordings, ``--jobs 2`` against
   ``--jobs 1`` (target >= 1.85x), and where the fixed and per-recording overhead goes:
   the interpreter and the batch command's imports, the pipeline's imports (once, in the
@@ -291,6 +294,36 @@ def stages(path: Path, truth: list[tuple[int, int, str]], wall_ns: int) -> None:
          "start-up, imports and report; the load may have changed in between)")
 
 
+def change_detection(path: Path, folder: Path, rounds: int = 2) -> None:
+    """What change detection (``segmentation.change_detection``, issue 13: <= 30 % of
+    ``cgi infer``) costs on the session: fresh ``cgi infer --jobs 2`` runs with it off
+    and on, alternating (the machine's load drifts), and the segments each reports."""
+    import yaml
+
+    config = yaml.safe_load(path.with_suffix(".yaml").read_text())
+    off_config = folder / "session_change_detection_off.yaml"
+    off_config.write_text(yaml.safe_dump(
+        {**config, "segmentation": {**(config.get("segmentation") or {}),
+                                    "change_detection": False}}))
+    walls: dict[str, list[int]] = {"off": [], "on": []}
+    found: dict[str, int] = {}
+    for _ in range(rounds):
+        for label, cfg in (("off", off_config), ("on", path.with_suffix(".yaml"))):
+            out = folder / f"session_change_detection_{label}.json"
+            wall, _ = run_cli(["infer", str(path), "--config", str(cfg), "--jobs", "2",
+                               "--out", str(out), "-q"])
+            walls[label].append(wall)
+            report = json.loads(out.read_text())
+            found[label] = len(report["segments"])
+            found[f"{label}_split"] = sum("split_from" in s for s in report["segments"])
+    off, on = min(walls["off"]), min(walls["on"])
+    print(f"change detection, cgi infer --jobs 2 of the session, best of {rounds} "
+          "alternating fresh runs:")
+    print(f"  off {seconds(off)}, on {seconds(on)}: on / off = {on / off:.2f} "
+          f"(target <= 1.30); segments off {found['off']}, on {found['on']} "
+          f"({found['on_split']} from splits)")
+
+
 # -- batch -----------------------------------------------------------------------------
 
 
@@ -402,6 +435,7 @@ def main() -> None:
     if "infer" in sections:
         path, truth = make_session(folder)
         end_to_end(path, truth, folder)
+        change_detection(path, folder)
     if "annotate" in sections:
         path, _ = make_session(folder)
         annotate(path, folder)
