@@ -19,6 +19,7 @@ PIPELINE_MODULES = (
     "cgi_infer.core.infer",
     "cgi_infer.core.segment",
     "cgi_infer.core.merge",
+    "cgi_infer.core.changepoint",
     "cgi_infer.core.sensor_bias",
     "cgi_infer.io.loading",
     "cgi_infer.io.report",
