@@ -31,8 +31,9 @@ one constraint explains); it splits a run where the best-explaining model change
    winner does, and :mod:`cgi_infer.core.merge` would not join the two pieces again
    (its test is the veto: the splitter never makes a split the merger undoes).
 
-Only runs whose winner explains less than ``change_max_fraction`` of their samples and
-that last at least twice the minimum piece are examined (a run one model explains is
+Only runs the forces decide (``selection`` ``force``), whose winner explains less than
+``change_max_fraction`` of their samples and that last at least twice the minimum piece
+are examined (a run one model explains is
 one constraint: no fits are spent on it).
 """
 
@@ -261,6 +262,11 @@ def split_run(
     ``samples`` are the recording's (``seg`` indexes them); ``infer`` infers a piece's
     samples the way ``result`` was made."""
     if not params.change_detection or result.constraint == STATIC:
+        return None
+    if result.mode != "force":
+        # Kinematics only, the selection is by description length, which these per-sample
+        # costs are not: splitting a robot's planar floor track made pieces of every
+        # type. Only segments the forces decide are examined.
         return None
     duration = (seg.end_ns - seg.start_ns) * 1e-9
     min_piece = params.change_min_piece_s
