@@ -12,9 +12,11 @@ from numpy.typing import NDArray
 from cgi_infer.core.sim.demonstration import SimulatedDemonstration
 from cgi_infer.io import writers
 from cgi_infer.io.atomic import write_text_atomic
+from cgi_infer.io.config import config_from_mapping
 from cgi_infer.io.errors import OutputError
 from cgi_infer.io.formats import RECORDING_FORMATS
-from cgi_infer.io.streams import PoseStream, WrenchStream
+from cgi_infer.io.loading import LoadedRecording, samples_from_streams
+from cgi_infer.io.streams import PoseStream, RecordingStreams, WrenchStream
 
 
 def demonstration_streams(
@@ -40,6 +42,19 @@ def demonstration_streams(
         for s in demo.sensors
     ]
     return poses, wrenches
+
+
+def loaded_demonstration(demo: SimulatedDemonstration, name: str = "simulated.mcap"
+                         ) -> LoadedRecording:
+    """``demo`` as the loader gives it from a recording of it (its streams through the
+    cleaning and synchronisation, with its own config), without writing a file."""
+    poses, wrenches = demonstration_streams(demo)
+    config = config_from_mapping(demo.config_dict(), name)
+    streams = RecordingStreams(path=name, format="mcap", topics={},
+                               poses={p.topic: p for p in poses},
+                               wrenches={w.topic: w for w in wrenches})
+    samples, summary = samples_from_streams(streams, config)
+    return LoadedRecording(Path(name), "mcap", config, samples, summary)
 
 
 def _kept(

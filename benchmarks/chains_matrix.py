@@ -1,0 +1,75 @@
+"""Constraints chained without letting go (issue 13 part 1): seeded simulated chains.
+
+``--seeds`` tongs chains of two and of three constraints (``simulate_demonstration(...,
+chain=True)``: no release between the pieces, the pose continuous across each switch,
+the types a random draw of ``--types`` without repeats), each inferred with the
+defaults. Prints per chain length how many chains came out entirely right (as many
+pieces as simulated, each of its type, every boundary within 0.2 s), how many boundaries
+were within 0.2 s, how many pieces were typed right, the wrong answers, and the seconds
+per chain. Target: >= 95 % of the chains right.
+
+    python benchmarks/chains_matrix.py [--seeds 20] [--lengths 2,3] [--types paper|all]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from cgi_infer.api import run_inference
+from cgi_infer.core.constraint_types import CONSTRAINT_TYPES, PAPER_CONSTRAINT_TYPES
+from cgi_infer.core.sim.demonstration import SimulatedDemonstration, simulate_demonstration
+from cgi_infer.io.demonstrations import loaded_demonstration
+
+BOUNDARY_S = 0.2
+
+
+def chain(seed: int, k: int, types: tuple[str, ...]) -> SimulatedDemonstration:
+    """The seeded chain of ``k`` constraints drawn from ``types``."""
+    rng = np.random.default_rng(seed)
+    kinds = [str(x) for x in rng.permutation(types)[:k]]
+    return simulate_demonstration(kinds, rng, chain=True)
+
+
+def score(demo: SimulatedDemonstration) -> tuple[bool, int, int, int, int, list[str]]:
+    """(entirely right, boundaries near, boundaries, pieces typed right, pieces, misses)."""
+    run = run_inference(loaded_demonstration(demo))
+    truth = demo.segments
+    found = list(zip(run.segments, run.results, strict=True))
+    typed = sum(r.constraint == w.constraint for (_, r), w in zip(found, truth, strict=False))
+    near = sum(abs(s.start_ns - w.start_ns) * 1e-9 <= BOUNDARY_S
+               for (s, _), w in zip(found[1:], truth[1:], strict=False))
+    misses = [f"{w.constraint}->{r.constraint}" for (_, r), w in zip(found, truth, strict=False)
+              if r.constraint != w.constraint]
+    if len(found) != len(truth):
+        misses.append(f"{len(truth)} pieces -> {len(found)}")
+    right = len(found) == len(truth) and typed == len(truth) and near == len(truth) - 1
+    return right, near, len(truth) - 1, typed, len(truth), misses
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--lengths", default="2,3")
+    parser.add_argument("--types", choices=("paper", "all"), default="paper",
+                        help="draw from the paper's six types or every registered one")
+    args = parser.parse_args()
+    types = PAPER_CONSTRAINT_TYPES if args.types == "paper" else CONSTRAINT_TYPES
+    for k in (int(x) for x in args.lengths.split(",")):
+        start = time.perf_counter()
+        rows = [score(chain(seed, k, types)) for seed in range(args.seeds)]
+        right = sum(r[0] for r in rows)
+        near, bounds = sum(r[1] for r in rows), sum(r[2] for r in rows)
+        typed, pieces = sum(r[3] for r in rows), sum(r[4] for r in rows)
+        misses = sorted({m for r in rows for m in r[5]})
+        per = (time.perf_counter() - start) / len(rows)
+        print(f"{k} constraints: {right}/{len(rows)} chains right "
+              f"({100.0 * right / len(rows):.0f} %, target 95 %); boundaries within "
+              f"{BOUNDARY_S} s {near}/{bounds}; pieces typed {typed}/{pieces}; "
+              f"misses: {', '.join(misses) or '-'}; {per:.1f} s per chain", flush=True)
+
+
+if __name__ == "__main__":
+    main()
