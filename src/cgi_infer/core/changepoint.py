@@ -62,11 +62,12 @@ from cgi_infer.core.models import MODELS
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.segment import Segment, SegmentationParams
-from cgi_infer.core.thresholds import Thresholds
+from cgi_infer.core.thresholds import Thresholds, required_thresholds
 
 InferFn = Callable[[Samples], SegmentResult]
 
 _UNDECIDED = ("unknown", STATIC)
+
 
 
 @dataclass(frozen=True)
@@ -209,15 +210,17 @@ def window_costs(
     mode: str,
     gravity_prior: GravityEstimate | None = None,
 ) -> tuple[FloatArray, NDArray[np.intp]]:
-    """``(6 K, K)`` costs and ``(6 K,)`` origins: the cost (:func:`sample_costs`) on
-    window ``k`` (columns) of the fit of model ``m`` on window ``j`` (row ``m K + j``,
-    origin ``j``), each fit scored once on the whole run."""
+    """``(M K, K)`` costs and ``(M K,)`` origins (M the models of ``options.models``): the
+    cost (:func:`sample_costs`) on window ``k`` (columns) of the fit of model ``m`` on
+    window ``j`` (row ``m K + j``, origin ``j``), each fit scored once on the whole run."""
     k_win = edges.shape[0] - 1
     use_wrench = mode == "force"
     rng = np.random.default_rng(options.seed)
     angle_weight = _angle_weight(options, mode)
     rows = []
-    for name, model in MODELS.items():
+    models = {name: MODELS[name] for name in options.models}
+    for name, model in models.items():
+        limit = required_thresholds(name, thresholds)
         for k in range(k_win):
             win = samples.select(slice(int(edges[k]), int(edges[k + 1])))
             idx = fit_sample_indices(len(win), options.fit_samples, rng)
@@ -229,13 +232,12 @@ def window_costs(
             if use_wrench and options.gravity and prior is None:
                 # the weight estimated on the fit's own window, not over a run that
                 # holds another constraint's samples
-                own = score_candidate(model, win, fit, thresholds[name], options,
-                                      use_wrench=True)
+                own = score_candidate(model, win, fit, limit, options, use_wrench=True)
                 prior = None if own.criteria is None else own.criteria.gravity
-            scored = score_candidate(model, samples, fit, thresholds[name], options,
+            scored = score_candidate(model, samples, fit, limit, options,
                                      use_wrench=use_wrench, gravity_prior=prior)
-            rows.append(_per_window(sample_costs(scored, thresholds[name], mode), edges))
-    origin = np.tile(np.arange(k_win), len(MODELS)).astype(np.intp)
+            rows.append(_per_window(sample_costs(scored, limit, mode), edges))
+    origin = np.tile(np.arange(k_win), len(models)).astype(np.intp)
     return np.asarray(rows, dtype=np.float64), origin
 
 
@@ -297,9 +299,10 @@ def split_run(
         prior = gravity_prior
         if prior is None and c.criteria is not None:
             prior = c.criteria.gravity
-        scored = score_candidate(c.model, run, c.fit, thresholds[c.constraint], options,
+        limit = required_thresholds(c.constraint, thresholds)
+        scored = score_candidate(c.model, run, c.fit, limit, options,
                                  use_wrench=use_wrench, gravity_prior=prior)
-        return sample_costs(scored, thresholds[c.constraint], mode)
+        return sample_costs(scored, limit, mode)
 
     memo: dict[tuple[int, int], SegmentResult] = {}
 
@@ -457,7 +460,8 @@ def _total_cost(result: SegmentResult, thresholds: Mapping[str, Thresholds], n: 
     win = result.winner
     if win is None or result.constraint in _UNDECIDED:
         return COST_CAP * 3.0 * n
-    return float(np.sum(sample_costs(win, thresholds[win.constraint], result.mode)))
+    limit = required_thresholds(win.constraint, thresholds)
+    return float(np.sum(sample_costs(win, limit, result.mode)))
 
 
 def _sub(seg: Segment, run: Samples, a: int, b: int) -> Segment:

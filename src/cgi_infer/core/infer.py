@@ -317,7 +317,8 @@ def kinematic_description_lengths(
     constrains more of the motion saves it, when its errors stay at the noise; the third
     codes the P free geometric parameters. The noise levels are the data's own: s_p is
     the smallest per-dimension trimmed mean square position error (smallest 90 %) over
-    the converged fits (determined or not; tracker drifts included), but at least twice
+    the converged fits (determined or not; tracker drifts included; not those the motion
+    does not support, nor a model nesting another candidate), but at least twice
     the white position noise (:func:`position_noise_m`: the smallest error is often a flexible
     model's that hides the noise in its free dimensions, e.g. a pen tip's single
     dimension on a real door) and at most the second smallest error (when only the
@@ -345,8 +346,15 @@ def kinematic_description_lengths(
         else:
             o2, ko = length**2 * np.einsum("nd,nd->n", turn, turn), turn.shape[1]
         errors.append((c, np.square(p), o2, kp, ko))
+    # The noise comes from models that can win and that no other candidate duplicates:
+    # a model nesting another present one (the screw the hinge) fits at least as well as
+    # it, so its error would be "the second smallest" whenever the nested model fits,
+    # and adding it to the candidates would move every description length (a kitchen
+    # door's 1.8 s tail went from hinge to pen tip that way).
+    present = {c.constraint for c in candidates}
     sp2 = sorted(_trimmed_mean(p2) / kp for c, p2, _, kp, _ in errors
-                 if kp > 0 and c.fit.success)
+                 if kp > 0 and c.fit.success and c.unsupported is None
+                 and c.model.nests not in present)
     if sp2:
         # The best fit's error, but at least twice the white noise (a flexible model can
         # hide noise in its free dimensions) and at most the second best fit's error.

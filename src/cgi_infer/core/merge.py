@@ -26,13 +26,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cgi_infer.core.arrays import BoolArray
-from cgi_infer.core.errors import CoreError
 from cgi_infer.core.forces import GravityEstimate
 from cgi_infer.core.infer import STATIC, CandidateResult, SegmentResult, score_candidate
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.segment import Segment, SegmentationParams
-from cgi_infer.core.thresholds import Thresholds, thresholds_for
+from cgi_infer.core.thresholds import Thresholds, required_thresholds
 
 InferFn = Callable[[Samples], SegmentResult]
 
@@ -141,7 +140,7 @@ def _try_merge(
     win = long_res.winner
     other = samples.select(slice(other_seg.start_index, other_seg.end_index))
     scored = score_candidate(
-        win.model, other, win.fit, _limits(win.constraint, thresholds), options,
+        win.model, other, win.fit, required_thresholds(win.constraint, thresholds), options,
         use_wrench=long_res.mode == "force", gravity_prior=gravity_prior,
     )
     own = _fraction(other_res) if other_res.constraint not in _UNDECIDED else 1.0
@@ -158,10 +157,3 @@ def _try_merge(
             return None
     return union
 
-
-def _limits(name: str, thresholds: Mapping[str, Thresholds]) -> Thresholds:
-    """The thresholds of type ``name`` (for a type Table 3 lacks, cgi's default)."""
-    limit = thresholds_for(name, thresholds)
-    if limit is None:
-        raise CoreError(f"no thresholds for constraint type {name!r}")
-    return limit

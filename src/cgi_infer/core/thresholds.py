@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from cgi_infer.core.errors import CoreError
+
 
 @dataclass(frozen=True)
 class Thresholds:
@@ -80,3 +82,11 @@ def thresholds_for(name: str, thresholds: Mapping[str, Thresholds]) -> Threshold
     mapping) its :data:`EXTENDED_THRESHOLDS` default; None when neither has it."""
     hit = thresholds.get(name)
     return hit if hit is not None else EXTENDED_THRESHOLDS.get(name)
+
+
+def required_thresholds(name: str, thresholds: Mapping[str, Thresholds]) -> Thresholds:
+    """:func:`thresholds_for`, or :class:`CoreError` when type ``name`` has none."""
+    limit = thresholds_for(name, thresholds)
+    if limit is None:
+        raise CoreError(f"no thresholds for constraint type {name!r}")
+    return limit
