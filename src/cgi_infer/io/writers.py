@@ -268,16 +268,25 @@ def _write_bag(writer: Any, streams: Sequence[Stream], store: Any,
 
 
 def write_ros1_bag(path: Path, poses: Sequence[PoseStream],
-                   wrenches: Sequence[WrenchStream]) -> None:
-    """A ROS 1 ``.bag`` (rosbags writer, ROS 1 Noetic message definitions)."""
+                   wrenches: Sequence[WrenchStream], compression: str = "none", *,
+                   chunk_size: int = 1 << 20) -> None:
+    """A ROS 1 ``.bag`` (rosbags writer, ROS 1 Noetic message definitions); chunks of
+    about ``chunk_size`` bytes, ``compression`` none, bz2 or lz4."""
     from rosbags.rosbag1 import Writer
 
+    formats = {"bz2": Writer.CompressionFormat.BZ2, "lz4": Writer.CompressionFormat.LZ4}
+    if compression not in ("none", *formats):
+        raise IoError(f"unknown ROS 1 bag compression {compression!r} (none, bz2, lz4)")
     store = _store(ros1=True)
     path = Path(path)
     parent = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
     try:
         tmp = parent / path.name
-        with Writer(tmp) as w:
+        w = Writer(tmp)
+        if compression in formats:
+            w.set_compression(formats[compression])
+        w.chunk_threshold = chunk_size
+        with w:
             _write_bag(w, [*poses, *wrenches], store, store.serialize_ros1, ros1=True)
         tmp.replace(path)
     finally:

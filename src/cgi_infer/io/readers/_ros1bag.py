@@ -66,8 +66,8 @@ MAX_CONNECTION_BYTES = 16 << 20
 #: The longest message record header checked for all records at once (rosbag writes 38
 #: bytes: op, conn, time); longer or differing headers are checked record by record.
 MAX_MESSAGE_HEADER = 1024
-#: Bytes of payload gathered by one numpy gather (bounds the index arrays' memory).
-GATHER_BYTES = 4 << 20
+#: Bytes of payload gathered by one numpy gather (its int64 index takes 8 times that).
+GATHER_BYTES = 1 << 20
 
 _U32 = struct.Struct("<I")
 _INDEX_DTYPE = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
