@@ -11,7 +11,14 @@ temporary directory, then, in this one run, times
 checks both give the same values, and prints both rates and their ratio. Issue 3 asks
 for >= 1,000,000 msg/s and >= 10x.
 
+Unless ``--no-bag``, the same for a ROS 1 bag of ``--bag-messages`` messages (rosbags'
+writer, uncompressed 1 MiB chunks, as ``rosbag record`` writes by default): cgi's own
+reader (``Ros1BagReader``, best of ``--repeat``) against the rosbags path it replaced
+(``RosbagsRos1BagReader``: ``rosbags.highlevel.AnyReader`` message by message, the same
+decoder after it), both from disk to the same columnar arrays.
+
     python benchmarks/bench_readers.py [--messages 500000] [--repeat 3]
+        [--bag-messages 500000] [--no-bag]
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ import numpy as np
 
 from cgi_infer.io.readers import McapReader
 from cgi_infer.io.streams import PoseSource, PoseStream, WrenchStream
-from cgi_infer.io.writers import write_mcap_ros2
+from cgi_infer.io.writers import write_mcap_ros2, write_ros1_bag
 
 
 def make_streams(n: int) -> tuple[PoseStream, WrenchStream]:
@@ -44,6 +51,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--messages", type=int, default=500_000, help="total messages")
     ap.add_argument("--repeat", type=int, default=3, help="runs of the cgi reader (best)")
+    ap.add_argument("--bag-messages", type=int, default=500_000,
+                    help="total messages of the ROS 1 bag")
+    ap.add_argument("--no-bag", action="store_true", help="skip the ROS 1 bag figure")
     args = ap.parse_args()
     n = args.messages // 2
     pose, wrench = make_streams(n)
@@ -92,6 +102,38 @@ def main() -> None:
     print(f"ratio         : {fast_rate / lib_rate:12.1f} x")
     ok = fast_rate >= 1e6 and fast_rate >= 10 * lib_rate
     print("targets (>= 1e6 msg/s, >= 10x):", "met" if ok else "NOT met")
+    if not args.no_bag:
+        bag_figure(args.bag_messages // 2, args.repeat)
+
+
+def bag_figure(n: int, repeat: int) -> None:
+    """cgi's ROS 1 bag reader against the rosbags path on one bag of ``2 n`` messages."""
+    from cgi_infer.io.readers import Ros1BagReader
+    from cgi_infer.io.readers.bag import RosbagsRos1BagReader
+
+    pose, wrench = make_streams(n)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.bag"
+        t0 = time.perf_counter()
+        write_ros1_bag(path, [pose], [wrench])
+        print(f"wrote a ROS 1 bag of {2 * n} messages, {path.stat().st_size / 1e6:.1f} MB "
+              f"in {time.perf_counter() - t0:.1f} s")
+        best = float("inf")
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            ours = Ros1BagReader(path).read([PoseSource(pose.topic)], [wrench.topic])
+            best = min(best, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        ref = RosbagsRos1BagReader(path).read([PoseSource(pose.topic)], [wrench.topic])
+        lib = time.perf_counter() - t0
+    for a, b in ((ours.poses[pose.topic], ref.poses[pose.topic]),
+                 (ours.wrenches[wrench.topic], ref.wrenches[wrench.topic])):
+        assert np.array_equal(a.t_ns, b.t_ns)
+    assert np.array_equal(ours.poses[pose.topic].position, pose.position)
+    assert np.array_equal(ours.wrenches[wrench.topic].torque, wrench.torque)
+    print(f"cgi ROS 1 bag : {2 * n / best:12,.0f} msg/s  ({best:.3f} s)")
+    print(f"rosbags path  : {2 * n / lib:12,.0f} msg/s  ({lib:.3f} s)")
+    print(f"ratio         : {lib / best:12.1f} x")
 
 
 if __name__ == "__main__":

@@ -354,12 +354,41 @@ def _patch(data: bytes, old: bytes, new: bytes, count: int = 1) -> bytes:
 
 
 def test_truncated_files(tmp_path: Path) -> None:
+    """A bag cut short (its index section lost or cut) is read chunk by chunk up to the
+    cut: the complete chunks' messages, the counts of what was read, one warning; cut
+    inside the bag header it is not a bag."""
     data = build_bag(HAND)
-    for frac in (0.3, 0.6, 0.97, 0.999):  # the index section is lost or cut
-        _fails(tmp_path, data[: int(len(data) * frac)], "damaged ros1bag")
+    path = tmp_path / "cut.bag"
+    for frac in (0.3, 0.6, 0.97, 0.999):
+        path.write_bytes(data[: int(len(data) * frac)])
+        reader = open_recording(path)
+        got = reader.read(SOURCES, [WRENCHES[0].topic])
+        n = {s.topic: len(s) for s in (*got.poses.values(), *got.wrenches.values())}
+        assert {t: i.count for t, i in reader.topics().items() if t in n} == n
+        assert 0 < n[POSES[0].topic] <= len(POSES[0])
+        if frac < 0.9:
+            assert n[POSES[0].topic] < len(POSES[0])
+        for p in POSES:
+            k = n[p.topic]
+            np.testing.assert_array_equal(got.poses[p.topic].t_ns, p.t_ns[:k])
+            np.testing.assert_array_equal(got.poses[p.topic].position, p.position[:k])
+        assert got.warnings and all(str(path) in w and "\n" not in w for w in got.warnings)
+        assert "truncated" in got.warnings[0]
     _fails(tmp_path, data[:40], "ros1bag")  # inside the bag header
-    unindexed = build_bag(HAND, index_section=False)
-    _fails(tmp_path, unindexed[: int(len(unindexed) * 0.55)], "damaged ros1bag", "past")
+    unindexed = build_bag(HAND, index_section=False)  # never closed, then cut
+    path.write_bytes(unindexed[: int(len(unindexed) * 0.55)])
+    got = open_recording(path).read(SOURCES, [WRENCHES[0].topic])
+    k = len(got.poses[POSES[0].topic])
+    assert 0 < k < len(POSES[0])
+    np.testing.assert_array_equal(got.poses[POSES[0].topic].quat_xyzw, POSES[0].quat_xyzw[:k])
+    assert len(got.warnings) == 1 and "truncated or damaged after byte" in got.warnings[0]
+    # a record inside the file that claims more than the file holds is damage, not a cut
+    bad = bytearray(unindexed)
+    at = bad.index(b"op=\x05") - 8
+    (hlen,) = struct.unpack_from("<I", bad, at)
+    bad[at + 4 + hlen : at + 8 + hlen] = _u32(1 << 31)
+    _fails(tmp_path, bytes(bad[: len(bad) // 2]) + bytes(bad[len(bad) // 2 :]),
+           "damaged ros1bag", "run past the end")
 
 
 def test_truncated_chunk_and_record(tmp_path: Path) -> None:
@@ -411,9 +440,15 @@ def test_lying_lengths_and_offsets(tmp_path: Path) -> None:
     pos_at = data.rindex(b"chunk_pos=") + 10
     bad = data[:pos_at] + struct.pack("<Q", 1 << 40) + data[pos_at + 8 :]
     _fails(tmp_path, bad, "damaged ros1bag", "chunk info")
-    # index_pos beyond the file, counts beyond the index section
+    # index_pos beyond the file (as in a cut file: the chunks are read one by one, with
+    # a warning), or inside the bag header; counts beyond the index section
     ip = data.index(b"index_pos=") + 10
-    _fails(tmp_path, data[:ip] + struct.pack("<Q", 1 << 50) + data[ip + 8 :],
+    path = tmp_path / "far.bag"
+    path.write_bytes(data[:ip] + struct.pack("<Q", 1 << 50) + data[ip + 8 :])
+    got = open_recording(path).read(SOURCES, [WRENCHES[0].topic])
+    assert_written(got, POSES, [WRENCHES[0]])
+    assert len(got.warnings) == 1 and "index section at byte" in got.warnings[0]
+    _fails(tmp_path, data[:ip] + struct.pack("<Q", 20) + data[ip + 8 :],
            "damaged ros1bag", "index section")
     cc = data.index(b"chunk_count=") + 12
     _fails(tmp_path, data[:cc] + _u32(0xFFFF_FFFF) + data[cc + 4 :], "damaged ros1bag",

@@ -22,7 +22,8 @@ records, each ``header_len u32``, a header of fields (``len u32`` + ``name=value
 
 :meth:`Ros1Bag.index` reads the bag header and the index section (connections and chunk
 infos) with positioned reads of the open file; without an index section (a bag never
-closed) it makes one pass over the file, a chunk at a time. :meth:`Ros1Bag.messages`
+closed, or one cut short: then the incomplete last record is dropped with a warning) it
+makes one pass over the file, a chunk at a time. :meth:`Ros1Bag.messages`
 reads only the chunks holding wanted connections, one at a time, decompresses each
 (bounded by its declared ``size``), takes the wanted connections' message offsets from the
 index data records after it as numpy arrays (or, where they are missing, from a walk of
@@ -61,6 +62,9 @@ MAX_EXPANSION = 100
 #: The largest record header (a connection record's header holds two short fields; the
 #: message definition is in its data).
 MAX_HEADER_BYTES = 1 << 20
+#: The largest record data (a chunk's compressed records: bz2 and lz4 add well under
+#: 1/64 to incompressible data); a longer record is damage even when the file ends in it.
+MAX_RECORD_BYTES = MAX_CHUNK_BYTES + MAX_CHUNK_BYTES // 64 + (1 << 16)
 #: The largest connection record data (the connection header with the definition).
 MAX_CONNECTION_BYTES = 16 << 20
 #: The longest message record header checked for all records at once (rosbag writes 38
@@ -100,6 +104,7 @@ class BagIndex:
     connections: dict[int, Connection] = field(default_factory=dict)
     chunks: list[ChunkInfo] = field(default_factory=list)
     scanned: bool = False
+    warnings: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -246,12 +251,17 @@ class Ros1Bag:
         """Connections and chunk infos from the index section, or from a pass over the
         file when the bag has none (``index_pos`` 0: never closed)."""
         index_pos, n_conns, n_chunks, first = self.bag_header()
-        if index_pos == 0:
-            return self.scan(first)
-        if not _fits(index_pos, 1, self.size) or index_pos < first:
-            raise self.damaged(f"the index section at byte {index_pos} lies outside the "
-                               f"file's records (bytes {first} to {self.size}; truncated? "
-                               "rosbag reindex rebuilds it)")
+        if index_pos == 0:  # never closed: perhaps cut short by a crash as well
+            return self.scan(first, tail_ok=True)
+        if index_pos >= self.size and first < self.size:  # cut short: read what is left
+            idx = self.scan(first, tail_ok=True)
+            idx.warnings.insert(0, f"{self.path}: truncated: the index section at byte "
+                                f"{index_pos} lies past the file's end ({self.size} bytes); "
+                                "the chunks were read one by one")
+            return idx
+        if index_pos < first:
+            raise self.damaged(f"the index section at byte {index_pos} lies inside the bag "
+                               f"header (bytes 0 to {first})")
         idx = BagIndex()
         pos = index_pos
         # Each record holds at least 8 bytes: the counts cannot promise more records.
@@ -259,7 +269,16 @@ class Ros1Bag:
             raise self.damaged(f"the bag header promises {n_conns} connections and "
                                f"{n_chunks} chunks, more than the index section holds")
         for _ in range(n_conns + n_chunks):
-            fields, at, dlen = self.record_at(pos, max_data=MAX_CONNECTION_BYTES)
+            try:
+                fields, at, dlen = self.record_at(pos, max_data=MAX_CONNECTION_BYTES)
+            except RecordingError:
+                if not self._cut_short(pos):
+                    raise
+                idx = self.scan(first, tail_ok=True)
+                idx.warnings.insert(0, f"{self.path}: truncated: the index section at byte "
+                                    f"{index_pos} is cut short by the file's end; the "
+                                    "chunks were read one by one")
+                return idx
             where = f"index record at byte {pos}"
             op = self._op(fields, where)
             data = self._read(at, dlen)
@@ -278,12 +297,26 @@ class Ros1Bag:
         idx.chunks.sort(key=lambda c: c.pos)
         return idx
 
-    def scan(self, first: int) -> BagIndex:
-        """The index by one pass over the records (chunks decompressed one at a time)."""
+    def scan(self, first: int, tail_ok: bool = False) -> BagIndex:
+        """The index by one pass over the records (chunks decompressed one at a time);
+        with ``tail_ok`` a last record cut short by the file's end (a truncated file) is
+        dropped with a warning."""
         idx = BagIndex(scanned=True)
         pos = first
         while pos < self.size:
-            fields, at, dlen = self.record_at(pos)
+            try:
+                fields, at, dlen = self.record_at(pos)
+            except RecordingError:
+                if not (tail_ok and self._cut_short(pos)):
+                    raise
+                if pos == first:
+                    raise self.damaged(f"no complete record after the bag header: the file "
+                                       f"ends inside the record at byte {pos}") from None
+                idx.warnings.append(
+                    f"{self.path}: truncated or damaged after byte {pos}: the last "
+                    f"{self.size - pos} bytes (an incomplete record) were dropped with the "
+                    "messages in them")
+                break
             where = f"record at byte {pos}"
             op = self._op(fields, where)
             if op == OP_CHUNK:
@@ -297,6 +330,20 @@ class Ros1Bag:
                 idx.connections[c.conn] = c
             pos = at + dlen
         return idx
+
+    def _cut_short(self, pos: int) -> bool:
+        """The record at ``pos`` would be whole but for the file's end."""
+        if not _fits(pos, 4, self.size):
+            return True
+        (hlen,) = _U32.unpack(self._read(pos, 4))
+        if hlen > MAX_HEADER_BYTES:
+            return False
+        if not _fits(pos + 4, hlen + 4, self.size):
+            return True
+        (dlen,) = _U32.unpack(self._read(pos + 4 + hlen, 4))
+        if dlen > MAX_RECORD_BYTES:  # could not be read whole either: a lie, not a cut
+            return False
+        return not _fits(pos + 8 + hlen, dlen, self.size)
 
     # ------------------------------------------------------------------ chunks
     def _decompress(self, fields: dict[str, bytes], at: int, dlen: int, pos: int) -> bytes:
@@ -351,7 +398,7 @@ class Ros1Bag:
         nxt = at + dlen
         while nxt < self.size:  # the index data records after the chunk
             (hlen,) = _U32.unpack(self._read(nxt, 4)) if _fits(nxt, 4, self.size) else (0,)
-            if hlen == 0 or hlen > 4096:
+            if hlen == 0 or hlen > 4096 or self._cut_short(nxt):
                 break
             ifields, iat, ilen = self.record_at(nxt)
             where = f"index data at byte {nxt}"

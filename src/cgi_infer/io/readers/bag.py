@@ -101,6 +101,11 @@ class _AnyBagReader(MessageReader):
             yield batch(t)
 
 
+#: Payload bytes of a topic handed on at once by the ROS 1 bag reader (about a chunk:
+#: a few chunks of raw bytes held, not :data:`BATCH_MESSAGES` messages of each topic).
+BATCH_BYTES = 1 << 20
+
+
 class RosbagsRos1BagReader(_AnyBagReader):
     """A ROS 1 ``.bag`` file through ``rosbags`` (the reference of the tests of
     :class:`Ros1BagReader`; not registered)."""
@@ -123,8 +128,9 @@ class Ros1BagReader(MessageReader):
     """A ROS 1 ``.bag`` file (format 2.0), read by :mod:`._ros1bag`: the index section
     for the topics and counts, then only the chunks holding the requested topics, one at
     a time; the payloads of a topic go to :mod:`._decode` in batches of at most
-    :data:`BATCH_MESSAGES` messages, in file order (a topic's connections
-    merged in the order their messages lie in the file)."""
+    :data:`BATCH_MESSAGES` messages and about :data:`BATCH_BYTES` bytes, in file order (a
+    topic's connections merged in the order their messages lie in the file; rosbags
+    orders by log time, the same wherever a topic's log times do not go back)."""
 
     format = "ros1bag"
 
@@ -178,6 +184,7 @@ class Ros1BagReader(MessageReader):
         """Payloads of ``topics`` (only their connections' chunks are read), chunk by
         chunk into batches of at most :data:`BATCH_MESSAGES` messages per topic."""
         idx = self._bag_index()
+        warnings.extend(idx.warnings)
         wanted = {c: conn for c, conn in idx.connections.items() if conn.topic in topics}
         for conn in wanted.values():
             self._check_definition(conn)
@@ -185,6 +192,7 @@ class Ros1BagReader(MessageReader):
         defs = {conn.topic: conn.msgdef for conn in wanted.values()}
         pending: dict[str, list[RawTopic]] = {t: [] for t in topics}
         counts = dict.fromkeys(topics, 0)
+        sizes = dict.fromkeys(topics, 0)
 
         def batch(t: str, n: int | None = None) -> Batch:
             """The first ``n`` (default all) pending messages of ``t`` as one batch."""
@@ -194,10 +202,10 @@ class Ros1BagReader(MessageReader):
                                                msgdef=defs.get(t, ""))
             raw = concat_raw(got)
             if n is None or n >= len(raw):
-                pending[t], counts[t] = [], 0
+                pending[t], counts[t], sizes[t] = [], 0, 0
                 return t, 0, raw
             head, rest = _split(raw, n)
-            pending[t], counts[t] = [rest], len(rest)
+            pending[t], counts[t], sizes[t] = [rest], len(rest), len(rest.data)
             return t, 0, head
 
         with self._open() as f:
@@ -207,8 +215,11 @@ class Ros1BagReader(MessageReader):
                 pending[t].append(RawTopic(t, types[t], "ros1", m.data, m.offsets,
                                            m.log_ns, defs[t]))
                 counts[t] += len(m.log_ns)
+                sizes[t] += len(m.data)
                 while counts[t] >= BATCH_MESSAGES:
                     yield batch(t, BATCH_MESSAGES)
+                if sizes[t] >= BATCH_BYTES:
+                    yield batch(t)
         for t in topics:
             yield batch(t)
 
