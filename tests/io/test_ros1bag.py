@@ -534,3 +534,37 @@ def test_one_chunk_in_memory_at_a_time(tmp_path: Path,
     kept = sum(a.nbytes for a in (p.t_ns, p.position, p.quat_xyzw, w.t_ns, w.force,
                                   w.torque))
     assert peak - kept < 24 * chunk < size / 2, (peak, kept, size)
+
+
+def test_lz4_chunk_larger_than_it_says(tmp_path: Path) -> None:
+    path = tmp_path / "r.bag"
+    writers.write_ros1_bag(path, POSES, WRENCHES, "lz4", chunk_size=4096)
+    data = path.read_bytes()
+    at = data.index(b"size=") + 5
+    _fails(tmp_path, data[:at] + _u32(64) + data[at + 4 :], "damaged ros1bag",
+           "more than the 64 bytes")
+
+
+@pytest.mark.parametrize("damage", ["chunk_size", "compression", "index_offset"])
+def test_cgi_infer_of_a_hostile_bag_is_one_line(tmp_path: Path, damage: str,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """Through the command: exit 1, one line naming the file, no report."""
+    from tests.io.test_hostile_inputs import infer_fails
+
+    data = SAMPLE_BAG.read_bytes()
+    if damage == "chunk_size":
+        at = data.index(b"size=") + 5
+        data = data[:at] + _u32(0xFFFF_FFFF) + data[at + 4 :]
+    elif damage == "compression":
+        data = _patch(data, b"compression=none", b"compression=zstd")
+    else:
+        idx_at = data.index(b"op=\x04")
+        (ihl,) = struct.unpack_from("<I", data, idx_at - 8)
+        entry = idx_at - 8 + 4 + ihl + 4
+        data = data[: entry + 8] + _u32(7) + data[entry + 12 :]
+    rec = tmp_path / "hostile.bag"
+    rec.write_bytes(data)
+    cfg = tmp_path / "hostile.yaml"
+    cfg.write_text((SAMPLE_BAG.with_suffix(".yaml")).read_text("utf-8"), "utf-8")
+    line = infer_fails(rec, cfg, tmp_path, capsys)
+    assert "damaged ros1bag" in line
