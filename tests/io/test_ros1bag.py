@@ -451,8 +451,10 @@ def test_lying_lengths_and_offsets(tmp_path: Path) -> None:
     _fails(tmp_path, data[:ip] + struct.pack("<Q", 20) + data[ip + 8 :],
            "damaged ros1bag", "index section")
     cc = data.index(b"chunk_count=") + 12
-    _fails(tmp_path, data[:cc] + _u32(0xFFFF_FFFF) + data[cc + 4 :], "damaged ros1bag",
-           "promises")
+    path.write_bytes(data[:cc] + _u32(0xFFFF_FFFF) + data[cc + 4 :])
+    got = open_recording(path).read(SOURCES, [WRENCHES[0].topic])
+    assert_written(got, POSES, [WRENCHES[0]])
+    assert len(got.warnings) == 1 and "promises" in got.warnings[0]
     # a header field whose length runs past its header
     f_at = data.index(b"op=\x05") - 4
     _fails(tmp_path, data[:f_at] + _u32(10_000) + data[f_at + 4 :], "damaged ros1bag")

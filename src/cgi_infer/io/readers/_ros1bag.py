@@ -264,10 +264,15 @@ class Ros1Bag:
                                f"header (bytes 0 to {first})")
         idx = BagIndex()
         pos = index_pos
-        # Each record holds at least 8 bytes: the counts cannot promise more records.
+        # Each record holds at least 8 bytes: the counts cannot promise more records
+        # (a cut index section, or a lie: the chunks are read one by one either way).
         if (n_conns + n_chunks) * 8 > self.size - index_pos:
-            raise self.damaged(f"the bag header promises {n_conns} connections and "
-                               f"{n_chunks} chunks, more than the index section holds")
+            idx = self.scan(first, tail_ok=True)
+            idx.warnings.insert(0, f"{self.path}: truncated or damaged: the bag header "
+                                f"promises {n_conns} connections and {n_chunks} chunks, more "
+                                f"than the index section at byte {index_pos} holds; the "
+                                "chunks were read one by one")
+            return idx
         for _ in range(n_conns + n_chunks):
             try:
                 fields, at, dlen = self.record_at(pos, max_data=MAX_CONNECTION_BYTES)
