@@ -452,26 +452,25 @@ class Ros1Bag:
 
     def messages(self, buf: bytes, starts: IntArray, conn: int, pos: int) -> Messages:
         """Payloads and log times of the message records at ``starts`` of ``buf`` (the
-        uncompressed chunk at file byte ``pos``), all of connection ``conn``."""
+        uncompressed chunk at file byte ``pos``), all of connection ``conn``: records of
+        one header layout in one gather, else record by record."""
         u = np.frombuffer(buf, dtype=np.uint8)
         end = len(buf)
         where = f"chunk at byte {pos}"
         if bool(np.any((starts < 0) | (starts + 8 > end))):
             raise self.damaged(f"{where}: a message offset points past the chunk's "
                                f"{end} bytes")
-        hlen = _u32_at(u, starts)
-        if bool(np.any(starts + 8 + hlen > end)):
-            raise self.damaged(f"{where}: a message record header runs past the chunk")
-        h0 = int(hlen[0])
-        uniform = h0 <= MAX_MESSAGE_HEADER and bool(np.all(hlen == h0))
-        got = self._uniform(buf, u, starts, h0, conn, where) if uniform else None
+        got = self._uniform(buf, u, starts, conn, where)
         if got is None:
+            hlen = _u32_at(u, starts)
+            if bool(np.any(starts + 8 + hlen > end)):
+                raise self.damaged(f"{where}: a message record header runs past the chunk")
             log_ns = np.array([self._message_time(buf, int(s), conn, where)
                                for s in starts.tolist()], dtype=np.int64)
+            dlen = _u32_at(u, starts + 4 + hlen)
         else:
-            log_ns = got
+            log_ns, hlen, dlen = got
         data_at = starts + 8 + hlen
-        dlen = _u32_at(u, starts + 4 + hlen)
         if bool(np.any(data_at + dlen > end)):
             raise self.damaged(f"{where}: a message's data run past the chunk")
         offsets = np.zeros(len(starts) + 1, dtype=np.int64)
@@ -479,11 +478,16 @@ class Ros1Bag:
         return Messages(conn, _gather(u, data_at, dlen, offsets), offsets, log_ns)
 
     def _uniform(self, buf: bytes, u: np.ndarray[Any, np.dtype[np.uint8]], starts: IntArray,
-                 hlen: int, conn: int, where: str) -> IntArray | None:
-        """Log times of message records sharing one header layout (the first record's
-        field names and lengths, op 2, connection ``conn``), all checked at once; None
-        when the headers differ in anything but the time."""
+                 conn: int, where: str) -> tuple[IntArray, IntArray, IntArray] | None:
+        """(log times, header lengths, data lengths) of message records sharing one
+        header layout (the first record's: field names and lengths, op 2, connection
+        ``conn``), gathered and checked all at once; None when a header differs in
+        anything but the time (or is too long for this)."""
+        end = len(buf)
         s0 = int(starts[0])
+        (hlen,) = _U32.unpack_from(buf, s0)
+        if hlen > MAX_MESSAGE_HEADER or bool(np.any(starts + 8 + hlen > end)):
+            return None
         fields = self.fields(buf, s0 + 4, s0 + 4 + hlen, f"{where}, record at byte {s0}")
         if fields.get("op") != bytes([OP_MESSAGE]) or fields.get("conn") != _U32.pack(conn):
             raise self.damaged(f"{where}: the index points at byte {s0}, not at a message "
@@ -491,14 +495,17 @@ class Ros1Bag:
         time_at = _field_value_at(buf, s0 + 4, s0 + 4 + hlen, b"time")
         if time_at is None or len(fields.get("time", b"")) != 8:
             raise self.damaged(f"{where}, record at byte {s0}: no 8-byte time field")
-        heads = u[starts[:, None] + 4 + np.arange(hlen)]
-        keep = np.ones(hlen, dtype=bool)
-        rel = time_at - (s0 + 4)
+        # header length, header, data length of every record: one gather
+        recs = u[starts[:, None] + np.arange(hlen + 8)]
+        keep = np.ones(hlen + 4, dtype=bool)
+        rel = time_at - s0
         keep[rel : rel + 8] = False
-        if not bool(np.all(heads[:, keep] == heads[0, keep])):
+        if not bool(np.all(recs[:, : hlen + 4][:, keep] == recs[0, : hlen + 4][keep])):
             return None
-        t = np.ascontiguousarray(heads[:, rel : rel + 8]).view("<u4")
-        return t[:, 0].astype(np.int64) * 1_000_000_000 + t[:, 1].astype(np.int64)
+        t = np.ascontiguousarray(recs[:, rel : rel + 8]).view("<u4")
+        log_ns = t[:, 0].astype(np.int64) * 1_000_000_000 + t[:, 1].astype(np.int64)
+        dlen = np.ascontiguousarray(recs[:, hlen + 4 :]).view("<u4")[:, 0].astype(np.int64)
+        return log_ns, np.full(len(starts), hlen, dtype=np.int64), dlen
 
     def _message_time(self, buf: bytes, start: int, conn: int, where: str) -> int:
         """The log time of one message record (checked: op 2 of connection ``conn``)."""
@@ -553,6 +560,14 @@ def _gather(u: np.ndarray[Any, np.dtype[np.uint8]], starts: IntArray, sizes: Int
     if n == 0 or total == 0:
         return b""
     out = np.empty(total, dtype=np.uint8)
+    size = int(sizes[0])
+    if size and bool(np.all(sizes == size)):  # one size (PoseStamped, WrenchStamped): rows
+        rows = out.reshape(n, size)
+        step = max(1, GATHER_BYTES // size)
+        cols = np.arange(size)
+        for i in range(0, n, step):  # groups of messages, not messages
+            rows[i : i + step] = u[starts[i : i + step, None] + cols]
+        return out.tobytes()
     i = 0
     while i < n:  # groups of messages, not messages
         j = int(np.searchsorted(offsets, offsets[i] + GATHER_BYTES, side="right")) - 1
