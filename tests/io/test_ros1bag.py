@@ -432,6 +432,34 @@ def test_lying_lengths_and_offsets(tmp_path: Path) -> None:
     # an index entry pointing at a connection record, not a message
     bad = data[: entry + 8] + _u32(0) + data[entry + 12 :]
     _fails(tmp_path, bad, "damaged ros1bag", "not at a message")
+    # index entries repeating one offset (a gather of many copies of one record)
+    (first_off,) = struct.unpack_from("<I", data, entry + 8)
+    bad = data[: entry + 20] + _u32(first_off) + data[entry + 24 :]
+    _fails(tmp_path, bad, "damaged ros1bag", "repeat or overlap")
+    # a message whose data length runs into the next record (inside the chunk): into
+    # its own connection's next message, or (not checked) another's, whose payload then
+    # does not decode
+    chunk_data = chunk_at + 8 + hlen
+    rec = chunk_data + first_off
+    (mh,) = struct.unpack_from("<I", data, rec)
+    (md,) = struct.unpack_from("<I", data, rec + 4 + mh)
+    bad = data[: rec + 4 + mh] + _u32(md + 50) + data[rec + 8 + mh :]
+    msg = _fails(tmp_path, bad)
+    assert "message records overlap" in msg or "cannot decode messages" in msg
+    one = build_bag([POSES[0]])  # one connection: the next record is its own
+    i0 = one.index(b"op=\x04")
+    (h4,) = struct.unpack_from("<I", one, i0 - 8)
+    (o0,) = struct.unpack_from("<I", one, i0 - 8 + 4 + h4 + 4 + 8)
+    c0 = one.index(b"op=\x05") - 8
+    (hc,) = struct.unpack_from("<I", one, c0)
+    rec = c0 + 8 + hc + o0
+    (mh,) = struct.unpack_from("<I", one, rec)
+    (md,) = struct.unpack_from("<I", one, rec + 4 + mh)
+    one_path = tmp_path / "one.bag"
+    one_path.write_bytes(one[: rec + 4 + mh] + _u32(md + 50) + one[rec + 8 + mh :])
+    with pytest.raises(RecordingError) as err:
+        open_recording(one_path).read([PoseSource(POSES[0].topic)], [])
+    _one_line(err, str(one_path), "damaged ros1bag", "message records overlap")
     # an index data count that does not fit its data
     count_at = data.index(b"count=", idx_at) + 6
     bad = data[:count_at] + _u32(10**6) + data[count_at + 4 :]

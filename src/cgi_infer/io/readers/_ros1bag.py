@@ -330,8 +330,10 @@ class Ros1Bag:
                 idx.connections.update({c.conn: c for c in conns})
                 idx.chunks.append(ChunkInfo(pos, {c: len(o) for c, o in offsets.items()}))
             elif op == OP_CONNECTION:
-                c = self.connection(fields, self._read(at, min(dlen, MAX_CONNECTION_BYTES)),
-                                    where)
+                if dlen > MAX_CONNECTION_BYTES:
+                    raise self.damaged(f"{where}: a connection record of {dlen} bytes, more "
+                                       f"than {MAX_CONNECTION_BYTES >> 20} MiB")
+                c = self.connection(fields, self._read(at, dlen), where)
                 idx.connections[c.conn] = c
             pos = at + dlen
         return idx
@@ -460,6 +462,11 @@ class Ros1Bag:
         if bool(np.any((starts < 0) | (starts + 8 > end))):
             raise self.damaged(f"{where}: a message offset points past the chunk's "
                                f"{end} bytes")
+        # Records follow one another: offsets increase by at least a record's 8 bytes of
+        # lengths (so that the gathers below stay within the chunk's size, whatever the
+        # index says).
+        if bool(np.any(np.diff(starts) < 8)):
+            raise self.damaged(f"{where}: the index's message offsets repeat or overlap")
         got = self._uniform(buf, u, starts, conn, where)
         if got is None:
             hlen = _u32_at(u, starts)
@@ -473,6 +480,8 @@ class Ros1Bag:
         data_at = starts + 8 + hlen
         if bool(np.any(data_at + dlen > end)):
             raise self.damaged(f"{where}: a message's data run past the chunk")
+        if bool(np.any(data_at[:-1] + dlen[:-1] > starts[1:])):
+            raise self.damaged(f"{where}: message records overlap")
         offsets = np.zeros(len(starts) + 1, dtype=np.int64)
         np.cumsum(dlen, out=offsets[1:])
         return Messages(conn, _gather(u, data_at, dlen, offsets), offsets, log_ns)
@@ -486,7 +495,8 @@ class Ros1Bag:
         end = len(buf)
         s0 = int(starts[0])
         (hlen,) = _U32.unpack_from(buf, s0)
-        if hlen > MAX_MESSAGE_HEADER or bool(np.any(starts + 8 + hlen > end)):
+        if (hlen > MAX_MESSAGE_HEADER or bool(np.any(starts + 8 + hlen > end))
+                or bool(np.any(np.diff(starts) < hlen + 8))):
             return None
         fields = self.fields(buf, s0 + 4, s0 + 4 + hlen, f"{where}, record at byte {s0}")
         if fields.get("op") != bytes([OP_MESSAGE]) or fields.get("conn") != _U32.pack(conn):
@@ -496,7 +506,12 @@ class Ros1Bag:
         if time_at is None or len(fields.get("time", b"")) != 8:
             raise self.damaged(f"{where}, record at byte {s0}: no 8-byte time field")
         # header length, header, data length of every record: one gather
-        recs = u[starts[:, None] + np.arange(hlen + 8)]
+        width = hlen + 8
+        recs = np.empty((len(starts), width), dtype=np.uint8)
+        cols = np.arange(width)
+        step = max(1, GATHER_BYTES // width)
+        for i in range(0, len(starts), step):  # groups of records, not records
+            recs[i : i + step] = u[starts[i : i + step, None] + cols]
         keep = np.ones(hlen + 4, dtype=bool)
         rel = time_at - s0
         keep[rel : rel + 8] = False
@@ -535,8 +550,9 @@ class Ros1Bag:
 
 def _u32_at(u: np.ndarray[Any, np.dtype[np.uint8]], at: IntArray) -> IntArray:
     """Little-endian u32 at each offset ``at`` of ``u`` (offsets checked by the caller)."""
-    b = u[at[:, None] + np.arange(4)].astype(np.int64)
-    out: IntArray = b[:, 0] | (b[:, 1] << 8) | (b[:, 2] << 16) | (b[:, 3] << 24)
+    out: IntArray = u[at].astype(np.int64)
+    for k in (1, 2, 3):
+        out |= u[at + k].astype(np.int64) << (8 * k)
     return out
 
 
