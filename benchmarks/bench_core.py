@@ -1,7 +1,8 @@
-"""Inference-core throughput: fit + score all six models on one simulated segment.
+"""Inference-core throughput: fit + score every candidate model on one simulated segment.
 
 For each simulated type (default noise, 120 Hz, ``--samples`` samples, default
-``InferenceOptions``) this times, best of ``--repeat`` runs,
+``InferenceOptions``: every registered model; ``--models paper``: the paper's six, which
+issue 12's target is for) this times, best of ``--repeat`` runs,
 
 * ``infer_segment`` end to end (the number issue 12 targets: 0.05 s for 2,000 samples;
   issue 2's target was 0.3 s),
@@ -13,6 +14,7 @@ the fits and scores (refits of the winner and runners-up, the winner's geometry 
 standard errors, the selection) and the ratio to the target.
 
     python benchmarks/bench_core.py [--samples 2000] [--repeat 3] [--types planar,prismatic]
+                                    [--models default|paper]
 """
 
 from __future__ import annotations
@@ -23,13 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.fit import batch_from_samples, fit_model, fit_sample_indices
 from cgi_infer.core.infer import infer_segment, score_candidate
 from cgi_infer.core.models import MODELS
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.sim import CONSTRAINT_TYPES, SimulationOptions, simulate_segment
-from cgi_infer.core.thresholds import PAPER_THRESHOLDS
+from cgi_infer.core.thresholds import PAPER_THRESHOLDS, required_thresholds
 
 TARGET_S = 0.05
 RATE_HZ = 120.0
@@ -50,12 +53,14 @@ def time_breakdown(samples: Samples, options: InferenceOptions) -> dict[str, Mod
     fit_batch = batch_from_samples(samples.select(fit_sample_indices(n, options.fit_samples,
                                                                      rng)))
     out: dict[str, ModelTiming] = {}
-    for name, model in MODELS.items():
+    for name in options.models:
+        model = MODELS[name]
         t0 = time.perf_counter()
         fit = fit_model(model, fit_batch, restarts=options.restarts,
                         optimizer=options.optimizer, rng=rng)
         t1 = time.perf_counter()
-        score_candidate(model, samples, fit, PAPER_THRESHOLDS[name], options, use_wrench=True)
+        score_candidate(model, samples, fit, required_thresholds(name, PAPER_THRESHOLDS),
+                        options, use_wrench=True)
         t2 = time.perf_counter()
         out[name] = ModelTiming(t1 - t0, t2 - t1, fit.nfev, fit.starts)
     return out
@@ -86,13 +91,18 @@ def main() -> None:
     parser.add_argument("--types", default="planar,axial_rotation,point_on_plane,fixed_point",
                         help="comma-separated simulated constraint types, or 'all'")
     parser.add_argument("--seed", type=int, default=11)
+    parser.add_argument("--models", choices=("default", "paper"), default="default",
+                        help="the default candidates (every registered type) or the "
+                             "paper's six (issue 12's target is for six models)")
     args = parser.parse_args()
     types = list(CONSTRAINT_TYPES) if args.types == "all" else args.types.split(",")
-    options = InferenceOptions()
+    options = (InferenceOptions() if args.models == "default"
+               else InferenceOptions(models=PAPER_CONSTRAINT_TYPES))
     sim_options = SimulationOptions(rate_hz=RATE_HZ, duration_s=args.samples / RATE_HZ)
     print(f"{args.samples} samples at {RATE_HZ:.0f} Hz, best of {args.repeat}; options: "
           f"fit_samples={options.fit_samples}, restarts={options.restarts}, "
-          f"optimizer={options.optimizer}; target {TARGET_S} s per segment")
+          f"optimizer={options.optimizer}, {len(options.models)} models; "
+          f"target {TARGET_S} s per segment")
     totals = []
     for ctype in types:
         sim = simulate_segment(ctype, np.random.default_rng(args.seed), sim_options)
