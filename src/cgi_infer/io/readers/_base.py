@@ -13,7 +13,7 @@ from __future__ import annotations
 import stat
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any, TypeAlias
+from typing import Any, BinaryIO, TypeAlias
 
 import numpy as np
 
@@ -319,3 +319,19 @@ class MessageReader:
             raise
         except Exception as err:  # a payload the library cannot deserialise
             raise RecordingError(f"{self.path}: cannot decode messages: {describe(err)}") from err
+
+
+def read_at(f: BinaryIO, path: Path | str, off: int, n: int) -> bytes:
+    """``n`` bytes at offset ``off`` of the open binary file ``f`` (the caller checked they
+    lie in the file); an OS error or a short read is a one-line :class:`RecordingError`
+    naming ``path`` (a file that changed while being read)."""
+    try:
+        f.seek(off)
+        data = f.read(n)
+    except OSError as err:
+        raise RecordingError(f"{path}: cannot read: {err.strerror}") from err
+    if len(data) != n:
+        raise RecordingError(
+            f"{path}: the file ended at byte {off + len(data)} while {n} bytes at "
+            f"byte {off} were read (did it change while being read?)")
+    return data

@@ -40,6 +40,7 @@ import numpy as np
 from cgi_infer.core.arrays import IntArray
 from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import RecordingError
+from cgi_infer.io.readers._base import read_at
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
@@ -188,16 +189,7 @@ class Walker:
     def _read(self, off: int, n: int) -> bytes:
         """``n`` bytes at file offset ``off``, which the caller checked lie in the file."""
         self.largest_read = max(self.largest_read, n)
-        try:
-            self.f.seek(off)
-            data = self.f.read(n)
-        except OSError as err:
-            raise RecordingError(f"{self.path}: cannot read: {err.strerror}") from err
-        if len(data) != n:
-            raise RecordingError(
-                f"{self.path}: the file ended at byte {off + len(data)} while {n} bytes at "
-                f"byte {off} were read (did it change while being read?)")
-        return data
+        return read_at(self.f, self.path, off, n)
 
     # ------------------------------------------------------------------ decompression
     def _check_size(self, comp: str, usize: int, at: int) -> None:

@@ -50,6 +50,7 @@ import numpy as np
 from cgi_infer.core.arrays import IntArray
 from cgi_infer.errors import describe, show
 from cgi_infer.io.errors import RecordingError
+from cgi_infer.io.readers._base import read_at
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MESSAGE, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = (
@@ -145,16 +146,7 @@ class Ros1Bag:
 
     def _read(self, off: int, n: int) -> bytes:
         """``n`` bytes at file offset ``off`` (the caller checked they lie in the file)."""
-        try:
-            self.f.seek(off)
-            data = self.f.read(n)
-        except OSError as err:
-            raise RecordingError(f"{self.path}: cannot read: {err.strerror}") from err
-        if len(data) != n:
-            raise RecordingError(
-                f"{self.path}: the file ended at byte {off + len(data)} while {n} bytes at "
-                f"byte {off} were read (did it change while being read?)")
-        return data
+        return read_at(self.f, self.path, off, n)
 
     def fields(self, buf: bytes, off: int, end: int, where: str) -> dict[str, bytes]:
         """The ``name=value`` fields of a record header ``buf[off:end]``."""
