@@ -144,7 +144,7 @@ def parameter_errors(
         errors[name] = se
         if name.endswith("_deg") and se > MAX_DIRECTION_SE_DEG:
             unobservable[key] = (
-                f"standard error {se:.2g} deg > {MAX_DIRECTION_SE_DEG:.2g} deg: the motion "
+                f"standard error {se:.3g} deg > {MAX_DIRECTION_SE_DEG:.3g} deg: the motion "
                 f"does not determine it to {DIRECTION_TOLERANCE_DEG:g} deg "
                 f"({100 * DIRECTION_CONFIDENCE:g} %)")
     return errors, unobservable
