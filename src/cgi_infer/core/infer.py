@@ -42,7 +42,7 @@ from cgi_infer.core.rotations import (
 )
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.select import Votes, all_tied, select, vote_counts
-from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds, thresholds_for
+from cgi_infer.core.thresholds import PAPER_THRESHOLDS, Thresholds, required_thresholds
 from cgi_infer.core.uncertainty import parameter_errors
 
 
@@ -513,12 +513,7 @@ def infer_segment(
         noise = estimate_noise(samples)
     derived: dict[str, float] = {}
 
-    chosen_limits: dict[str, Thresholds] = {}
-    for name in models:
-        limit = thresholds_for(name, thresholds)
-        if limit is None:
-            raise CoreError(f"no thresholds for constraint type {name!r}")
-        chosen_limits[name] = limit
+    chosen_limits = {name: required_thresholds(name, thresholds) for name in models}
 
     def limits(name: str, alpha: FloatArray) -> Thresholds:
         if not options.auto_thresholds or noise is None:
