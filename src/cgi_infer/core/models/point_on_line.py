@@ -34,7 +34,7 @@ from cgi_infer.core.models.base import (
 )
 from cgi_infer.core.models.point_on_plane import _hemisphere
 from cgi_infer.core.noise import white_noise_d3
-from cgi_infer.core.rotations import exp_coords_from_axis, matrices_from_rotvecs, skew
+from cgi_infer.core.rotations import exp_coords_from_axis, skew
 
 S = slice(0, 3)
 DX, DY = 3, 4
@@ -166,21 +166,15 @@ class PointOnLine(DirectionalModel):
     ) -> FloatArray:
         a = upper(np.asarray(params["line_direction_world"], float))
         point = np.asarray(params["line_point_world"], float)
-        rot = _frame_of(a)
+        rot = Frame.from_w(exp_coords_from_axis(a)).R
         return np.concatenate([np.asarray(params["point_body"], float),
                                [point @ rot[:, 0], point @ rot[:, 1]],
                                exp_coords_from_axis(a)])
 
 
-def _frame_of(direction: FloatArray) -> FloatArray:
-    """``R = exp(skew([wx, wy, 0]))`` of a unit direction (its third column)."""
-    w = exp_coords_from_axis(direction)
-    out: FloatArray = matrices_from_rotvecs(np.array([w[0], w[1], 0.0]))
-    return out
-
-
 def _frames_of(directions: FloatArray) -> FloatArray:
-    """:func:`_frame_of` of ``(c, 3)`` unit directions with a non-negative z, at once:
+    """The model's frames ``R = exp(skew([wx, wy, 0]))`` (``Frame.from_w``) of ``(c, 3)``
+    unit directions with a non-negative z (their third columns), at once:
     the rotation about ``e_z x d`` taking ``e_z`` onto ``d``,
     ``R = I + K + K^2 / (1 + d_z)`` with ``K = skew(e_z x d)``."""
     d = directions / np.linalg.norm(directions, axis=1, keepdims=True)
