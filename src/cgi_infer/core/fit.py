@@ -210,8 +210,9 @@ def _normal_equations(
     sqrt(n) Phi_p]`` (the pose and velocity rows times ``scale``, (2, n, k) or
     broadcastable), and with their Jacobian J: ``J^T J`` and ``J^T res`` (all that
     Levenberg-Marquardt needs; J itself is never stacked). ``pose_only``: the velocity
-    rows' weight is 0, so they are left out (the same numbers, half the products)."""
-    ev = model.evaluate(batch, alpha, basis=False)
+    rows' weight is 0, so they are neither evaluated nor multiplied (the same numbers,
+    half the work)."""
+    ev = model.evaluate(batch, alpha, basis=False, velocity=not pose_only)
     assert ev.jac is not None
     pres, pjac = model.parameter_equations(alpha)
     n = len(batch)
@@ -288,7 +289,8 @@ class _Cache:
         key = alpha.tobytes()
         hit = self.memo.get(key)
         if hit is None:
-            ev = self.model.evaluate(self.batch, alpha, jacobians=False, basis=False)
+            ev = self.model.evaluate(self.batch, alpha, jacobians=False, basis=False,
+                                     velocity=self.tau != 0.0)
             scaled = ev.rows * self.base_scale
             pose, vel = _row_norms(scaled)
             pres, _ = self.model.parameter_equations(alpha)
@@ -729,8 +731,8 @@ def refine_fit(
         return replace(fit, nfev=fit.nfev + cache.nfev + again.nfev,
                        message=f"not converged after {fit.nfev + cache.nfev + again.nfev} "
                        f"evaluations (continued, then refitted from other starts): {msg}")
-    cost = objective(model, batch, alpha, velocity_weight_s, angle_weight_m)
-    rho, _ = sample_residual_parts(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    cost = cache.objective(alpha)  # objective() and sample_residual_parts(), kept
+    rho, _ = cache.parts(alpha)
     scale = robust_scale(rho)
     return replace(
         fit, alpha=alpha, success=bool(np.isfinite(cost)), cost=cost,
@@ -760,10 +762,10 @@ def tighten_fit(
         return fit
     cache = _Cache(model, batch, velocity_weight_s, angle_weight_m, tukey_c=tukey_c)
     alpha, ok, msg = _converge(cache, model, batch, fit.alpha, optimizer, True, max_nfev)
-    cost = objective(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    cost = cache.objective(alpha)  # objective() and sample_residual_parts(), kept
     if not ok or not np.isfinite(cost):
         return replace(fit, nfev=fit.nfev + cache.nfev)
-    rho, _ = sample_residual_parts(model, batch, alpha, velocity_weight_s, angle_weight_m)
+    rho, _ = cache.parts(alpha)
     scale = robust_scale(rho)
     return replace(
         fit, alpha=alpha, cost=cost, nfev=fit.nfev + cache.nfev, scale=scale,

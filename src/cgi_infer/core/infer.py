@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -79,14 +80,16 @@ class CandidateResult:
         """The report's parameters (docs/format.md, Report) of the fitted model."""
         return self.record.to_report()
 
-    @property
+    # The derived quantities below are kept per instance (the record is frozen; the
+    # selection asks for them many times).
+    @cached_property
     def eligible(self) -> BoolArray:
         ok = self.position_ok
         if self.force_ok is not None and self.moment_ok is not None:
             ok = ok & self.force_ok & self.moment_ok
         return ok
 
-    @property
+    @cached_property
     def fit_error(self) -> dict[str, float]:
         return {
             "mean": float(np.mean(self.kinematic_error)),
@@ -94,6 +97,10 @@ class CandidateResult:
         }
 
     def votes(self) -> Votes:
+        return self._votes
+
+    @cached_property
+    def _votes(self) -> Votes:
         return Votes(
             constraint=self.constraint,
             dof=self.model.dof,
@@ -116,7 +123,7 @@ class CandidateResult:
             "force_ok": v.force_ok,
             "moment_ok": v.moment_ok,
             "parameters": self.parameters,
-            "fit_error": self.fit_error,
+            "fit_error": dict(self.fit_error),
             "fit": {
                 "success": self.fit.success,
                 "message": self.fit.message,
@@ -202,7 +209,7 @@ class SegmentResult:
             "constraint": self.constraint,
             "dof": None if win is None else win.model.dof,
             "parameters": {} if win is None else win.parameters,
-            "fit_error": None if win is None else win.fit_error,
+            "fit_error": None if win is None else dict(win.fit_error),
             "votes": self.votes,
             "selection": self.mode,
             "candidates": [c.to_report() for c in self.candidates],

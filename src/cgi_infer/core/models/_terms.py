@@ -168,18 +168,51 @@ class TermStack:
     Arrays are allocated once for all k rows; each term writes its rows in place:
     ``rows`` (2, n, k) = (Phi, delta Phi), the Jacobians ``jac`` (2, n, k, p) of both
     (``jacobians``), and the wrench basis ``phi_r``, ``phi_pi`` (``basis``). The fit
-    needs no basis, a residual check no Jacobian.
+    needs no basis, a residual check no Jacobian; a fit of the pose equations alone no
+    velocity rows (``velocity=False``: ``delta Phi`` and its Jacobian are left 0).
+    Within one evaluation the per-sample products of a body vector (``A b``,
+    ``omega x A b``) and of a world direction (``A^T g``, ``(skew(omega) A)^T g``) are
+    computed once, whichever terms share them.
     """
 
     def __init__(self, batch: PoseBatch, p: int, k: int, *, jacobians: bool = True,
-                 basis: bool = True) -> None:
+                 basis: bool = True, velocity: bool = True) -> None:
         n = len(batch)
         self.batch = batch
         self.row = 0
-        self.rows = np.empty((2, n, k))
+        self.velocity = velocity
+        self.rows = np.empty((2, n, k)) if velocity else np.zeros((2, n, k))
         self.phi_r = np.zeros((n, k, 3)) if basis else None
         self.phi_pi = np.zeros((n, k, 3)) if basis else None
         self.jac = np.zeros((2, n, k, p)) if jacobians else None
+        self._body: dict[tuple[int | None, int | None], tuple[FloatArray, FloatArray]] = {}
+        self._world: dict[tuple[int, str], tuple[FloatArray, FloatArray]] = {}
+
+    def body_vector(self, alpha: FloatArray, b_slice: slice) -> tuple[FloatArray, FloatArray]:
+        """``(A_i b, omega_i x A_i b)`` ``(n, 3)`` each for ``b = alpha[b_slice]`` (the
+        second only with velocity rows), once per evaluation (read them, never write)."""
+        key = (b_slice.start, b_slice.stop)
+        hit = self._body.get(key)
+        if hit is None:
+            b = alpha[b_slice]
+            ab = self.batch.body_to_world(b)
+            wab = (self.batch.wa_rows @ b).reshape(-1, 3) if self.velocity else ab
+            hit = (ab, wab)
+            self._body[key] = hit
+        return hit
+
+    def world_direction(self, frame: Frame, axis: str) -> tuple[FloatArray, FloatArray]:
+        """``(A_i^T g, (skew(omega_i) A_i)^T g)`` ``(n, 3)`` each for ``g = R e_axis``
+        (the second only with velocity rows), once per evaluation."""
+        key = (id(frame), axis)
+        hit = self._world.get(key)
+        if hit is None:
+            g = frame.col(axis)
+            atg = self.batch.world_to_body(g)
+            watg = (self.batch.wat_rows @ g).reshape(-1, 3) if self.velocity else atg
+            hit = (atg, watg)
+            self._world[key] = hit
+        return hit
 
     def offset(
         self,
@@ -191,27 +224,30 @@ class TermStack:
         b_slice: slice | None,
     ) -> None:
         """``phi = alpha[c] - g . (r + A b)``, ``g = R e_axis``; no ``b_slice``: ``b = 0``."""
-        batch, i = self.batch, self.row
+        batch, i, velocity = self.batch, self.row, self.velocity
         g = frame.col(axis)
         if b_slice is None:
             u, vel = batch.r, batch.v
             ab = None
         else:
-            b = alpha[b_slice]
-            ab = batch.body_to_world(b)
+            ab, wab = self.body_vector(alpha, b_slice)
             u = batch.r + ab
-            vel = batch.v + (batch.wa_rows @ b).reshape(-1, 3)
+            vel = batch.v + wab if velocity else batch.v
         self.rows[0, :, i] = alpha[c_index] - u @ g
-        self.rows[1, :, i] = -(vel @ g)
+        if velocity:
+            self.rows[1, :, i] = -(vel @ g)
         if self.jac is not None:
             dg = frame.dcol(axis)  # (3, 2)
             jac = self.jac
             jac[0, :, i, c_index] = 1.0
             jac[0, :, i, w_slice] = -(u @ dg)
-            jac[1, :, i, w_slice] = -(vel @ dg)
+            if velocity:
+                jac[1, :, i, w_slice] = -(vel @ dg)
             if b_slice is not None:
-                jac[0, :, i, b_slice] = -batch.world_to_body(g)
-                jac[1, :, i, b_slice] = -(batch.wat_rows @ g).reshape(-1, 3)
+                atg, watg = self.world_direction(frame, axis)
+                jac[0, :, i, b_slice] = -atg
+                if velocity:
+                    jac[1, :, i, b_slice] = -watg
         if self.phi_r is not None and self.phi_pi is not None:
             self.phi_r[:, i, :] = -g
             if ab is not None:
@@ -222,20 +258,21 @@ class TermStack:
         self, alpha: FloatArray, frame: Frame, axis: str, b_slice: slice, w_slice: slice
     ) -> None:
         """``phi = (A b) . g`` with ``g = R e_axis``."""
-        batch, i = self.batch, self.row
+        i, velocity = self.row, self.velocity
         g = frame.col(axis)
-        b = alpha[b_slice]
-        ab = batch.body_to_world(b)
-        wab = (batch.wa_rows @ b).reshape(-1, 3)  # omega x (A b)
+        ab, wab = self.body_vector(alpha, b_slice)  # A b, omega x (A b)
         self.rows[0, :, i] = ab @ g
-        self.rows[1, :, i] = wab @ g
+        if velocity:
+            self.rows[1, :, i] = wab @ g
         if self.jac is not None:
             dg = frame.dcol(axis)
             jac = self.jac
-            jac[0, :, i, b_slice] = batch.world_to_body(g)
+            atg, watg = self.world_direction(frame, axis)
+            jac[0, :, i, b_slice] = atg
             jac[0, :, i, w_slice] = ab @ dg
-            jac[1, :, i, b_slice] = (batch.wat_rows @ g).reshape(-1, 3)
-            jac[1, :, i, w_slice] = wab @ dg
+            if velocity:
+                jac[1, :, i, b_slice] = watg
+                jac[1, :, i, w_slice] = wab @ dg
         if self.phi_pi is not None:
             self.phi_pi[:, i, :] = -(ab @ skew(g).T)  # (A b) x g
         self.row += 1
@@ -249,18 +286,19 @@ class TermStack:
         w_slice: slice | None = None,
     ) -> None:
         """``phi = r + A b - P`` (3 rows), ``P = alpha[point]`` or ``R alpha[point]``."""
-        batch, i = self.batch, self.row
+        batch, i, velocity = self.batch, self.row, self.velocity
         rows = slice(i, i + 3)
-        b = alpha[b_slice]
-        ab = batch.body_to_world(b)
+        ab, wab = self.body_vector(alpha, b_slice)
         d = alpha[point_slice]
         point = d if frame is None else frame.R @ d
         self.rows[0, :, rows] = batch.r + ab - point
-        self.rows[1, :, rows] = batch.v + (batch.wa_rows @ b).reshape(-1, 3)
+        if velocity:
+            self.rows[1, :, rows] = batch.v + wab
         if self.jac is not None:
             jac = self.jac
             jac[0, :, rows, b_slice] = batch.A
-            jac[1, :, rows, b_slice] = batch.wa
+            if velocity:
+                jac[1, :, rows, b_slice] = batch.wa
             if frame is None:
                 jac[0, :, rows, point_slice] = -_EYE3
             else:

@@ -97,10 +97,10 @@ class AxialRotation(DirectionalModel):
         return None
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
-                 basis: bool = True) -> Evaluation:
+                 basis: bool = True, velocity: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
         stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
-                          basis=basis)
+                          basis=basis, velocity=velocity)
         stack.coincide(alpha, b_slice=S, point_slice=DP, frame=frame, w_slice=W)
         stack.align(alpha, frame, "z", b_slice=T, w_slice=W)
         stack.align(alpha, frame, "z", b_slice=S, w_slice=W)

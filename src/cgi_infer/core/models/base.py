@@ -149,10 +149,11 @@ class ConstraintModel(ABC):
 
     @abstractmethod
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
-                 basis: bool = True) -> Evaluation:
+                 basis: bool = True, velocity: bool = True) -> Evaluation:
         """The pose constraint equations and their derivatives at every sample: the
         Jacobians by alpha with ``jacobians``, the wrench basis (``phi_r``, ``phi_pi``)
-        with ``basis``."""
+        with ``basis``; without ``velocity`` the velocity rows (``delta Phi``) and their
+        Jacobian are left 0 (a fit of the pose equations alone)."""
 
     @abstractmethod
     def parameter_equations(self, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:

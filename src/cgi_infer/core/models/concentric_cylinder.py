@@ -112,10 +112,10 @@ class ConcentricCylinder(DirectionalModel):
         return None
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
-                 basis: bool = True) -> Evaluation:
+                 basis: bool = True, velocity: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
         stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
-                          basis=basis)
+                          basis=basis, velocity=velocity)
         stack.offset(alpha, frame, "x", c_index=DX, w_slice=W, b_slice=S)
         stack.offset(alpha, frame, "y", c_index=DY, w_slice=W, b_slice=S)
         stack.align(alpha, frame, "z", b_slice=T, w_slice=W)

@@ -42,9 +42,9 @@ class FixedPoint(ConstraintModel):
     parameters_type: ClassVar[type[ReportParameters]] = FixedPointParameters
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
-                 basis: bool = True) -> Evaluation:
+                 basis: bool = True, velocity: bool = True) -> Evaluation:
         stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
-                          basis=basis)
+                          basis=basis, velocity=velocity)
         stack.coincide(alpha, b_slice=S, point_slice=P)
         return stack.finish()
 

@@ -86,10 +86,10 @@ class Planar(DirectionalModel):
         return None
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
-                 basis: bool = True) -> Evaluation:
+                 basis: bool = True, velocity: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
         stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
-                          basis=basis)
+                          basis=basis, velocity=velocity)
         stack.offset(alpha, frame, "z", c_index=D, w_slice=W, b_slice=None)
         stack.align(alpha, frame, "x", b_slice=T, w_slice=W)
         stack.align(alpha, frame, "y", b_slice=T, w_slice=W)

@@ -77,10 +77,10 @@ class Prismatic(DirectionalModel):
     rotation_freedom: ClassVar[str] = "none"
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
-                 basis: bool = True) -> Evaluation:
+                 basis: bool = True, velocity: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
         stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
-                          basis=basis)
+                          basis=basis, velocity=velocity)
         stack.offset(alpha, frame, "x", c_index=DX, w_slice=W, b_slice=None)
         stack.offset(alpha, frame, "y", c_index=DY, w_slice=W, b_slice=None)
         stack.align(alpha, frame, "x", b_slice=S, w_slice=W)

@@ -144,10 +144,10 @@ class Screw(DirectionalModel):
     min_advance_m: ClassVar[float] = 1e-3
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
-                 basis: bool = True) -> Evaluation:
+                 basis: bool = True, velocity: bool = True) -> Evaluation:
         frame = Frame.from_w(alpha[W])
         stack = TermStack(batch, self.n_params, self.n_rows, jacobians=jacobians,
-                          basis=basis)
+                          basis=basis, velocity=velocity)
         stack.offset(alpha, frame, "x", c_index=DX, w_slice=W, b_slice=S)
         stack.offset(alpha, frame, "y", c_index=DY, w_slice=W, b_slice=S)
         self._helix(stack, alpha, frame)
@@ -160,10 +160,9 @@ class Screw(DirectionalModel):
         batch, i = stack.batch, stack.row
         p = float(alpha[PITCH])
         a = frame.col("z")
-        s_bar = alpha[S]
-        ab = batch.body_to_world(s_bar)
+        ab, wab = stack.body_vector(alpha, S)
         point = batch.r + ab
-        vel = batch.v + (batch.wa_rows @ s_bar).reshape(-1, 3)
+        vel = batch.v + wab if stack.velocity else batch.v
         u, xy, xy_dot, ex, ey = _turn_parts(batch, alpha, frame)
         x, y = xy
         xd, yd = xy_dot
@@ -171,7 +170,8 @@ class Screw(DirectionalModel):
         theta = _anchored(batch, alpha, frame, np.unwrap(np.arctan2(y, x)))
         theta_dot = (x * yd - y * xd) / rho2
         stack.rows[0, :, i] = alpha[DZ] + p * theta - point @ a
-        stack.rows[1, :, i] = p * theta_dot - vel @ a
+        if stack.velocity:
+            stack.rows[1, :, i] = p * theta_dot - vel @ a
         if stack.jac is not None:
             jac = stack.jac
             da = frame.dcol("z")
@@ -202,10 +202,11 @@ class Screw(DirectionalModel):
             jac[0, :, i, S] = -batch.world_to_body(a)
             jac[0, :, i, T] = p * th_t
             jac[0, :, i, W] = -(point @ da) + p * th_w
-            jac[1, :, i, PITCH] = theta_dot
-            jac[1, :, i, S] = -(batch.wat_rows @ a).reshape(-1, 3)
-            jac[1, :, i, T] = p * thd_t
-            jac[1, :, i, W] = -(vel @ da) + p * thd_w
+            if stack.velocity:
+                jac[1, :, i, PITCH] = theta_dot
+                jac[1, :, i, S] = -(batch.wat_rows @ a).reshape(-1, 3)
+                jac[1, :, i, T] = p * thd_t
+                jac[1, :, i, W] = -(vel @ da) + p * thd_w
         if stack.phi_r is not None and stack.phi_pi is not None:
             stack.phi_r[:, i, :] = -a
             # d theta / d pi: du = d_pi x u, so dx = d_pi . (u x e_x), dy = d_pi . (u x e_y)
