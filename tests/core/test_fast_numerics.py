@@ -182,6 +182,49 @@ def test_evaluation_without_jacobians_or_basis_has_the_same_rows(name: str) -> N
     np.testing.assert_allclose(full.delta_phi, dphi, atol=1e-12)
 
 
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_evaluation_without_velocity_rows_has_the_same_pose_rows(name: str) -> None:
+    """``velocity=False`` (a fit of the pose equations alone): Phi, its Jacobian and the
+    wrench basis exactly those of the full evaluation, the velocity rows and their
+    Jacobian 0; and the full evaluation (products shared between terms) agrees with a
+    finite difference of Phi along the motion (delta Phi) and of alpha (the Jacobian)."""
+    model = MODELS[name]
+    batch = _batch("concentric_cylinder", 12, 60)
+    alpha = model.initial_guesses(batch)[0] + 0.002
+    full = model.evaluate(batch, alpha)
+    pose = model.evaluate(batch, alpha, velocity=False)
+    np.testing.assert_array_equal(pose.rows[0], full.rows[0])
+    np.testing.assert_array_equal(pose.jac_phi, full.jac_phi)
+    np.testing.assert_array_equal(pose.phi_r, full.phi_r)
+    np.testing.assert_array_equal(pose.phi_pi, full.phi_pi)
+    assert not np.any(pose.rows[1]) and not np.any(pose.jac_delta_phi)
+    rows_only = model.evaluate(batch, alpha, jacobians=False, basis=False, velocity=False)
+    np.testing.assert_array_equal(rows_only.rows, pose.rows)
+    step = 1e-7
+    for j in range(model.n_params):
+        da = np.zeros(model.n_params)
+        da[j] = step
+        up = model.evaluate(batch, alpha + da, jacobians=False, basis=False).rows
+        down = model.evaluate(batch, alpha - da, jacobians=False, basis=False).rows
+        np.testing.assert_allclose((up - down) / (2 * step), full.jac[:, :, :, j],
+                                   atol=1e-6, rtol=1e-5)
+
+
+def test_pose_only_cache_values_are_the_functions_at_velocity_weight_zero() -> None:
+    """The winner's geometry refit (velocity weight 0): the cache's objective and
+    residual parts, evaluated without velocity rows, are :func:`objective` and
+    :func:`sample_residual_parts` at velocity weight 0, to the bit."""
+    model = MODELS["axial_rotation"]
+    batch = _batch("axial_rotation", 13)
+    alpha = model.initial_guesses(batch)[0] + 0.004
+    cache = _Cache(model, batch, 0.0, 1.0)
+    pose, vel = sample_residual_parts(model, batch, alpha, 0.0, 1.0)
+    np.testing.assert_array_equal(cache.parts(alpha)[0], pose)
+    np.testing.assert_array_equal(cache.parts(alpha)[1], vel)
+    assert not np.any(vel)
+    assert cache.objective(alpha) == objective(model, batch, alpha, 0.0, 1.0)
+
+
 def test_pose_batch_products() -> None:
     batch = _batch("planar", 7, 30)
     b = np.array([0.1, -0.2, 0.3])
