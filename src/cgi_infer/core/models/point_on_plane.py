@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import ClassVar
 
 import numpy as np
@@ -32,13 +33,17 @@ D = 3
 W = slice(4, 6)
 
 
+@lru_cache(maxsize=4)
 def _hemisphere(count: int) -> FloatArray:
-    """``count`` roughly uniform unit vectors with z >= 0 (a Fibonacci lattice)."""
+    """``count`` roughly uniform unit vectors with z >= 0 (a Fibonacci lattice; made once
+    per count, read-only: every initial guess screens them)."""
     i = np.arange(count) + 0.5
     z = i / count
     phi = np.pi * (1.0 + 5.0**0.5) * i
     rho = np.sqrt(1.0 - z * z)
-    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+    out = np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+    out.flags.writeable = False
+    return out
 
 
 @dataclass(frozen=True)
