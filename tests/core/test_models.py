@@ -167,12 +167,15 @@ def test_frozen_parameter_record_round_trips_through_alpha(name: str) -> None:
                            SimulationOptions(noise=NoiseModel.none(), duration_s=2.0))
     record = model.parameters_type.from_report(sim.params)
     assert dataclasses.is_dataclass(record) and record.to_report().keys() == sim.params.keys()
-    with pytest.raises(dataclasses.FrozenInstanceError):
-        record.__setattr__(dataclasses.fields(record)[0].name, 0.0)
+    if dataclasses.fields(record):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            record.__setattr__(dataclasses.fields(record)[0].name, 0.0)
+    else:  # the null model: nothing to report, nothing to fit
+        assert model.n_params == 0 and sim.params == {} and record.to_report() == {}
     truth = sim.truth
     alpha = model.alpha_from_parameters(record, (truth.position[0], truth.quat_xyzw[0]))
     batch = batch_from_samples(truth)
-    assert np.abs(model.phi(batch, alpha)).max() < 1e-9
+    assert np.abs(model.phi(batch, alpha)).max(initial=0.0) < 1e-9
     again = model.parameters(alpha, batch).to_report()
     for key, want in record.to_report().items():
         got = np.asarray(again[key])
@@ -280,7 +283,7 @@ def test_screw_equations_hold_over_several_turns_on_any_time_ordered_subset(seed
     truth = sim.truth
     alpha = model.alpha_from_report(sim.params, (truth.position[0], truth.quat_xyzw[0]))
     batch = batch_from_samples(truth)
-    assert np.abs(model.phi(batch, alpha)).max() < 1e-9
+    assert np.abs(model.phi(batch, alpha)).max(initial=0.0) < 1e-9
     assert np.abs(model.delta_phi(batch, alpha)).max() < 1e-9
     theta = turn_angles(batch, alpha)
     assert np.ptp(theta) > np.pi  # more than half a turn: the angle is unwrapped
@@ -314,7 +317,7 @@ def test_screw_pitch_sign_is_the_handedness_and_survives_a_flipped_axis() -> Non
         assert advance == pytest.approx(pitch * (turn[-1] - turn[0]), abs=1e-9)
         flipped = dict(sim.params, axis_direction_world=(-a).tolist())
         alpha = model.alpha_from_report(flipped, (truth.position[0], truth.quat_xyzw[0]))
-        assert np.abs(model.phi(batch, alpha)).max() < 1e-9
+        assert np.abs(model.phi(batch, alpha)).max(initial=0.0) < 1e-9
         assert model.report_parameters(alpha, batch)["pitch_m_per_rad"] == pytest.approx(pitch)
 
 

@@ -17,10 +17,15 @@ PAPER_CONSTRAINT_TYPES: tuple[str, ...] = (
     "axial_rotation",
 )
 
-#: Types cgi adds to the paper's (a departure: docs/format.md, Constraint types).
+#: Types cgi adds to the paper's (a departure: docs/format.md, Constraint types): the
+#: point on a line, the screw, the null model ``free`` (nothing constrains the body) and
+#: ``rigid`` (nothing moves: the body pressed against a fixture). New types are appended
+#: (seeded tests and tables index this tuple).
 EXTENDED_CONSTRAINT_TYPES: tuple[str, ...] = (
     "point_on_line",
     "screw",
+    "free",
+    "rigid",
 )
 
 #: Every type, the paper's first, in the order reports and tables list them.

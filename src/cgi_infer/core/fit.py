@@ -644,6 +644,8 @@ def fit_model(
     robust = loss == "tukey"
     cache = _Cache(model, batch, velocity_weight_s, angle_weight_m)
     n = len(batch)
+    if model.closed_form:
+        return _closed_form_fit(model, batch, cache, robust, TUKEY_C, loss)
 
     guesses = list(model.initial_guesses(batch))
     if robust:
@@ -694,6 +696,25 @@ def fit_model(
         scale=scale,
         n_outliers=n_out,
         loss=loss,
+    )
+
+
+def _closed_form_fit(model: ConstraintModel, batch: PoseBatch, cache: _Cache, robust: bool,
+                     tukey_c: float, loss: str) -> FitResult:
+    """The fit of a model with a closed-form geometry (``model.closed_form``: nothing to
+    iterate; ``nfev`` 0, converged by construction)."""
+    alpha = model.normalize(model.fit_closed_form(batch, tukey_c if robust else None), batch)
+    cost = cache.objective(alpha)
+    rho, _ = cache.parts(alpha)
+    scale = robust_scale(rho) if model.n_rows else 0.0
+    n_out = int(np.count_nonzero(rho > OUTLIER_SCALES * scale)) if robust and model.n_rows \
+        else 0
+    return FitResult(
+        model=model.name, alpha=alpha, success=bool(np.isfinite(cost)),
+        message=("nothing to fit (no parameters)" if model.n_params == 0
+                 else "closed form (no iterations)"),
+        cost=cost, nfev=0, n_fit_samples=len(batch), starts=1, scale=scale,
+        n_outliers=n_out, loss=loss,
     )
 
 
@@ -759,6 +780,11 @@ def tighten_fit(
     if fit.loss != "tukey" or not fit.success:
         return fit
     cache = _Cache(model, batch, velocity_weight_s, angle_weight_m, tukey_c=tukey_c)
+    if model.closed_form:
+        if model.n_params == 0:
+            return fit
+        again = _closed_form_fit(model, batch, cache, True, tukey_c, fit.loss)
+        return replace(again, message=f"{fit.message}; geometry refitted at Tukey {tukey_c:g}")
     alpha, ok, msg = _converge(cache, model, batch, fit.alpha, optimizer, True, max_nfev)
     cost = objective(model, batch, alpha, velocity_weight_s, angle_weight_m)
     if not ok or not np.isfinite(cost):

@@ -289,7 +289,8 @@ class KinematicSelection:
 
 
 def kinematic_description_lengths(
-    candidates: Sequence[CandidateResult], samples: Samples, options: InferenceOptions
+    candidates: Sequence[CandidateResult], samples: Samples, options: InferenceOptions,
+    *, white_noise: bool = False,
 ) -> tuple[dict[str, float], float, float]:
     """Each model's description length (nats) of the segment's poses, and the noise.
 
@@ -325,7 +326,9 @@ def kinematic_description_lengths(
     true model fits, the second smallest is a wrong model's misfit: taken as the noise,
     it let fewer-DOF models win 4 of 20 seeded pen trials at 30 Hz), floored at 10 um;
     s_o the white orientation noise times L
-    (:func:`rotation_noise_rad`), and at least s_p. A fit that did not converge, or
+    (:func:`rotation_noise_rad`), and at least s_p. With ``white_noise`` s_p is twice the
+    white position noise alone (floored at 10 um): the null model's test (see
+    :data:`NULL_MODEL_RULE`), where no fit's error may set the noise. A fit that did not converge, or
     whose geometry the motion does not determine (``model.identifiable``), or that the
     motion does not support (``model.kinematic_support``: a type cgi adds to the paper's
     whose residuals are a smooth misfit rather than noise), gets inf.
@@ -352,7 +355,7 @@ def kinematic_description_lengths(
     # and adding it to the candidates would move every description length (a kitchen
     # door's 1.8 s tail went from hinge to pen tip that way).
     present = {c.constraint for c in candidates}
-    sp2 = sorted(_trimmed_mean(p2) / kp for c, p2, _, kp, _ in errors
+    sp2 = [] if white_noise else sorted(_trimmed_mean(p2) / kp for c, p2, _, kp, _ in errors
                  if kp > 0 and c.fit.success and c.unsupported is None
                  and c.model.nests not in present)
     if sp2:
@@ -360,6 +363,8 @@ def kinematic_description_lengths(
         # hide noise in its free dimensions) and at most the second best fit's error.
         low = max(sp2[0], (_WHITE_FACTOR * position_noise_m(samples)) ** 2)
         var_p = min(sp2[1], low) if len(sp2) > 1 else low
+    elif white_noise:
+        var_p = (_WHITE_FACTOR * position_noise_m(samples)) ** 2
     else:
         var_p = 0.0
     var_p = max(var_p, _NOISE_FLOOR_M**2)
@@ -490,15 +495,8 @@ def infer_segment(
     if options.min_motion_m > 0.0:
         extent = motion_extent(samples)
         if extent < options.min_motion_m:
-            return SegmentResult(
-                start_ns=int(samples.t_ns[0]),
-                end_ns=int(samples.t_ns[-1]),
-                n_samples=n,
-                constraint=STATIC,
-                mode=mode,
-                candidates=(),
-                extra={"motion_extent_m": extent},
-            )
+            return _still_segment(samples, extent, mode, thresholds, options, models,
+                                  gravity_prior)
     use_wrench = mode == "force"
     rng = np.random.default_rng(options.seed)
     fit_batch = batch_from_samples(samples.select(fit_sample_indices(n, options.fit_samples, rng)))
@@ -643,6 +641,75 @@ def infer_segment(
     )
 
 
+#: Kinematics only, the null model's test (a departure): when the description length
+#: picks a constrained model while ``free`` is a candidate, the lengths are computed again
+#: with the position noise at twice the white noise alone
+#: (``kinematic_description_lengths(..., white_noise=True)``), and ``free`` wins when it
+#: is then the shortest. The selection's noise is the best fit's error, which on a free
+#: carry is the least bad misfit (a pen tip's plane through a 6-DOF path): measured
+#: against it, that misfit looks like noise and beats the free model's 6 coded dimensions;
+#: measured against the white noise, every constrained model's misfit costs the capped
+#: outlier price on most samples and ``free`` is shorter, while a true model's errors stay
+#: at the noise and it keeps its lead (its dimensions cost less than ``l`` each).
+NULL_MODEL_RULE = "white_noise_description_length"
+
+
+#: A segment that moves less than ``min_motion_m`` is ``rigid`` (held against a fixture)
+#: rather than ``static`` only when the free model fails its force or moment criterion on
+#: more than this share of the samples: at rest the poses cannot tell an object pressed
+#: against a fixture from one held still in the air, the wrench can (a reaction is
+#: demanded). A departure (cgi adds both models).
+RIGID_REACTION_SHARE = 0.5
+
+
+def _still_segment(
+    samples: Samples, extent: float, mode: str, thresholds: Mapping[str, Thresholds],
+    options: InferenceOptions, models: Mapping[str, ConstraintModel],
+    gravity_prior: GravityEstimate | None,
+) -> SegmentResult:
+    """The answer for a segment that moves less than ``options.min_motion_m``: ``static``
+    (no fits), or, with wrenches and both the ``free`` and the ``rigid`` model among the
+    candidates, those two fitted (closed forms) and scored, and ``rigid`` when the free
+    model fails on more than :data:`RIGID_REACTION_SHARE` of the samples and the rigid
+    model is supported (its residuals noise) and passes its position criterion on at
+    least ``min_eligible_fraction`` of them (and on one)."""
+    n = len(samples)
+    extra: dict[str, Any] = {"motion_extent_m": extent}
+
+    def result(constraint: str, candidates: tuple[CandidateResult, ...]) -> SegmentResult:
+        return SegmentResult(start_ns=int(samples.t_ns[0]), end_ns=int(samples.t_ns[-1]),
+                             n_samples=n, constraint=constraint, mode=mode,
+                             candidates=candidates, extra=extra)
+
+    if mode != "force" or "free" not in models or "rigid" not in models:
+        return result(STATIC, ())
+    batch = batch_from_samples(samples)
+    scored = []
+    for name in ("free", "rigid"):
+        model = models[name]
+        fit = fit_model(model, batch, velocity_weight_s=options.velocity_weight_s,
+                        loss=options.loss, angle_weight_m=_angle_weight(options, mode))
+        scored.append(score_candidate(model, samples, fit, required_thresholds(name, thresholds),
+                                      options, use_wrench=True, gravity_prior=gravity_prior))
+    free, rigid = scored
+    free_share = float(free.eligible.sum()) / n
+    rigid_votes = int(rigid.eligible.sum())
+    extra["free_eligible_share"] = free_share
+    held = (free_share < RIGID_REACTION_SHARE and rigid.votes().converged and rigid_votes > 0
+            and rigid_votes >= options.min_eligible_fraction * n)
+    if not held:
+        return result(STATIC, tuple(scored))
+    runner, margin, share = vote_margin({"free": int(free.eligible.sum()),
+                                         "rigid": rigid_votes}, "rigid", n)
+    extra["confidence"] = segment_confidence("votes", runner, margin, share).to_report()
+    se, unobservable = parameter_errors(rigid.model, batch, rigid.fit.alpha,
+                                        _angle_weight(options, mode))
+    extra["parameters_se"] = se
+    if unobservable:
+        extra["not_observable"] = unobservable
+    return result("rigid", tuple(scored))
+
+
 #: A model cgi adds that nests the vote winner (``ConstraintModel.nests``: the screw
 #: nests the hinge) wins instead when the motion supports it and it has at least this
 #: share of the winner's votes: with Table 3's 10 mm hinge threshold the hinge passes
@@ -695,8 +762,20 @@ def _decide(
         finite = {k: v for k, v in lengths.items() if np.isfinite(v)}
         tied = options.undecided_ties and all_tied([c.votes() for c in candidates], mode)
         chosen = min(finite, key=lambda k: finite[k]) if finite and not tied else "unknown"
+        null_test: dict[str, Any] | None = None
+        if "free" in finite and chosen not in ("free", "unknown"):
+            white, white_p, _ = kinematic_description_lengths(candidates, samples, options,
+                                                              white_noise=True)
+            best = min((k for k in white if np.isfinite(white[k])), key=lambda k: white[k])
+            null_test = {"noise_position_m": white_p, "winner": best,
+                         "description_length": {k: (v if np.isfinite(v) else None)
+                                                for k, v in white.items()}}
+            if best == "free":
+                chosen = "free"
         extra["kinematic_selection"] = KinematicSelection(
             chosen, lengths, noise_p, noise_o, winner).to_report()
+        if null_test is not None:
+            extra["kinematic_selection"]["null_model_test"] = null_test
         winner = chosen
         if winner in lengths:
             runner, margin = length_margin(lengths, winner, n)

@@ -43,9 +43,33 @@ PAPER_THRESHOLDS: dict[str, Thresholds] = {
 #:   criterion, let a screw take a collar's turn-and-slide, 174 votes to the collar's
 #:   154, and a ball joint), force and moment from axial_rotation (the screw carries the
 #:   hinge's wrenches but for the axial coupling).
+#: * free (the null model): its kinematic criterion is 0 by construction (no pose
+#:   equations), so its position threshold is immaterial (0.5 mm, rigid's); its force and
+#:   moment residuals are the whole object wrench after the weight and the friction along
+#:   the motion. Force 0.05 N from point_on_plane (the smallest Table 3 force threshold but
+#:   the collar's 0.02 N) and moment 0.01 N m from concentric_cylinder (the smallest but the
+#:   drawer's 0.001 N m): a free object carries nothing but its weight (and its inertia,
+#:   which the force model does not remove), and at the simulator's sensor noise (5 mN and
+#:   0.2 mN m per axis) these are about 6 and 30 times the noise's median norm (7.7 mN,
+#:   0.31 mN m),
+#:   while the contacts' pushes (the simulator's 3 N and 0.15 N m scales; 0.3 N of friction)
+#:   exceed them on nearly every sample. On real carries the object's inertia (0.3 kg at
+#:   0.2 m/s^2 is 0.06 N) can exceed 0.05 N: the free model then fails, and the segment is
+#:   reported as the best constrained model or ``unknown`` (never a contact invented).
+#: * rigid: its reaction spans every wrench, so its force and moment residuals are 0 (to
+#:   rounding) and those thresholds are immaterial (free's); its kinematic criterion is the
+#:   body origin's 3-D distance from its place, with the turn times L = 0.1 m
+#:   (``kinematic_orientation``). Position 0.5 mm (point_on_plane's; the noise-justified
+#:   fixed point's): at 0.1 mm per axis and 0.5 mrad of mocap noise the criterion's 99.9th
+#:   percentile is 0.41 mm (median 0.18 mm). Table 3's 10 mm (the hinge's) would admit a gentle
+#:   swing; rigid can win only where its residuals are noise (its ``kinematic_support``)
+#:   and, with wrenches, only in a segment that moves less than ``min_motion_m``
+#:   (``core.infer``).
 EXTENDED_THRESHOLDS: dict[str, Thresholds] = {
     "point_on_line": Thresholds(position=0.0005, force=0.05, moment=0.02),
     "screw": Thresholds(position=0.002, force=0.02, moment=0.2),
+    "free": Thresholds(position=0.0005, force=0.05, moment=0.01),
+    "rigid": Thresholds(position=0.0005, force=0.05, moment=0.01),
 }
 
 #: Every type's default: Table 3 for the paper's six, :data:`EXTENDED_THRESHOLDS` for the

@@ -104,7 +104,11 @@ def parameter_errors(
 ) -> tuple[dict[str, float | None], dict[str, str]]:
     """The standard error of each report parameter (``<key>_deg`` for directions,
     ``<key>_m`` for points and lengths; None where the data leaves it free) and the
-    parameters the data does not determine, with the reason."""
+    parameters the data does not determine, with the reason. A rotation vector
+    (``rotation_vector_*``) gets ``<key>_deg``, the root sum of its components' variances in
+    degrees. A model without parameters (the free model) has none."""
+    if model.n_params == 0:
+        return {}, {}
     cov, free = alpha_covariance(model, batch, alpha, angle_weight_m)
     base, slices = _flat(model.report_parameters(alpha, batch))
     p = model.n_params
@@ -131,6 +135,8 @@ def parameter_errors(
             perp = np.eye(3) - np.outer(value, value) / norm**2
             c, move = perp @ c @ perp, perp @ move
             name, scale = f"{key}_deg", float(np.degrees(1.0 / norm))
+        elif key.startswith("rotation_vector"):
+            name, scale = f"{key}_deg", float(np.degrees(1.0))
         else:
             if value.size == 3 and key == "axis_point_world" and axis is not None:
                 across = np.eye(3) - np.outer(axis, axis)

@@ -90,6 +90,14 @@ class ConstraintModel(ABC):
     #: (:meth:`kinematic_support`: its extra parameter determined), has nearly as many
     #: (:data:`NESTED_VOTE_SHARE`), this one wins (see ``core.infer``).
     nests: ClassVar[str | None] = None
+    #: Whether the geometry has a closed form (:meth:`fit_closed_form`): the fit then
+    #: makes no iterations (the free model has nothing to fit, the rigid one a mean pose).
+    closed_form: ClassVar[bool] = False
+
+    def fit_closed_form(self, batch: PoseBatch, tukey_c: float | None) -> FloatArray:
+        """The fitted ``alpha`` in closed form (``closed_form`` models): least squares,
+        or with ``tukey_c`` reweighted by Tukey's biweight at that many robust scales."""
+        raise NotImplementedError(f"{self.name} has no closed-form fit")
 
     def criterion_lever(self, alpha: FloatArray) -> float:
         """Distance (m) from the body origin to the body point the position criterion

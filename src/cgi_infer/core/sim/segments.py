@@ -43,6 +43,7 @@ from cgi_infer.core.rotations import (
     normalize_quats_xyzw,
     quats_xyzw_from_rotvecs,
     right_jacobians_so3,
+    rotvecs_from_quats_xyzw,
 )
 from cgi_infer.core.samples import Samples
 
@@ -55,6 +56,8 @@ DOF: dict[str, int] = {
     "axial_rotation": 1,
     "point_on_line": 4,
     "screw": 1,
+    "free": 6,
+    "rigid": 0,
 }
 
 # Geometry ranges (m, rad).
@@ -556,6 +559,41 @@ def _screw(rng: np.random.Generator, t: FloatArray, duration: float, r0: FloatAr
     return _Motion(params, position, q, velocity, omega, force, moment)
 
 
+def _free(rng: np.random.Generator, t: FloatArray, duration: float, r0: FloatArray,
+          q0: FloatArray, opt: SimulationOptions) -> _Motion:
+    """The object carried by the tongs through the air: a smooth random 6-DOF path (the
+    body origin moves 10-30 cm along each world axis, the body tilts by 20-60 degrees
+    about each); nothing else touches it, so the tool's wrench is only what holds up its
+    weight (no carried wrench and no friction; the simulator is quasi-static: no
+    inertia)."""
+    n = t.shape[0]
+    x, dx = _free_coordinates(rng, t, duration, rng.uniform(0.10, 0.30, size=3), "range")
+    u, du = _free_coordinates(rng, t, duration, rng.uniform(20.0, 60.0, size=3) * _DEG,
+                              "peak")
+    q, omega = _tilted(u, du, q0)
+    zeros = np.zeros((n, 3))
+    return _Motion({}, r0[None, :] + x, q, dx, omega, zeros, zeros.copy())
+
+
+def _rigid(rng: np.random.Generator, t: FloatArray, duration: float, r0: FloatArray,
+           q0: FloatArray, opt: SimulationOptions) -> _Motion:
+    """The object pressed against a fixture: the pose stays at the start pose (mocap
+    noise only); the tool pushes with a smooth random force and moment (up to
+    ``reaction_force_n`` and ``reaction_moment_nm`` per axis), all carried by the
+    fixture (the reaction of a rigid hold spans every wrench)."""
+    n = t.shape[0]
+    w = _bounded_signals(rng, t, 6)
+    force = opt.reaction_force_n * w[:, :3]
+    moment = opt.reaction_moment_nm * w[:, 3:]
+    params: dict[str, list[float] | float] = {
+        "position_world": _floats(r0),
+        "rotation_vector_world": _floats(rotvecs_from_quats_xyzw(q0[None, :])[0]),
+    }
+    return _Motion(params, np.broadcast_to(r0, (n, 3)).copy(),
+                   np.broadcast_to(q0, (n, 4)).copy(), np.zeros((n, 3)), np.zeros((n, 3)),
+                   force, moment)
+
+
 _BUILDERS = {
     "fixed_point": _fixed_point,
     "point_on_plane": _point_on_plane,
@@ -565,6 +603,8 @@ _BUILDERS = {
     "axial_rotation": _axial_rotation,
     "point_on_line": _point_on_line,
     "screw": _screw,
+    "free": _free,
+    "rigid": _rigid,
 }
 
 
@@ -676,6 +716,8 @@ def simulate_segment(
         quat = -quat  # keep the caller's sign at the start (continuity of chained segments)
 
     fr_force, fr_moment = friction_balance(motion.velocity, motion.angular_velocity, options)
+    if constraint == "free":  # no contact, no friction
+        fr_force, fr_moment = np.zeros_like(fr_force), np.zeros_like(fr_moment)
     n = t_ns.shape[0]
     if options.gravity:
         g_force = mass * np.broadcast_to(np.asarray(options.gravity_vector, dtype=np.float64),
