@@ -202,8 +202,9 @@ def _tidy_recognized(
     loaded: LoadedRecording, segs: Sequence[Segment], results: Sequence[SegmentResult]
 ) -> tuple[list[Segment], list[SegmentResult], list[str]]:
     """Recognized segments less the static ones (dropped with a warning: nothing moved,
-    nothing to classify), with neighbours one constraint explains merged."""
-    from cgi_infer.core.infer import STATIC, infer_segment
+    nothing to classify) and, with ``inference.keep_rigid`` false, the rigid ones, with
+    neighbours one constraint explains merged."""
+    from cgi_infer.core.infer import RIGID, STATIC, infer_segment
     from cgi_infer.core.merge import merge_adjacent
 
     config = loaded.config
@@ -220,6 +221,11 @@ def _tidy_recognized(
                 f"dropped: the object moved {extent * 1e3:.1f} mm (< inference.min_motion_m "
                 f"{config.inference.min_motion_m * 1e3:g} mm), too little to classify"
             )
+            continue
+        if res.constraint == RIGID and not config.inference.keep_rigid:
+            notes.append(
+                f"segment {(seg.start_ns - t0) * 1e-9:.2f}-{(seg.end_ns - t0) * 1e-9:.2f} s "
+                "dropped: rigid (held still against a fixture; inference.keep_rigid is false)")
             continue
         kept_s.append(seg)
         kept_r.append(res)

@@ -35,6 +35,7 @@ from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.confidence import calibration_table
 from cgi_infer.core.constraint_types import CONSTRAINT_TYPES
 from cgi_infer.core.errors import CoreError
+from cgi_infer.core.rotations import matrices_from_rotvecs, rotvecs_from_matrices
 from cgi_infer.core.timebase import ns_to_seconds, seconds_to_ns
 
 #: The constraint types (docs/format.md), in the order tables list them.
@@ -55,6 +56,8 @@ VECTOR_PARAMETERS: frozenset[str] = frozenset(
         "normal_body",
         "line_direction_world",
         "line_point_world",
+        "position_world",
+        "rotation_vector_world",
     }
 )
 SCALAR_PARAMETERS: frozenset[str] = frozenset({"plane_offset", "radius", "pitch_m_per_rad"})
@@ -78,6 +81,8 @@ METRICS: dict[str, str] = {
     "line_point_world_mm": "mm",
     "line_distance_mm": "mm",
     "pitch_mm_per_turn": "mm",
+    "position_world_mm": "mm",
+    "orientation_deg": "deg",
 }
 
 
@@ -515,7 +520,9 @@ def geometric_errors(
 
     Angles in degrees, distances in millimetres. ``axis_line_distance_mm`` is the distance
     of the true ``axis_point_world`` from the reported axis line, ``line_distance_mm``
-    that of the true ``line_point_world`` from the reported line (point_on_line).
+    that of the true ``line_point_world`` from the reported line (point_on_line),
+    ``orientation_deg`` the angle of the turn between the true and the reported fixed
+    orientation (rigid).
     """
     out: dict[str, float] = {}
 
@@ -561,6 +568,13 @@ def geometric_errors(
     if both("pitch_m_per_rad"):  # the error of the lead, the advance per turn
         out["pitch_mm_per_turn"] = 1e3 * 2.0 * math.pi * abs(
             float(reported["pitch_m_per_rad"]) - float(truth["pitch_m_per_rad"]))
+    if both("position_world"):  # rigid
+        out["position_world_mm"] = 1e3 * float(
+            point_distance(vec(truth, "position_world"), vec(reported, "position_world")))
+    if both("rotation_vector_world"):  # rigid: the angle of the relative rotation
+        rel = matrices_from_rotvecs(vec(reported, "rotation_vector_world")) @ \
+            matrices_from_rotvecs(vec(truth, "rotation_vector_world")).T
+        out["orientation_deg"] = float(np.degrees(np.linalg.norm(rotvecs_from_matrices(rel))))
     if both("radius"):
         out["radius_mm"] = 1e3 * abs(float(reported["radius"]) - float(truth["radius"]))
     return {k: out[k] for k in METRICS if k in out}

@@ -213,6 +213,9 @@ class SegmentResult:
 #: The constraint reported for a segment whose object does not move enough to excite any
 #: constraint (``InferenceOptions.min_motion_m``).
 STATIC = "static"
+#: The rigid model's name: a segment below ``min_motion_m`` whose wrench demands a
+#: reaction (see :func:`_still_segment`).
+RIGID = "rigid"
 _MOTION_LENGTH_M = 0.1  # turns count as the arc they sweep at this distance
 
 
@@ -681,11 +684,11 @@ def _still_segment(
                              n_samples=n, constraint=constraint, mode=mode,
                              candidates=candidates, extra=extra)
 
-    if mode != "force" or "free" not in models or "rigid" not in models:
+    if mode != "force" or "free" not in models or RIGID not in models:
         return result(STATIC, ())
     batch = batch_from_samples(samples)
     scored = []
-    for name in ("free", "rigid"):
+    for name in ("free", RIGID):
         model = models[name]
         fit = fit_model(model, batch, velocity_weight_s=options.velocity_weight_s,
                         loss=options.loss, angle_weight_m=_angle_weight(options, mode))
@@ -697,17 +700,17 @@ def _still_segment(
     extra["free_eligible_share"] = free_share
     held = (free_share < RIGID_REACTION_SHARE and rigid.votes().converged and rigid_votes > 0
             and rigid_votes >= options.min_eligible_fraction * n)
-    if not held:
-        return result(STATIC, tuple(scored))
+    if not held:  # static: no candidates listed, as without the two models
+        return result(STATIC, ())
     runner, margin, share = vote_margin({"free": int(free.eligible.sum()),
-                                         "rigid": rigid_votes}, "rigid", n)
+                                         RIGID: rigid_votes}, RIGID, n)
     extra["confidence"] = segment_confidence("votes", runner, margin, share).to_report()
     se, unobservable = parameter_errors(rigid.model, batch, rigid.fit.alpha,
                                         _angle_weight(options, mode))
     extra["parameters_se"] = se
     if unobservable:
         extra["not_observable"] = unobservable
-    return result("rigid", tuple(scored))
+    return result(RIGID, tuple(scored))
 
 
 #: A model cgi adds that nests the vote winner (``ConstraintModel.nests``: the screw

@@ -78,6 +78,11 @@ class InferenceOptions:
         models: the candidate constraint types, fitted and voted on in every segment
             (default: every registered type, :data:`CONSTRAINT_TYPES`; the paper
             preset: the paper's six). Adding types is a departure from the paper.
+        keep_rigid: keep the recognizer's segments that come out ``rigid`` (the object
+            held still against a fixture while the wrench demands a reaction, see
+            :func:`~cgi_infer.core.infer.infer_segment`); False drops them with a warning,
+            as the ``static`` ones always are. A ``--window`` or ``--whole`` segment is
+            reported either way. A departure (cgi adds the rigid model).
         fit_max_nfev: evaluation budget of each model's final fit run; the fits that
             decide the selection and have not converged get
             :data:`~cgi_infer.core.fit.REFINE_NFEV` more, and a fit that still has not
@@ -107,6 +112,7 @@ class InferenceOptions:
     fit_max_nfev: int = 40
     auto_thresholds: bool = False
     models: tuple[str, ...] = CONSTRAINT_TYPES
+    keep_rigid: bool = True
 
     @classmethod
     def paper(cls) -> InferenceOptions:

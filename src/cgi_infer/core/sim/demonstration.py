@@ -283,7 +283,7 @@ class SimulatedDemonstration:
 class _Piece:
     """``(k, ...)`` noise-free object kinematics and wrench of one period."""
 
-    kind: str  # "idle", "free" or the constraint type
+    kind: str  # "idle", "transit" (a carry between interactions) or the constraint type
     position: FloatArray
     quat_xyzw: FloatArray
     velocity: FloatArray
@@ -340,7 +340,9 @@ def _free(n: int, rate_hz: float, r0: FloatArray, q0: FloatArray, r1: FloatArray
     com_world = np.einsum("nij,j->ni", matrices_from_quats_xyzw(quat), com_body)
     acc_com = accel + np.cross(alpha, com_world) + np.cross(omega, np.cross(omega, com_world))
     force, moment = _weight_support(quat, mass, com_body, gravity, acc_com, alpha)
-    return _Piece("free", position, quat, velocity, omega, force, moment)
+    # "transit", not "free": a carry between interactions is no interaction of the free
+    # (null) model's type and gets no truth segment.
+    return _Piece("transit", position, quat, velocity, omega, force, moment)
 
 
 def _next_pose(rng: np.random.Generator, r: FloatArray, q: FloatArray) -> tuple[FloatArray,
