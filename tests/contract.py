@@ -12,6 +12,8 @@ CONTRACT_PARAMETERS: dict[str, set[str]] = {
     "axial_rotation": {"axis_direction_world", "axis_point_world", "radius"},
     "point_on_line": {"line_direction_world", "line_point_world", "point_body"},
     "screw": {"axis_direction_world", "axis_point_world", "pitch_m_per_rad"},
+    "free": set(),
+    "rigid": {"position_world", "rotation_vector_world"},
 }
 DIRECTION_PARAMETERS = {"plane_normal_world", "axis_direction_world", "normal_body",
                         "line_direction_world"}

@@ -80,7 +80,14 @@ def parameter_errors(sim: SimulatedSegment, fitted: dict[str, Any]) -> dict[str,
     if "plane_offset" in truth:
         sign = np.sign(np.dot(fitted["plane_normal_world"], truth["plane_normal_world"]))
         errors["plane_offset"] = abs(sign * fitted["plane_offset"] - float(truth["plane_offset"]))
-    for key in ("point_world", "point_body"):
+    if "rotation_vector_world" in truth:  # rigid: the angle between the orientations
+        from cgi_infer.core.rotations import matrices_from_rotvecs, rotvecs_from_matrices
+
+        rel = (matrices_from_rotvecs(np.asarray(fitted["rotation_vector_world"], float))
+               @ matrices_from_rotvecs(np.asarray(truth["rotation_vector_world"], float)).T)
+        errors["rotation_vector_world"] = float(np.degrees(np.linalg.norm(
+            rotvecs_from_matrices(rel))))
+    for key in ("point_world", "point_body", "position_world"):
         if key in truth:
             errors[key] = float(np.linalg.norm(np.subtract(fitted[key], truth[key])))
     if "axis_point_world" in truth:
@@ -100,7 +107,7 @@ def parameter_errors(sim: SimulatedSegment, fitted: dict[str, Any]) -> dict[str,
 
 
 EXPECTED_KEYS = CONTRACT_PARAMETERS
-DIRECTION_KEYS = DIRECTION_PARAMETERS
+DIRECTION_KEYS = DIRECTION_PARAMETERS | {"rotation_vector_world"}  # in degrees
 
 
 def assert_recovered(sim: SimulatedSegment, fitted: dict[str, Any], deg: float, metres: float
@@ -123,8 +130,8 @@ def test_true_parameters_satisfy_constraint_on_noise_free_motion(constraint: str
     batch = batch_from_samples(sim.truth)
     alpha = true_alpha(sim)
     ev = model.evaluate(batch, alpha)
-    assert np.max(np.abs(ev.phi)) < 1e-9
-    assert np.max(np.abs(ev.delta_phi)) < 1e-9
+    assert np.max(np.abs(ev.phi), initial=0.0) < 1e-9
+    assert np.max(np.abs(ev.delta_phi), initial=0.0) < 1e-9
     pres, _ = model.parameter_equations(alpha)
     assert np.all(np.abs(pres) < 1e-9)
     assert np.max(model.kinematic_error(batch, alpha)) < 1e-9
@@ -132,12 +139,14 @@ def test_true_parameters_satisfy_constraint_on_noise_free_motion(constraint: str
     # And the report round trip is the identity.
     back = model.report_parameters(alpha, batch)
     errors = parameter_errors(sim, back)
-    assert max(errors.values()) < 1e-9, errors
+    assert set(errors) == EXPECTED_KEYS[constraint]
+    assert max(errors.values(), default=0.0) < 1e-9, errors
 
 
-@pytest.mark.parametrize("constraint", CONSTRAINT_TYPES)
+@pytest.mark.parametrize("constraint", [c for c in CONSTRAINT_TYPES if MODELS[c].n_params])
 def test_wrong_parameters_violate_the_constraint(constraint: str) -> None:
-    """The check above can fail: shifted parameters leave a visible residual."""
+    """The check above can fail: shifted parameters leave a visible residual (every
+    model with parameters; the free model has none to shift)."""
     sim = simulate(constraint, 0, NOISE_FREE)
     model = MODELS[constraint]
     batch = batch_from_samples(sim.truth)

@@ -78,6 +78,12 @@ def test_constraint_wrenches_do_no_work_on_the_true_motion(constraint: str, seed
     batch = batch_from_samples(sim.truth)
     basis = constraint_wrench_basis(model.evaluate(batch, true_alpha(sim)))
     assert basis.shape == (len(batch), 6, model.n_rows)
+    if model.n_rows == 0:  # the null model: no reaction at all, nothing carried
+        assert np.all(sim.carried_force == 0.0) and np.all(sim.carried_moment == 0.0)
+        return
+    if model.dof == 0:  # rigid: no allowed motion, and the reaction spans every wrench
+        assert np.all(sim.truth.velocity == 0.0) and np.all(sim.truth.angular_velocity == 0.0)
+        assert np.all(np.linalg.matrix_rank(basis) == 6)
     lam = np.random.default_rng(seed).normal(scale=5.0, size=(len(batch), model.n_rows))
     wrench = np.einsum("nik,nk->ni", basis, lam)
     power = (np.einsum("ni,ni->n", sim.truth.velocity, wrench[:, :3])
@@ -123,7 +129,7 @@ def test_carried_wrench_is_fully_explained(constraint: str, seed: int) -> None:
     assert crit.multipliers.shape == (len(sim.truth), MODELS[constraint].n_rows)
 
 
-@pytest.mark.parametrize("constraint", CONSTRAINT_TYPES)
+@pytest.mark.parametrize("constraint", [c for c in CONSTRAINT_TYPES if c != "free"])
 def test_wrong_model_leaves_an_error(constraint: str) -> None:
     """The check above can fail: a 1-DOF-more-constrained model cannot carry the wrench
     of a looser constraint (here: the prismatic model on any other type's wrench, or the
@@ -158,6 +164,17 @@ def test_wrong_model_leaves_an_error(constraint: str) -> None:
 # appended to J) would remove it exactly.
 # The screw too (like the hinge); point_on_line leaks like point_on_plane.
 EXACT_SEQUENTIAL = ("planar", "prismatic", "axial_rotation", "screw")
+# No friction to remove: the free object touches nothing, the rigid one does not move.
+NO_FRICTION = ("free", "rigid")
+
+
+@pytest.mark.parametrize("constraint", NO_FRICTION)
+def test_free_and_rigid_segments_have_no_friction(constraint: str) -> None:
+    sim = simulate(constraint, 0, WITH_FRICTION)
+    assert sim.friction_force is not None and sim.friction_moment is not None
+    assert np.all(sim.friction_force == 0.0) and np.all(sim.friction_moment == 0.0)
+    if constraint == "free":  # it moves (friction would act if it touched something)
+        assert np.max(np.linalg.norm(sim.truth.velocity, axis=1)) > 0.05
 
 
 def _worst_friction_errors(constraint: str, friction: str) -> tuple[float, float]:
@@ -181,7 +198,8 @@ def test_friction_is_removed_on_moving_samples(constraint: str) -> None:
     assert worst_n < 1e-8, f"n_error up to {worst_n:.3g} N m"
 
 
-@pytest.mark.parametrize("constraint", [c for c in CONSTRAINT_TYPES if c not in EXACT_SEQUENTIAL])
+@pytest.mark.parametrize("constraint", [c for c in CONSTRAINT_TYPES
+                                        if c not in EXACT_SEQUENTIAL + NO_FRICTION])
 def test_sequential_friction_removal_leaks_where_the_paper_says_remove_after(
     constraint: str,
 ) -> None:
