@@ -9,7 +9,8 @@ the optional extra ``cgi-infer[foxglove]``):
   the segment's first sample, its entities living for the segment's duration: the axis
   as an arrow (``axial_rotation``, ``prismatic``, ``concentric_cylinder``), the plane as
   a translucent disc with its normal (``point_on_plane``, ``planar``), the fixed point as
-  a sphere (``fixed_point``) — in the world frame, the frame of the object's poses — and
+  a sphere (``fixed_point``), the rigid hold's place as a sphere (``rigid``; ``free``
+  draws nothing but its label) — in the world frame, the frame of the object's poses — and
   a text label (type, confidence, fit error). The body point (``point_body``) is a sphere
   in the object's frame :data:`OBJECT_FRAME`, frame-locked so it moves with the object,
   with its trace over the segment as a line in the world frame.
@@ -73,6 +74,8 @@ TYPE_RGB: dict[str, tuple[float, float, float]] = {
     "axial_rotation": (0.55, 0.34, 0.29),
     "point_on_line": (0.89, 0.47, 0.76),
     "screw": (0.74, 0.74, 0.13),
+    "free": (0.09, 0.75, 0.81),
+    "rigid": (0.2, 0.2, 0.2),
 }
 _GREY = (0.6, 0.6, 0.6)
 _MAGIC = b"\x89MCAP0\r\n"
@@ -318,6 +321,12 @@ def segment_shapes(seg: SegmentReport, where: str, r: np.ndarray, q: np.ndarray
         w = _vec(p, "point_world", where)
         shapes.append(Shape("sphere", _t(w), size=0.03, alpha=0.6))
         centre = w
+    elif kind == "rigid":  # the held place of the body origin
+        w = _vec(p, "position_world", where)
+        shapes.append(Shape("sphere", _t(w), size=0.03, alpha=0.6))
+        centre = w
+    # free: nothing constrains the object, nothing to draw but the label (at the mean
+    # position of its path)
     return shapes, centre
 
 
