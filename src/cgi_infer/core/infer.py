@@ -742,8 +742,15 @@ def _decide(
     segment's extra report entries."""
     n = len(samples)
     candidates = list(candidates)
+    votes = [c.votes() for c in candidates]
+    if mode == "position_votes":
+        # A model without pose equations (the free model) passes the kinematic criterion
+        # by construction: positions alone are no evidence for it, so it cannot win
+        # there (its evidence is the wrench).
+        votes = [replace(v, converged=False) if c.model.n_rows == 0 else v
+                 for c, v in zip(candidates, votes, strict=True)]
     winner = select(
-        [c.votes() for c in candidates],
+        votes,
         n,
         mode,
         min_fraction=options.min_eligible_fraction,
@@ -787,9 +794,7 @@ def _decide(
     elif any(c.constraint == winner for c in candidates):
         counts = vote_counts([c.votes() for c in candidates], mode)
         runner, margin, share = vote_margin(
-            {c.constraint: counts[c.constraint] for c in candidates
-             if c.fit.success and c.unsupported is None}, winner,
-            n)
+            {v.constraint: counts[v.constraint] for v in votes if v.converged}, winner, n)
         extra["confidence"] = segment_confidence("votes", runner, margin, share).to_report()
     return winner, candidates, extra
 

@@ -13,6 +13,10 @@ from dataclasses import dataclass
 from cgi_infer.core.errors import InvalidOptionError
 
 
+#: Degrees of freedom of the null model (``free``: no pose equations).
+NULL_DOF = 6
+
+
 @dataclass(frozen=True)
 class Votes:
     """Sample counts of one model within its position, force, moment thresholds and all three."""
@@ -59,7 +63,10 @@ def vote_counts(votes: Sequence[Votes], mode: str) -> Mapping[str, int]:
 
 def all_tied(votes: Sequence[Votes], mode: str) -> bool:
     """True when two or more models all got the same votes: the segment's data does not
-    tell them apart (e.g. an object that does not move satisfies every constraint)."""
+    tell them apart (e.g. an object that does not move satisfies every constraint). The
+    null model (6 DOF: it constrains nothing) is left out: its votes say whether a
+    reaction acts, not which constraint holds."""
+    votes = [v for v in votes if v.dof < NULL_DOF]
     counts = set(vote_counts(votes, mode).values())
     return len(votes) > 1 and len(counts) == 1
 
