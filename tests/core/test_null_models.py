@@ -73,7 +73,7 @@ def test_the_rigid_rule_needs_both_models() -> None:
         assert got.constraint == STATIC
 
 
-@pytest.mark.parametrize("kind", PAPER_CONSTRAINT_TYPES + ("point_on_line", "screw"))
+@pytest.mark.parametrize("kind", (*PAPER_CONSTRAINT_TYPES, "point_on_line", "screw"))
 def test_a_constrained_segment_with_its_reaction_is_never_free(kind: str) -> None:
     for seed in range(3):
         sim = simulate(kind, 500 + seed)

@@ -331,8 +331,8 @@ def kinematic_description_lengths(
     s_o the white orientation noise times L
     (:func:`rotation_noise_rad`), and at least s_p. With ``white_noise`` s_p is twice the
     white position noise alone (floored at 10 um): the null model's test (see
-    :data:`NULL_MODEL_RULE`), where no fit's error may set the noise. A fit that did not converge, or
-    whose geometry the motion does not determine (``model.identifiable``), or that the
+    :data:`NULL_MODEL_RULE`), where no fit's error may set the noise. A fit that did not
+    converge, or whose geometry the motion does not determine (``model.identifiable``), or that the
     motion does not support (``model.kinematic_support``: a type cgi adds to the paper's
     whose residuals are a smooth misfit rather than noise), gets inf.
     """

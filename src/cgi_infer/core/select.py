@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 from cgi_infer.core.errors import InvalidOptionError
 
-
 #: Degrees of freedom of the null model (``free``: no pose equations).
 NULL_DOF = 6
 
