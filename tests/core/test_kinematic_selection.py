@@ -234,16 +234,16 @@ def test_rotation_residual_vanishes_on_the_models_own_motion(constraint: str, se
     model = MODELS[constraint]
     batch = batch_from_samples(sim.truth)
     out = model.rotation_residual(batch, true_alpha(sim))
-    if constraint in ("fixed_point", "point_on_plane", "point_on_line"):  # any rotation
-        assert out is None
+    if constraint in ("fixed_point", "point_on_plane", "point_on_line", "free"):
+        assert out is None  # any rotation
         return
-    width = 3 if constraint == "prismatic" else 2
+    width = 3 if constraint in ("prismatic", "rigid") else 2
     assert out is not None and out.shape == (len(batch), width)
     assert np.max(np.abs(out)) < 1e-9
     # The check can fail: the object does turn (except the drawer) and a wrong axis sees it.
     turn = (Rotation.from_quat(sim.truth.quat_xyzw)
             * Rotation.from_quat(sim.truth.quat_xyzw).mean().inv()).as_rotvec()
-    if constraint != "prismatic":
+    if constraint not in ("prismatic", "rigid"):
         assert np.max(np.linalg.norm(turn, axis=1)) > np.deg2rad(10.0)
 
 
@@ -460,8 +460,13 @@ AXIS_KEY = {"prismatic": "axis_direction_world", "axial_rotation": "axis_directi
 RATES = (10.0, 30.0, 120.0)
 #: Every type but the screw: at 2 mm noise a screw that advances a few mm is a hinge to
 #: the description length (benchmarks/kinematics_matrix.py: 34 of 60 right); kinematics
-#: only at the default noise it wins (tests/core/test_models.py).
-MATRIX_TYPES = tuple(c for c in CONSTRAINT_TYPES if c != "screw")
+#: only at the default noise it wins (tests/core/test_models.py). Nor the null model
+#: and rigid: at 2 mm noise a pen tip's plane through a free carry sometimes fits within
+#: the null test's noise (the benchmark: free 48 of 60; at the default noise free wins,
+#: tests/core/test_null_models.py), and a still object is ``static`` or, where the 2 mm
+#: noise moves it more than ``min_motion_m``, rigid to the poses (36 of 60): without
+#: wrenches the poses cannot tell an object pressed against a fixture from one held still.
+MATRIX_TYPES = tuple(c for c in CONSTRAINT_TYPES if c not in ("screw", "free", "rigid"))
 MATRIX_NOISE = NoiseModel(position_m=2e-3, orientation_rad=5e-3)
 
 
