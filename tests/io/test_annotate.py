@@ -519,3 +519,24 @@ def test_screw_draws_an_arrow_on_its_axis() -> None:
     x, y, z, w = arrow.orientation
     x_axis = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)])
     assert parallel(x_axis, d) and arrow.size >= 0.2
+
+
+def test_rigid_draws_its_place_and_free_only_a_label() -> None:
+    from types import SimpleNamespace
+
+    from cgi_infer.core.models.free import FreeParameters
+    from cgi_infer.core.models.rigid import RigidParameters
+    from cgi_infer.io.annotate import segment_shapes
+
+    place = (0.3, -0.2, 0.5)
+    r = np.tile(place, (20, 1))
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (20, 1))
+    seg = SimpleNamespace(constraint="rigid", parameters=RigidParameters(
+        position_world=place, rotation_vector_world=(0.0, 0.0, 0.1)))
+    shapes, centre = segment_shapes(seg, "segment 0", r, q)  # type: ignore[arg-type]
+    (sphere,) = shapes
+    assert sphere.kind == "sphere" and not sphere.in_object and sphere.position == place
+    path = np.linspace([0.0, 0.0, 0.0], [0.4, 0.2, 0.1], 20)
+    seg = SimpleNamespace(constraint="free", parameters=FreeParameters())
+    shapes, centre = segment_shapes(seg, "segment 0", path, q)  # type: ignore[arg-type]
+    assert shapes == [] and np.allclose(centre, path.mean(axis=0))

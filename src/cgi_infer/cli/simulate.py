@@ -67,7 +67,7 @@ def simulate_command(
         typer.Option(
             "--type",
             "-t",
-            help="Constraint type of an interaction; repeat for a sequence in one recording (default: the paper's six; point_on_line and screw only when named). With --session: the types cycled through.",
+            help="Constraint type of an interaction; repeat for a sequence in one recording (default: the paper's six; point_on_line, screw, free and rigid only when named; free: a carry through the air, rigid: the object pressed against a fixture). With --session: the types cycled through.",
         ),
     ] = None,
     tool: Annotated[
