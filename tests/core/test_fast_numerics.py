@@ -68,7 +68,8 @@ def test_levenberg_marquardt_matches_minpack_on_rosenbrock() -> None:
     assert not ok and "maximum number of function evaluations" in msg
 
 
-@pytest.mark.parametrize("name", sorted(MODELS))
+# Every model with parameters (the free model has none: nothing to iterate).
+@pytest.mark.parametrize("name", sorted(n for n in MODELS if MODELS[n].n_params))
 @pytest.mark.parametrize("constraint", ["axial_rotation", "planar", "prismatic"])
 def test_levenberg_marquardt_matches_minpack_on_model_fits(name: str, constraint: str) -> None:
     """From the model's data-driven start and a rotated restart, 6 and 40 evaluations:

@@ -220,7 +220,7 @@ def _normal_equations(
         rows, jac, scale = rows[0], jac[0], scale[0]
     rows *= scale  # the evaluation's own arrays: scaled in place
     jac *= scale[..., None]
-    rows, jac = rows.reshape(-1), jac.reshape(rows.size, -1)
+    rows, jac = rows.reshape(-1), jac.reshape(rows.size, model.n_params)
     cost = float(rows @ rows) + n * float(pres @ pres)
     h = jac.T @ jac + n * (pjac.T @ pjac)
     g = jac.T @ rows + n * (pjac.T @ pres)
