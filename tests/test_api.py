@@ -29,7 +29,8 @@ TRUTH = {e["file"]: e for e in json.loads((SAMPLE_DATA / "truth.json").read_text
 # docs/format.md (parameters) and the README's DOF column
 PARAMS = CONTRACT_PARAMETERS
 DOF = {"fixed_point": 3, "point_on_plane": 5, "concentric_cylinder": 2, "planar": 3,
-       "prismatic": 1, "axial_rotation": 1, "point_on_line": 4, "screw": 1}
+       "prismatic": 1, "axial_rotation": 1, "point_on_line": 4, "screw": 1, "free": 6,
+       "rigid": 0}
 REPORT_KEYS = {"schema_version", "generated_by", "recording", "config", "tool", "segments"}
 SEGMENT_KEYS = {"start", "end", "n_samples", "constraint", "dof", "parameters", "fit_error",
                 "votes", "candidates"}

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from cgi_infer.api import load, run_inference
-from cgi_infer.core.sim import CONSTRAINT_TYPES
+from cgi_infer.core.constraint_types import MOVING_CONTACT_TYPES
 from cgi_infer.core.sim.demonstration import SimulatedDemonstration, simulate_demonstration
 from cgi_infer.io.config import config_from_mapping
 from cgi_infer.io.demonstrations import loaded_demonstration
@@ -34,7 +34,7 @@ def _loaded(demo: SimulatedDemonstration) -> LoadedRecording:
 
 def _chain(seed: int, k: int) -> SimulatedDemonstration:
     rng = np.random.default_rng(seed)
-    kinds = [str(x) for x in rng.permutation(CONSTRAINT_TYPES)[:k]]
+    kinds = [str(x) for x in rng.permutation(MOVING_CONTACT_TYPES)[:k]]
     return simulate_demonstration(kinds, rng, chain=True)
 
 
@@ -72,7 +72,7 @@ def test_a_simulated_chain_is_split_and_each_piece_typed() -> None:
 @pytest.mark.parametrize("seed", [0, 1])
 def test_single_constraints_are_not_split(seed: int) -> None:
     rng = np.random.default_rng(100 + seed)
-    kinds = [str(x) for x in rng.permutation(CONSTRAINT_TYPES)[:3]]
+    kinds = [str(x) for x in rng.permutation(MOVING_CONTACT_TYPES)[:3]]
     demo = simulate_demonstration(kinds, rng)  # released between the interactions
     run = run_inference(_loaded(demo))
     assert not any("split_from" in r.extra for r in run.results)

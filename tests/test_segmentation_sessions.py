@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from cgi_infer.api import run_inference
+from cgi_infer.core.constraint_types import MOVING_CONTACT_TYPES
 from cgi_infer.core.segment import Segment, SegmentationParams, segment
 from cgi_infer.core.sim import CONSTRAINT_TYPES, SimulationOptions
 from cgi_infer.core.sim.demonstration import (
@@ -43,7 +44,7 @@ def _loaded(demo: SimulatedDemonstration) -> LoadedRecording:
 def _real_session(seed: int, *, gentle: bool = False, rate_hz: float = 120.0,
                   dropouts: float = 0.0, n: int = 4) -> SimulatedDemonstration:
     rng = np.random.default_rng(seed)
-    kinds = [str(k) for k in rng.permutation(CONSTRAINT_TYPES)[:n]]
+    kinds = [str(k) for k in rng.permutation(MOVING_CONTACT_TYPES)[:n]]
     return simulate_demonstration(
         kinds, rng, options=replace(HEAVY, rate_hz=rate_hz), gentle=gentle,
         idle_s=(0.5, 3.0), interaction_s=(1.5, 4.0), free_arms=True, carry=False,
@@ -108,7 +109,7 @@ def test_object_wrench_alone_is_fooled_by_rotating_biases() -> None:
 @pytest.mark.parametrize("seed", range(3))
 def test_free_space_carry_in_the_grasp_is_not_a_segment(seed: int) -> None:
     rng = np.random.default_rng(40 + seed)
-    kinds = [str(k) for k in rng.permutation(CONSTRAINT_TYPES)[:3]]
+    kinds = [str(k) for k in rng.permutation(MOVING_CONTACT_TYPES)[:3]]
     demo = simulate_demonstration(kinds, rng, free_arms=True, carry=True,
                                   sensor_bias_axis=(0.04, 0.002))
     loaded = _loaded(demo)
@@ -173,10 +174,18 @@ def test_an_object_that_never_moves_gets_no_type() -> None:
     samples, summary = samples_from_streams(streams, cfg)
     from pathlib import Path
 
+    # The tongs still push on the frozen object: each interaction's wrench demands a
+    # reaction, so its segment is rigid (kept by default), or, with keep_rigid false,
+    # dropped like a static one.
     run = run_inference(LoadedRecording(Path("still.mcap"), "mcap", cfg, samples, summary))
+    assert [s.constraint for s in run.report.segments] == ["rigid"] * len(run.report.segments)
+    assert run.report.segments
+    off = replace(cfg, inference=replace(cfg.inference, keep_rigid=False))
+    run = run_inference(LoadedRecording(Path("still.mcap"), "mcap", off, samples, summary))
     assert run.report.segments == ()
-    dropped = [w for w in run.report.warnings if "too little to classify" in w]
-    assert len(dropped) == len(demo.segments)
+    dropped = [w for w in run.report.warnings if "too little to classify" in w
+               or "inference.keep_rigid is false" in w]
+    assert len(dropped) >= len(demo.segments)
 
 
 

@@ -17,7 +17,13 @@ import pytest
 
 from cgi_infer.core.constraint_types import PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.fit import batch_from_samples, fit_model
-from cgi_infer.core.infer import RIGID_REACTION_SHARE, STATIC, infer_segment, motion_extent
+from cgi_infer.core.infer import (
+    NULL_TEST_MARGIN_NATS,
+    RIGID_REACTION_SHARE,
+    STATIC,
+    infer_segment,
+    motion_extent,
+)
 from cgi_infer.core.models import MODELS
 from cgi_infer.core.options import PAPER_OPTIONS, InferenceOptions
 from cgi_infer.core.rotations import matrices_from_rotvecs, rotvecs_from_matrices
@@ -129,10 +135,16 @@ def test_kinematics_only_a_free_carry_is_free_and_a_hinge_a_hinge(seed: int) -> 
         got = infer_segment(poses)
         assert got.constraint == kind
         sel = got.extra["kinematic_selection"]
-        if kind == "free":  # the lengths alone chose a pen tip: the null test corrects it
+        lengths = sel["description_length"]
+        lead = {k: (lengths["free"] - v) / len(poses) for k, v in lengths.items()
+                if v is not None and k != "free"}
+        if kind == "free":  # the lengths alone chose a misfit, by a small lead: the null
+            # test corrects it
+            assert 0.0 < max(lead.values()) < NULL_TEST_MARGIN_NATS
             assert sel["null_model_test"]["winner"] == "free"
-        else:
-            assert sel["null_model_test"]["winner"] == kind
+        else:  # a model at the noise leads by more: no test
+            assert lead[kind] > NULL_TEST_MARGIN_NATS
+            assert "null_model_test" not in sel
 
 
 def test_the_paper_preset_keeps_the_six() -> None:

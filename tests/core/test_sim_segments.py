@@ -77,7 +77,16 @@ def _check_geometry(seg: SimulatedSegment) -> None:
     c = seg.constraint
     assert set(seg.params) == EXPECTED_KEYS[c]
     tol = 1e-9
-    if c == "fixed_point":
+    if c == "free":  # nothing constrains it: it moves and turns in every direction
+        spread = np.linalg.svd(r - r.mean(axis=0), compute_uv=False) / np.sqrt(len(r))
+        turns = np.linalg.svd(_relative_rotvecs(a), compute_uv=False) / np.sqrt(len(r))
+        assert spread[2] > 5e-3 and turns[2] > 2.0 * DEG
+    elif c == "rigid":  # held at its place: the pose never changes
+        np.testing.assert_allclose(r, np.tile(_vec(seg, "position_world"), (len(r), 1)),
+                                   atol=1e-12)
+        held = Rotation.from_rotvec(_vec(seg, "rotation_vector_world")).as_matrix()
+        np.testing.assert_allclose(a, np.tile(held, (len(r), 1, 1)), atol=1e-12)
+    elif c == "fixed_point":
         p, s = _vec(seg, "point_world"), _vec(seg, "point_body")
         assert np.max(np.linalg.norm(r + a @ s - p, axis=1)) < tol
     elif c == "point_on_plane":
@@ -158,6 +167,9 @@ def test_velocities_match_finite_differences(constraint: str) -> None:
     dense = replace(QUIET, rate_hz=2000.0)  # 0.5 ms steps: central differences err ~1e-6
     seg = _sim(constraint, 3, dense)
     tr = seg.truth
+    if constraint == "rigid":  # held still: no velocity at all
+        assert np.all(tr.velocity == 0.0) and np.all(tr.angular_velocity == 0.0)
+        return
     t = (tr.t_ns - tr.t_ns[0]) * 1e-9
     dt = t[2:] - t[:-2]
     v_fd = (tr.position[2:] - tr.position[:-2]) / dt[:, None]
@@ -180,7 +192,13 @@ def _check_reaction_space(seg: SimulatedSegment) -> None:
     a = _matrices(seg.truth.quat_xyzw)
     c = seg.constraint
     tol = 1e-12
-    if c == "fixed_point":
+    if c == "free":  # nothing touches it: nothing carried
+        assert np.all(f == 0.0) and np.all(m == 0.0)
+        return
+    if c == "rigid":  # the fixture carries any wrench: pushes in every direction
+        assert np.linalg.matrix_rank(f - f.mean(axis=0)) == 3
+        assert np.linalg.matrix_rank(m - m.mean(axis=0)) == 3
+    elif c == "fixed_point":
         p = _vec(seg, "point_world")
         np.testing.assert_allclose(m, np.cross(p - r, f), atol=tol)  # any force through P
     elif c == "point_on_plane":
@@ -246,6 +264,9 @@ def test_applied_wrench_balances_gravity_and_friction(constraint: str, gravity: 
                                -np.tile(weight, (len(tr), 1)), atol=1e-12)
     np.testing.assert_allclose(tr.moment - seg.carried_moment - seg.friction_moment,
                                -np.cross(com_world, weight), atol=1e-12)
+    if constraint == "free":  # no contact, no friction: the tool holds the weight only
+        assert np.all(seg.friction_force == 0.0) and np.all(seg.friction_moment == 0.0)
+        return
 
     # friction balance: along +v / +omega, bounded, full while moving, zero at rest
     for fr, vel, mag, ramp in (
@@ -274,7 +295,7 @@ def test_reproducible_and_seed_dependent(constraint: str) -> None:
                  "moment"):
         assert np.array_equal(getattr(a.truth, name), getattr(b.truth, name))
         assert np.array_equal(getattr(a.samples, name), getattr(b.samples, name))
-    assert a.params != c.params
+    assert a.params != c.params or constraint == "free"  # the free model has none
     assert not np.allclose(a.truth.position, c.truth.position)
     # the noise is drawn after the geometry: the same seed gives the same truth without noise
     quiet = simulate_segment(constraint, np.random.default_rng(42), QUIET)

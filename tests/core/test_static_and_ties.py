@@ -198,7 +198,8 @@ def test_min_motion_threshold_compares_with_the_extent() -> None:
     assert below.constraint != STATIC and len(below.candidates) == len(CONSTRAINT_TYPES)
 
 
-@pytest.mark.parametrize("constraint", CONSTRAINT_TYPES)
+# Every type that moves (rigid does not: tests/core/test_null_models.py).
+@pytest.mark.parametrize("constraint", [c for c in CONSTRAINT_TYPES if c != "rigid"])
 def test_simulated_moving_segment_is_not_static(constraint: str) -> None:
     seg = simulate_segment(constraint, np.random.default_rng(8), SimulationOptions())
     # The truth moves: its largest turn (x 0.1 m) or excursion from the start exceeds 5 mm.

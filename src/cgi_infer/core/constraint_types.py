@@ -30,3 +30,10 @@ EXTENDED_CONSTRAINT_TYPES: tuple[str, ...] = (
 
 #: Every type, the paper's first, in the order reports and tables list them.
 CONSTRAINT_TYPES: tuple[str, ...] = PAPER_CONSTRAINT_TYPES + EXTENDED_CONSTRAINT_TYPES
+
+#: The types whose interactions move the object under a contact: every type but the null
+#: model (no contact) and ``rigid`` (no motion). A recognizer finds these as segments of
+#: motion in contact; the seeded chained and session demonstrations of the tests draw
+#: from them.
+MOVING_CONTACT_TYPES: tuple[str, ...] = tuple(c for c in CONSTRAINT_TYPES
+                                              if c not in ("free", "rigid"))

@@ -645,7 +645,8 @@ def infer_segment(
 
 
 #: Kinematics only, the null model's test (a departure): when the description length
-#: picks a constrained model while ``free`` is a candidate, the lengths are computed again
+#: picks a constrained model while ``free`` is a candidate, by less than
+#: :data:`NULL_TEST_MARGIN_NATS` per sample, the lengths are computed again
 #: with the position noise at twice the white noise alone
 #: (``kinematic_description_lengths(..., white_noise=True)``), and ``free`` wins when it
 #: is then the shortest. The selection's noise is the best fit's error, which on a free
@@ -655,6 +656,14 @@ def infer_segment(
 #: outlier price on most samples and ``free`` is shorter, while a true model's errors stay
 #: at the noise and it keeps its lead (its dimensions cost less than ``l`` each).
 NULL_MODEL_RULE = "white_noise_description_length"
+#: The null model's test applies only when the constrained winner's lead over ``free`` is
+#: below this many nats per sample. Measured (kinematics only): free carries at the
+#: default noise lead by 0.3-2.7 nats a sample (the least bad misfit; 12 seeded 3 s
+#: carries), models at the noise on their own motion by 4.1 (pen tip) to 29 (hinge), and
+#: a ground robot's drive on real data (evo's example bag, its tracking drifting by
+#: centimetres from a plane) by 2.8 to 17: a lead above 3 nats is kept whatever the white
+#: noise says (the robot's one segment below, 12 samples, keeps its answer in the test).
+NULL_TEST_MARGIN_NATS = 3.0
 
 
 #: A segment that moves less than ``min_motion_m`` is ``rigid`` (held against a fixture)
@@ -773,7 +782,8 @@ def _decide(
         tied = options.undecided_ties and all_tied([c.votes() for c in candidates], mode)
         chosen = min(finite, key=lambda k: finite[k]) if finite and not tied else "unknown"
         null_test: dict[str, Any] | None = None
-        if "free" in finite and chosen not in ("free", "unknown"):
+        if ("free" in finite and chosen not in ("free", "unknown")
+                and (finite["free"] - finite[chosen]) / n < NULL_TEST_MARGIN_NATS):
             white, white_p, _ = kinematic_description_lengths(candidates, samples, options,
                                                               white_noise=True)
             best = min((k for k in white if np.isfinite(white[k])), key=lambda k: white[k])
