@@ -462,7 +462,7 @@ RATES = (10.0, 30.0, 120.0)
 #: the description length (benchmarks/kinematics_matrix.py: 34 of 60 right); kinematics
 #: only at the default noise it wins (tests/core/test_models.py). Nor the null model
 #: and rigid: at 2 mm noise a pen tip's plane through a free carry sometimes fits within
-#: the null test's noise (the benchmark: free 48 of 60; at the default noise free wins,
+#: the null test's noise (the benchmark: free 43 of 60; at the default noise free wins,
 #: tests/core/test_null_models.py), and a still object is ``static`` or, where the 2 mm
 #: noise moves it more than ``min_motion_m``, rigid to the poses (36 of 60): without
 #: wrenches the poses cannot tell an object pressed against a fixture from one held still.
