@@ -40,7 +40,7 @@ class Free(ConstraintModel):
     closed_form: ClassVar[bool] = True
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
-                 basis: bool = True) -> Evaluation:
+                 basis: bool = True, velocity: bool = True) -> Evaluation:
         n = len(batch)
         return Evaluation(
             rows=np.zeros((2, n, 0)),

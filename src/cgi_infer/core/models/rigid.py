@@ -84,7 +84,7 @@ class Rigid(ConstraintModel):
     closed_form: ClassVar[bool] = True
 
     def evaluate(self, batch: PoseBatch, alpha: FloatArray, *, jacobians: bool = True,
-                 basis: bool = True) -> Evaluation:
+                 basis: bool = True, velocity: bool = True) -> Evaluation:
         n = len(batch)
         w0 = alpha[W]
         a0 = matrices_from_rotvecs(w0)
@@ -95,18 +95,22 @@ class Rigid(ConstraintModel):
         rows = np.empty((2, n, 6))
         rows[0, :, :3] = batch.r - alpha[P]
         rows[0, :, 3:] = s
-        rows[1, :, :3] = batch.v
-        rows[1, :, 3:] = np.einsum("nij,nj->ni", m_pi, batch.omega)
+        if velocity:
+            rows[1, :, :3] = batch.v
+            rows[1, :, 3:] = np.einsum("nij,nj->ni", m_pi, batch.omega)
+        else:
+            rows[1] = 0.0
         jac = None
         if jacobians:
             jl = right_jacobians_so3(-w0)  # J_l(w0)
             jac = np.zeros((2, n, 6, 6))
             jac[0, :, :3, P] = -_EYE3
             jac[0, :, 3:, W] = -0.5 * _trace_minus(d, transpose=True) @ jl
-            # d/du of (1/2)(tr(D) I - D) omega with dD = -D skew(u):
-            # omega s^T - (1/2) D skew(omega)
-            dd = (np.einsum("ni,nj->nij", batch.omega, s) - 0.5 * d @ skew(batch.omega))
-            jac[1, :, 3:, W] = dd @ jl
+            if velocity:
+                # d/du of (1/2)(tr(D) I - D) omega with dD = -D skew(u):
+                # omega s^T - (1/2) D skew(omega)
+                dd = np.einsum("ni,nj->nij", batch.omega, s) - 0.5 * d @ skew(batch.omega)
+                jac[1, :, 3:, W] = dd @ jl
         basis_r = basis_pi = None
         if basis:
             basis_r = np.zeros((n, 6, 3))
