@@ -132,6 +132,10 @@ class WrenchCriteria:
     f_error: FloatArray
     n_error: FloatArray
     gravity: GravityEstimate | None
+    #: With a ``noise_sources`` map: ``(n, 4)`` per sample ``tr C_f``, ``tr C_f^2``,
+    #: ``tr C_n``, ``tr C_n^2`` of the covariances of the force and moment errors that
+    #: the wrench noise leaves after the reaction and friction removal (N^2, N^4, ...).
+    noise_moments: FloatArray | None = None
 
 
 def constraint_wrench_basis(ev: Evaluation) -> FloatArray:
@@ -299,6 +303,31 @@ class _BatchedLstsq:
         return out
 
 
+def _drop_noise_friction(solver: _BatchedLstsq, fitted: FloatArray, weights: FloatArray,
+                         k: int, batch: PoseBatch, velocity_noise: tuple[float, float],
+                         ) -> FloatArray:
+    """``fitted`` with each sample's friction column zeroed where its part independent of
+    the reaction and the other friction column (its QR diagonal over its norm) is within
+    its own direction noise: the measured unit velocity errs by ``s_v / |v|`` per
+    crossing axis, so an independent part below ``sqrt(chi2(1 - rate, 2)) s_v / |v|``
+    (the stated false rejection rate) is that noise, and a fit using it explains with a
+    huge friction what the model cannot carry (a collar's friction force along a hinge's
+    measured velocity, off by a degree, and the friction moment then take the axial
+    force the hinge carries)."""
+    from cgi_infer.core.noise import AUTO_FALSE_REJECTION, chi2_quantile
+
+    factor = float(np.sqrt(chi2_quantile(np.array([2.0]), AUTO_FALSE_REJECTION)[0]))
+    cols = fitted * weights[None, :, None]
+    out = fitted.copy()
+    for j, speed, s_v in ((k, batch.v, velocity_noise[0]), (k + 1, batch.omega,
+                                                             velocity_noise[1])):
+        norm = np.linalg.norm(cols[:, :, j], axis=1)
+        rel = solver.r[j, j] / np.where(norm > 0.0, norm, 1.0)
+        noise = factor * s_v / np.maximum(np.linalg.norm(speed, axis=1), 1e-300)
+        out[:, :, j] = np.where((rel <= noise)[:, None], 0.0, fitted[:, :, j])
+    return out
+
+
 def _batch_memo(batch: PoseBatch, key: object, make: Callable[[], FloatArray]) -> FloatArray:
     """``make()`` once per batch and ``key`` (read-only)."""
     out = batch.memo.get(key)
@@ -323,11 +352,26 @@ def wrench_criteria(
     gravity_prior: GravityEstimate | None = None,
     evaluation: Evaluation | None = None,
     friction: str = "sequential",
+    noise_sources: FloatArray | None = None,
+    velocity_noise: tuple[float, float] = (0.0, 0.0),
 ) -> WrenchCriteria:
     """Force and moment errors of ``model`` with parameters ``alpha`` at every sample.
 
     ``force``, ``moment``: ``(n, 3)`` applied by the tool to the object, moment about the
     body origin, world axes. See the module docstring for the method and departures.
+
+    ``noise_sources`` ``(n, 6, m)``: the noise of the applied wrench as a linear map of
+    m independent unit-variance sources (``cgi_infer.core.noise.wrench_noise_sources``).
+    The errors are linear in the wrench, ``e_i = F_i (I - B (W B)^+ W) w_i`` (F_i the
+    friction removal), so the noise's error is ``E_i = F_i W^-1 P_i W S_i`` with
+    ``P_i`` the weighted projection off the fitted columns, and its covariance
+    ``E_i E_i^T``: its traces go to ``noise_moments`` (the gravity fit's error, pooled
+    over the segment, is left out). ``velocity_noise`` (m/s, rad/s per axis) adds the
+    friction's direction error: the friction is removed along the measured unit
+    velocity, which errs by about ``s_v / |v|`` across the motion, so a friction of
+    magnitude ``|f_fric|`` leaves ``|f_fric| s_v / |v|`` per crossing axis (at most
+    ``|f_fric|``), likewise for the moment; ``|f_fric|`` is taken as the applied force
+    along the motion, ``|f . v_hat|`` (after the weight), whatever the model.
     """
     check_finite("force", force)
     check_finite("moment", moment)
@@ -355,6 +399,9 @@ def wrench_criteria(
         fitted = np.concatenate([basis, friction_cols], axis=2)
     # coef = (W B)^+ W w; the residual r = w - B coef = (I - B (W B)^+ W) w.
     solver = _BatchedLstsq(fitted * weights[None, :, None])
+    if friction != "sequential" and any(velocity_noise):
+        fitted = _drop_noise_friction(solver, fitted, weights, k, batch, velocity_noise)
+        solver = _BatchedLstsq(fitted * weights[None, :, None])
 
     estimate: GravityEstimate | None = None
     if gravity:
@@ -387,7 +434,31 @@ def wrench_criteria(
     else:
         f_fric = coef[:, k : k + 1] * v_hat
         n_fric = coef[:, k + 1 : k + 2] * w_hat
+    moments = None
+    if noise_sources is not None:
+        n = wrench.shape[0]
+        direction = np.zeros((n, 6, 6))
+        for part, hat, speed, s_v in ((slice(0, 3), v_hat, batch.v, velocity_noise[0]),
+                                      (slice(3, 6), w_hat, batch.omega, velocity_noise[1])):
+            rel = np.minimum(s_v / np.maximum(np.linalg.norm(speed, axis=1), 1e-300), 1.0)
+            across = np.eye(3) - hat[:, :, None] * hat[:, None, :]
+            # The friction's size: the applied wrench along the motion (an ideal
+            # reaction does no work on it), not the model's fitted friction (a wrong
+            # model's absorbs what it cannot carry).
+            fric = np.abs(np.einsum("ni,ni->n", wrench[:, part], hat))
+            direction[:, part, part] = (fric * rel)[:, None, None] * across
+        sources = np.concatenate([noise_sources, direction], axis=2)
+        err = solver.residual(sources * weights[None, :, None]) / weights[None, :, None]
+        if friction == "sequential":
+            for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
+                err[:, part] -= hat[:, :, None] * (hat[:, None, :] @ err[:, part])
+        parts = []
+        for part in (slice(0, 3), slice(3, 6)):
+            cov = err[:, part] @ np.swapaxes(err[:, part], 1, 2)  # (n, 3, 3)
+            parts += [np.einsum("nii->n", cov), np.einsum("nij,nij->n", cov, cov)]
+        moments = np.stack(parts, axis=1)
     return WrenchCriteria(
+        noise_moments=moments,
         multipliers=lam,
         f_react=f_react,
         n_react=n_react,

@@ -31,6 +31,9 @@ from cgi_infer.core.noise import (
     NoiseLevels,
     auto_position_threshold,
     estimate_noise,
+    systematic_wrench_floor,
+    wrench_noise_sources,
+    wrench_thresholds_from_moments,
     position_noise_m,
     rotation_noise_rad,
     with_auto_position,
@@ -69,6 +72,9 @@ class CandidateResult:
     #: Why the motion does not support the model (its ``kinematic_support``: None for
     #: the paper's six), or None; such a model cannot win.
     unsupported: str | None = None
+    #: With ``thresholds: auto`` and wrenches: the per-sample force (N) and moment (N m)
+    #: thresholds derived from the noise (:func:`auto_wrench_limits`), else None.
+    wrench_limits: tuple[FloatArray, FloatArray] | None = None
 
     @property
     def constraint(self) -> str:
@@ -413,8 +419,12 @@ def score_candidate(
     *,
     use_wrench: bool,
     gravity_prior: GravityEstimate | None = None,
+    noise: NoiseLevels | None = None,
 ) -> CandidateResult:
-    """Evaluate the kinematic, force and moment criteria of a fitted model on all samples."""
+    """Evaluate the kinematic, force and moment criteria of a fitted model on all samples.
+
+    With ``noise`` (``thresholds: auto``) the force and moment thresholds are derived per
+    sample from it (:func:`auto_wrench_limits`) instead of ``thresholds``' numbers."""
     batch = batch_from_samples(samples)
     alpha = fit.alpha
     wrenches = use_wrench and samples.force is not None and samples.moment is not None
@@ -427,6 +437,7 @@ def score_candidate(
                                                     phi=ev.phi))
     criteria = None
     force_ok = moment_ok = None
+    wrench_limits = None
     if wrenches:
         assert samples.force is not None and samples.moment is not None
         criteria = wrench_criteria(
@@ -442,9 +453,18 @@ def score_candidate(
             gravity_prior=gravity_prior,
             friction=options.friction,
             evaluation=ev,
+            noise_sources=None if noise is None else wrench_noise_sources(
+                noise, samples.force, samples.moment, model.criterion_lever(alpha)),
+            velocity_noise=(0.0, 0.0) if noise is None else (
+                noise.velocity_mps, noise.angular_velocity_radps),
         )
-        force_ok = criteria.f_error <= thresholds.force
-        moment_ok = criteria.n_error <= thresholds.moment
+        if noise is not None and criteria.noise_moments is not None:
+            wrench_limits = auto_wrench_limits(criteria, samples.force, samples.moment)
+            force_ok = criteria.f_error <= wrench_limits[0]
+            moment_ok = criteria.n_error <= wrench_limits[1]
+        else:
+            force_ok = criteria.f_error <= thresholds.force
+            moment_ok = criteria.n_error <= thresholds.moment
     outliers = np.zeros(0, dtype=np.intp)
     if fit.loss == "tukey" and fit.scale > 0.0:
         rho, _ = sample_residual_parts(model, batch, alpha, options.velocity_weight_s,
@@ -463,7 +483,25 @@ def score_candidate(
         moment_ok=moment_ok,
         outliers=outliers,
         t_ns=samples.t_ns,
+        wrench_limits=wrench_limits,
     )
+
+
+def auto_wrench_limits(criteria: WrenchCriteria, force: FloatArray, moment: FloatArray,
+                       ) -> tuple[FloatArray, FloatArray]:
+    """Per-sample force and moment thresholds of ``thresholds: auto``: the noise's
+    quantile (:func:`wrench_thresholds_from_moments`) combined with the systematic floor
+    (:func:`systematic_wrench_floor`)."""
+    assert criteria.noise_moments is not None
+    f_q, n_q = wrench_thresholds_from_moments(criteria.noise_moments)
+    f_s, n_s = systematic_wrench_floor(force, moment)
+    return np.hypot(f_q, f_s), np.hypot(n_q, n_s)
+
+
+def _limit_summary(limit: FloatArray) -> dict[str, float]:
+    """A per-sample threshold's median and range, for the report."""
+    return {"median": float(np.median(limit)), "min": float(np.min(limit)),
+            "max": float(np.max(limit))}
 
 
 def infer_segment(
@@ -512,6 +550,8 @@ def infer_segment(
     if options.auto_thresholds and noise is None:
         noise = estimate_noise(samples)
     derived: dict[str, float] = {}
+    wrench_noise = (noise if options.auto_thresholds and noise is not None
+                    and noise.force_n is not None and noise.moment_nm is not None else None)
 
     chosen_limits = {name: required_thresholds(name, thresholds) for name in models}
 
@@ -550,6 +590,7 @@ def infer_segment(
                 options,
                 use_wrench=use_wrench,
                 gravity_prior=gravity_prior,
+                noise=wrench_noise,
             )
         )
 
@@ -586,7 +627,7 @@ def infer_segment(
             i = next(j for j, x in enumerate(candidates) if x.constraint == c.constraint)
             candidates[i] = score_candidate(c.model, samples, fit, limits(c.constraint, fit.alpha),
                                             options, use_wrench=use_wrench,
-                                            gravity_prior=gravity_prior)
+                                            gravity_prior=gravity_prior, noise=wrench_noise)
             if not fit.success:  # say why, where the geometry is the reason
                 candidates[i] = replace(candidates[i], not_determined=c.model.identifiable(
                     whole, fit.alpha))
@@ -611,7 +652,8 @@ def infer_segment(
             trial = list(candidates)
             trial[chosen] = score_candidate(c.model, samples, fit,
                                             limits(c.constraint, fit.alpha), options,
-                                            use_wrench=use_wrench, gravity_prior=gravity_prior)
+                                            use_wrench=use_wrench, gravity_prior=gravity_prior,
+                                            noise=wrench_noise)
             decided = _decide(trial, samples, mode, options)
             if decided[0] == winner:
                 winner, final, extra = decided
@@ -632,6 +674,11 @@ def infer_segment(
             "false_rejection_rate": AUTO_FALSE_REJECTION,
             "position": {c.constraint: derived[c.constraint] for c in final},
         }
+        if wrench_noise is not None:
+            for key, part in (("force", 0), ("moment", 1)):
+                extra["thresholds_auto"][key] = {
+                    c.constraint: _limit_summary(c.wrench_limits[part])
+                    for c in final if c.wrench_limits is not None}
     return SegmentResult(
         start_ns=int(samples.t_ns[0]),
         end_ns=int(samples.t_ns[-1]),

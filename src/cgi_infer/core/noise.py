@@ -84,9 +84,13 @@ class NoiseLevels:
     force_n: float | None
     moment_nm: float | None
     n_samples: int
+    velocity_mps: float = 0.0
+    angular_velocity_radps: float = 0.0
 
     def to_report(self) -> dict[str, float | int | None]:
         return {"position_m": self.position_m, "orientation_rad": self.orientation_rad,
+                "velocity_mps": self.velocity_mps,
+                "angular_velocity_radps": self.angular_velocity_radps,
                 "force_n": self.force_n, "moment_nm": self.moment_nm,
                 "n_samples": self.n_samples}
 
@@ -102,7 +106,8 @@ def estimate_noise(samples: Samples) -> NoiseLevels | None:
     return NoiseLevels(position_m=max(position_noise_m(samples), _POSITION_FLOOR_M),
                        orientation_rad=rotation_noise_rad(samples), force_n=force,
                        moment_nm=moment,
-                       n_samples=n)
+                       n_samples=n, velocity_mps=white_noise_d3(samples.velocity),
+                       angular_velocity_radps=white_noise_d3(samples.angular_velocity))
 
 
 def auto_position_threshold(
@@ -129,3 +134,88 @@ def auto_position_threshold(
 def with_auto_position(thresholds: Thresholds, position_m: float) -> Thresholds:
     """``thresholds`` with the derived position threshold."""
     return Thresholds(position=position_m, force=thresholds.force, moment=thresholds.moment)
+
+
+def chi2_quantile(dof: FloatArray, rate: float) -> FloatArray:
+    """``chi2.ppf(1 - rate, dof)`` elementwise (dof > 0)."""
+    from scipy.special import gammaincinv  # here: scipy.stats costs a second to import
+
+    out: FloatArray = 2.0 * gammaincinv(0.5 * dof, 1.0 - rate)
+    return out
+
+
+def _skew_rows(vec: FloatArray) -> FloatArray:
+    """``[v]_x`` per row, ``(n, 3, 3)``."""
+    out = np.zeros((vec.shape[0], 3, 3))
+    out[:, 0, 1], out[:, 0, 2] = -vec[:, 2], vec[:, 1]
+    out[:, 1, 0], out[:, 1, 2] = vec[:, 2], -vec[:, 0]
+    out[:, 2, 0], out[:, 2, 1] = -vec[:, 1], vec[:, 0]
+    return out
+
+
+def wrench_noise_sources(noise: NoiseLevels, force: FloatArray, moment: FloatArray,
+                         lever: float) -> FloatArray:
+    """The noise of each sample's object wrench as a linear map ``(n, 6, 12)`` of twelve
+    independent unit-variance sources (see the module docstring):
+
+    * the sensed force and moment, white at ``noise.force_n`` and ``noise.moment_nm``
+      per axis;
+    * the orientation noise ``s_o``: the wrench is compared with a reaction evaluated at
+      the measured orientation, so it is turned by ``dtheta`` against it, ``dtheta x f``
+      and ``dtheta x n`` (``s_o |f|`` across the force);
+    * the position noise of the point the constraint acts on, ``s_p`` and, for a body
+      point at ``lever`` (m) from the origin, ``lever s_o`` (the position criterion's
+      variance): the moment arm errs by ``dr``, the moment by ``dr x f``.
+    """
+    n = force.shape[0]
+    s_f = 0.0 if noise.force_n is None else noise.force_n
+    s_m = 0.0 if noise.moment_nm is None else noise.moment_nm
+    s_o = noise.orientation_rad
+    s_r = float(np.hypot(noise.position_m, lever * s_o))
+    out = np.zeros((n, 6, 12))
+    eye = np.eye(3)
+    out[:, :3, :3] = s_f * eye
+    out[:, 3:, 3:6] = s_m * eye
+    sf = _skew_rows(force)
+    out[:, :3, 6:9] = -s_o * sf
+    out[:, 3:, 6:9] = -s_o * _skew_rows(moment)
+    out[:, 3:, 9:12] = s_r * sf
+    return out
+
+
+def wrench_thresholds_from_moments(moments: FloatArray, rate: float = AUTO_FALSE_REJECTION,
+                                   ) -> tuple[FloatArray, FloatArray]:
+    """Per-sample force (N) and moment (N m) thresholds ``(n,)`` each from the error
+    covariances' traces ``moments`` ``(n, 4)`` (``WrenchCriteria.noise_moments``): the
+    squared error is ``sum_j w_j chi2(1)`` with ``w_j`` the covariance's eigenvalues,
+    approximated by ``c chi2(nu)`` (Satterthwaite: ``c = tr C^2 / tr C``,
+    ``nu = (tr C)^2 / tr C^2``, exact when the nonzero eigenvalues are equal; ``nu`` is
+    the residual's dimension, 3 less the reaction's and the friction's there), and the
+    threshold is its ``1 - rate`` quantile. A dimension the reaction takes entirely
+    (a ball joint's force) gets 0."""
+    out = []
+    for tr, tr2 in ((moments[:, 0], moments[:, 1]), (moments[:, 2], moments[:, 3])):
+        live = (tr > 0.0) & (tr2 > 0.0)
+        safe_tr = np.where(live, tr, 1.0)
+        safe_tr2 = np.where(live, tr2, 1.0)
+        scale = safe_tr2 / safe_tr
+        dof = np.clip(safe_tr**2 / safe_tr2, 1e-3, 3.0)
+        out.append(np.where(live, np.sqrt(scale * chi2_quantile(dof, rate)), 0.0))
+    return out[0], out[1]
+
+
+#: Share of the wrench's magnitude that the wrench model leaves unexplained on a true
+#: model (see :func:`systematic_wrench_floor`).
+SYSTEMATIC_FRACTION = 0.0
+#: Relative rounding floor (a residual dimension the reaction takes entirely is zero to
+#: rounding, not exactly).
+_ROUNDING = 1e-9
+
+
+def systematic_wrench_floor(force: FloatArray, moment: FloatArray,
+                            fraction: float = SYSTEMATIC_FRACTION,
+                            ) -> tuple[FloatArray, FloatArray]:
+    """The force (N) and moment (N m) floors ``(n,)``: ``fraction`` of the sample's force
+    and moment magnitudes (and the rounding)."""
+    share = max(fraction, _ROUNDING)
+    return share * np.linalg.norm(force, axis=1), share * np.linalg.norm(moment, axis=1)

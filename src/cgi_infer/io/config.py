@@ -377,7 +377,13 @@ def config_from_mapping(data: Mapping[str, Any], source: str) -> ToolConfig:
     else:
         inference = _options(chk, raw_inference, "inference", InferenceOptions)
     if auto:
-        inference = dataclasses.replace(inference, auto_thresholds=True)
+        # The derived force and moment thresholds hold for residuals that are noise: the
+        # joint friction fit, unless the config chooses (sequential removal leaves part
+        # of the friction as error, docs/config.md).
+        explicit = isinstance(raw_inference, dict) and "friction" in raw_inference
+        inference = dataclasses.replace(
+            inference, auto_thresholds=True,
+            friction=inference.friction if explicit else "joint")
     segmentation = _options(chk, top.get("segmentation"), "segmentation", SegmentationParams)
     raw_segmentation = top.get("segmentation")
     if raw_inference == PAPER_PRESET and not (
