@@ -31,13 +31,15 @@ from cgi_infer.report import Report, SegmentReport
 if TYPE_CHECKING:
     from cgi_infer.core.forces import GravityEstimate
     from cgi_infer.core.infer import SegmentResult
+    from cgi_infer.core.noise import NoiseLevels, QuietNoise
     from cgi_infer.core.options import InferenceOptions
     from cgi_infer.core.samples import Samples
     from cgi_infer.core.segment import Segment
     from cgi_infer.core.sensor_bias import SensorBias
     from cgi_infer.core.thresholds import Thresholds
 
-    _Task = tuple[Samples, dict[str, Thresholds], InferenceOptions, GravityEstimate | None]
+    _Task = tuple[Samples, dict[str, Thresholds], InferenceOptions, GravityEstimate | None,
+                  NoiseLevels | None]
 
 # The inference (cgi_infer.core.infer, .segment, .merge: scipy.optimize, scipy.stats) is
 # imported where it runs, so a recording is read, and a bad one reported, without it.
@@ -119,8 +121,49 @@ def _window_segments(
 def _infer_one(task: _Task) -> SegmentResult:
     from cgi_infer.core.infer import infer_segment
 
-    samples, thresholds, options, prior = task
-    return infer_segment(samples, thresholds, options, gravity_prior=prior)
+    samples, thresholds, options, prior, noise = task
+    return infer_segment(samples, thresholds, options, gravity_prior=prior, noise=noise)
+
+
+#: The wrench noise of ``thresholds: auto``: from each segment's own object wrench.
+_SEGMENT_NOISE = "segment"
+
+
+def _quiet_noise(loaded: LoadedRecording, bias: SensorBias | None,
+                 ) -> tuple[QuietNoise | str | None, list[str]]:
+    """The object wrench's noise for ``thresholds: auto``: from the sensors' quiet periods
+    (the idle samples of the bias estimate), :data:`_SEGMENT_NOISE` without separately
+    tracked sensors (third differences of each segment's object wrench), or None with a
+    warning when a sensor never rests (the config's force and moment thresholds then
+    apply)."""
+    from cgi_infer.core.noise import estimate_noise, quiet_wrench_noise
+
+    samples = loaded.samples
+    if not loaded.config.inference.auto_thresholds or not samples.has_wrench:
+        return None, []
+    if bias is None:
+        return _SEGMENT_NOISE, []
+    whole = estimate_noise(samples)
+    quiet = (None if whole is None else
+             quiet_wrench_noise(samples, bias.idle, whole.orientation_rad))
+    if quiet is None:
+        return None, ["thresholds: auto: no quiet period of the force/torque sensors to "
+                      "estimate their noise from; force and moment thresholds are the "
+                      "config's (or Table 3's)"]
+    return quiet, []
+
+
+def _segment_noise(part: Samples, quiet: QuietNoise | str | None,
+                   options: InferenceOptions) -> NoiseLevels | None:
+    """The noise ``thresholds: auto`` derives ``part``'s thresholds from (None: not auto)."""
+    from cgi_infer.core.noise import estimate_noise, with_wrench_noise
+
+    if not options.auto_thresholds:
+        return None
+    noise = estimate_noise(part)
+    if noise is None or quiet == _SEGMENT_NOISE:
+        return noise
+    return with_wrench_noise(noise, quiet if not isinstance(quiet, str) else None)
 
 
 def free_space_gravity(loaded: LoadedRecording) -> GravityEstimate | None:
@@ -143,15 +186,17 @@ def _infer_segments(
     segs: Sequence[Segment],
     jobs: int,
     progress: Callable[[int, int], None] | None,
+    quiet: QuietNoise | str | None = None,
 ) -> list[SegmentResult]:
     config = loaded.config
     opts = config.inference
     prior = (
         free_space_gravity(loaded) if opts.gravity and opts.gravity_source == "free_space" else None
     )
+    parts = [loaded.samples.select(slice(s.start_index, s.end_index)) for s in segs]
     tasks: list[_Task] = [
-        (loaded.samples.select(slice(s.start_index, s.end_index)), config.thresholds, opts, prior)
-        for s in segs
+        (part, config.thresholds, opts, prior, _segment_noise(part, quiet, opts))
+        for part in parts
     ]
     if jobs > 1 and len(tasks) > 1:
         try:
@@ -199,7 +244,8 @@ def _without_sensor_bias(
 
 
 def _tidy_recognized(
-    loaded: LoadedRecording, segs: Sequence[Segment], results: Sequence[SegmentResult]
+    loaded: LoadedRecording, segs: Sequence[Segment], results: Sequence[SegmentResult],
+    quiet: QuietNoise | str | None = None,
 ) -> tuple[list[Segment], list[SegmentResult], list[str]]:
     """Recognized segments less the static ones (dropped with a warning: nothing moved,
     nothing to classify), with neighbours one constraint explains merged."""
@@ -229,7 +275,8 @@ def _tidy_recognized(
     )
 
     def infer_union(part: Samples) -> SegmentResult:
-        return infer_segment(part, config.thresholds, opts, gravity_prior=prior)
+        return infer_segment(part, config.thresholds, opts, gravity_prior=prior,
+                             noise=_segment_noise(part, quiet, opts))
 
     merged = merge_adjacent(samples, kept_s, kept_r, infer_union, config.segmentation,
                             config.thresholds, opts, prior)
@@ -330,9 +377,11 @@ def _run_inference(
         ]
         how = {"method": config.segmentation.method}
     return_freed_memory()  # nor under the workers' (forked with this process's pages)
-    results = _infer_segments(loaded, segs, jobs, progress)
+    quiet, quiet_warnings = _quiet_noise(loaded, bias)
+    warnings.extend(quiet_warnings)
+    results = _infer_segments(loaded, segs, jobs, progress, quiet)
     if not windows and not whole:
-        segs, results, notes = _tidy_recognized(loaded, segs, results)
+        segs, results, notes = _tidy_recognized(loaded, segs, results, quiet)
         warnings.extend(notes)
     mode = results[0].mode if results else ("force" if samples.has_wrench else "kinematics")
     report = Report(

@@ -111,7 +111,8 @@ def test_true_model_rejects_at_the_stated_rate(kind: str, rest_speed: float) -> 
         fn = f + rng.normal(0.0, SIGMA_F, f.shape)
         nn = n + rng.normal(0.0, sigma_m, n.shape)
         crit = wrench_criteria(model, batch, alpha, fn, nn, gravity=False,
-                               rest_speed=rest_speed, noise_sources=wrench_noise_sources(_noise(sigma_m), fn, nn, 0.0))
+                               rest_speed=rest_speed,
+                               noise_sources=wrench_noise_sources(_noise(sigma_m), fn, nn, 0.0))
         assert crit.noise_moments is not None
         f_lim, n_lim = wrench_thresholds_from_moments(crit.noise_moments, rate)
         lf, ln = f_lim > 1e-6, n_lim > 1e-9
@@ -137,7 +138,13 @@ def test_auto_rejects_a_ball_joint_on_hinge_data() -> None:
                          InferenceOptions(auto_thresholds=True, friction="joint"))
     assert auto.constraint == "axial_rotation"
     ball = next(c for c in auto.candidates if c.constraint == "fixed_point")
-    assert ball.moment_ok is not None and ball.moment_ok.mean() < 0.1
+    hinge = next(c for c in auto.candidates if c.constraint == "axial_rotation")
+    assert ball.position_ok.mean() > 0.9  # the positions do not tell them apart
+    assert ball.moment_ok is not None and ball.moment_ok.mean() < 0.2
+    assert ball.eligible.sum() < 0.2 * hinge.eligible.sum()
+    table = infer_segment(sim.samples, PAPER_THRESHOLDS, InferenceOptions(friction="joint"))
+    ball_t = next(c for c in table.candidates if c.constraint == "fixed_point")
+    assert ball_t.moment_ok is not None and ball_t.moment_ok.mean() > 0.5
     info = auto.extra["thresholds_auto"]
     assert set(info["force"]) == set(info["moment"]) == set(info["position"])
     assert info["moment"]["fixed_point"]["median"] < 0.02

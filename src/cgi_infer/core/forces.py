@@ -303,28 +303,20 @@ class _BatchedLstsq:
         return out
 
 
-def _drop_noise_friction(solver: _BatchedLstsq, fitted: FloatArray, weights: FloatArray,
-                         k: int, batch: PoseBatch, velocity_noise: tuple[float, float],
-                         ) -> FloatArray:
-    """``fitted`` with each sample's friction column zeroed where its part independent of
-    the reaction and the other friction column (its QR diagonal over its norm) is within
-    its own direction noise: the measured unit velocity errs by ``s_v / |v|`` per
-    crossing axis, so an independent part below ``sqrt(chi2(1 - rate, 2)) s_v / |v|``
-    (the stated false rejection rate) is that noise, and a fit using it explains with a
-    huge friction what the model cannot carry (a collar's friction force along a hinge's
-    measured velocity, off by a degree, and the friction moment then take the axial
-    force the hinge carries)."""
-    from cgi_infer.core.noise import AUTO_FALSE_REJECTION, chi2_quantile
-
-    factor = float(np.sqrt(chi2_quantile(np.array([2.0]), AUTO_FALSE_REJECTION)[0]))
-    cols = fitted * weights[None, :, None]
+def _drop_implausible_friction(solver: _BatchedLstsq, fitted: FloatArray,
+                               weights: FloatArray, k: int, wrench: FloatArray) -> FloatArray:
+    """``fitted`` with each sample's friction column zeroed where the joint fit needs a
+    friction larger than the whole applied wrench (in the fit's metric, ``|f|^2 +
+    |n / L|^2``): no friction is; such a fit exploits a friction direction the reaction
+    nearly spans (a collar's friction force along a hinge's measured velocity, off by a
+    degree, and its friction moment then take the axial force the hinge carries, with
+    magnitudes a hundred times the wrench)."""
+    coef = solver.coefficients(wrench * weights)
+    bound = np.linalg.norm(wrench * weights, axis=1)
     out = fitted.copy()
-    for j, speed, s_v in ((k, batch.v, velocity_noise[0]), (k + 1, batch.omega,
-                                                             velocity_noise[1])):
-        norm = np.linalg.norm(cols[:, :, j], axis=1)
-        rel = solver.r[j, j] / np.where(norm > 0.0, norm, 1.0)
-        noise = factor * s_v / np.maximum(np.linalg.norm(speed, axis=1), 1e-300)
-        out[:, :, j] = np.where((rel <= noise)[:, None], 0.0, fitted[:, :, j])
+    for j, scale in ((k, 1.0), (k + 1, float(weights[3]))):
+        out[:, :, j] = np.where((np.abs(coef[:, j]) * scale > bound)[:, None], 0.0,
+                                fitted[:, :, j])
     return out
 
 
@@ -399,8 +391,8 @@ def wrench_criteria(
         fitted = np.concatenate([basis, friction_cols], axis=2)
     # coef = (W B)^+ W w; the residual r = w - B coef = (I - B (W B)^+ W) w.
     solver = _BatchedLstsq(fitted * weights[None, :, None])
-    if friction != "sequential" and any(velocity_noise):
-        fitted = _drop_noise_friction(solver, fitted, weights, k, batch, velocity_noise)
+    if friction != "sequential" and noise_sources is not None:
+        fitted = _drop_implausible_friction(solver, fitted, weights, k, wrench)
         solver = _BatchedLstsq(fitted * weights[None, :, None])
 
     estimate: GravityEstimate | None = None
@@ -445,7 +437,11 @@ def wrench_criteria(
             # The friction's size: the applied wrench along the motion (an ideal
             # reaction does no work on it), not the model's fitted friction (a wrong
             # model's absorbs what it cannot carry).
+            # A friction direction the joint fit dropped (noise) removes nothing.
             fric = np.abs(np.einsum("ni,ni->n", wrench[:, part], hat))
+            if friction != "sequential":
+                col = k if part.start == 0 else k + 1
+                fric = np.where(np.any(fitted[:, :, col] != 0.0, axis=1), fric, 0.0)
             direction[:, part, part] = (fric * rel)[:, None, None] * across
         sources = np.concatenate([noise_sources, direction], axis=2)
         err = solver.residual(sources * weights[None, :, None]) / weights[None, :, None]

@@ -31,12 +31,12 @@ from cgi_infer.core.noise import (
     NoiseLevels,
     auto_position_threshold,
     estimate_noise,
-    systematic_wrench_floor,
-    wrench_noise_sources,
-    wrench_thresholds_from_moments,
     position_noise_m,
     rotation_noise_rad,
+    systematic_wrench_floor,
     with_auto_position,
+    wrench_noise_sources,
+    wrench_thresholds_from_moments,
 )
 from cgi_infer.core.options import InferenceOptions
 from cgi_infer.core.rotations import (

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cgi_infer.core.arrays import FloatArray
+from cgi_infer.core.arrays import BoolArray, FloatArray
 from cgi_infer.core.rotations import rotvecs_from_matrices
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.thresholds import Thresholds
@@ -86,13 +86,16 @@ class NoiseLevels:
     n_samples: int
     velocity_mps: float = 0.0
     angular_velocity_radps: float = 0.0
+    #: Where the force and moment noise came from: "third_differences" (of the object
+    #: wrench), "quiet_periods" (of each sensor, :func:`quiet_wrench_noise`) or "none".
+    wrench_source: str = "third_differences"
 
-    def to_report(self) -> dict[str, float | int | None]:
+    def to_report(self) -> dict[str, float | int | str | None]:
         return {"position_m": self.position_m, "orientation_rad": self.orientation_rad,
                 "velocity_mps": self.velocity_mps,
                 "angular_velocity_radps": self.angular_velocity_radps,
                 "force_n": self.force_n, "moment_nm": self.moment_nm,
-                "n_samples": self.n_samples}
+                "wrench_source": self.wrench_source, "n_samples": self.n_samples}
 
 
 def estimate_noise(samples: Samples) -> NoiseLevels | None:
@@ -219,3 +222,77 @@ def systematic_wrench_floor(force: FloatArray, moment: FloatArray,
     and moment magnitudes (and the rounding)."""
     share = max(fraction, _ROUNDING)
     return share * np.linalg.norm(force, axis=1), share * np.linalg.norm(moment, axis=1)
+
+
+@dataclass(frozen=True)
+class QuietNoise:
+    """The object wrench's white noise (per axis) from the sensors' quiet periods:
+    ``force_n`` (N), ``moment_nm`` (N m), and the idle samples per sensor it came from."""
+
+    force_n: float
+    moment_nm: float
+    n_idle: tuple[int, ...]
+
+
+def _idle_d3(values: FloatArray, idle: BoolArray) -> FloatArray:
+    """Third differences ``(m, c)`` of ``values`` ``(n, c)`` whose four samples are idle."""
+    d3 = np.diff(values, 3, axis=0)
+    ok = idle[:-3] & idle[1:-2] & idle[2:-1] & idle[3:]
+    out: FloatArray = d3[ok]
+    return out
+
+
+def _robust_sd_d3(d3: FloatArray) -> float:
+    mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
+    return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
+
+
+def quiet_wrench_noise(samples: Samples, idle: BoolArray,
+                       orientation_rad: float) -> QuietNoise | None:
+    """The object wrench's white noise from each sensor's idle samples ``idle`` ``(k, n)``
+    (:class:`~cgi_infer.core.sensor_bias.SensorBias`), None when a sensor has fewer than
+    :data:`MIN_SAMPLES` idle third differences (no quiet period) or the samples carry no
+    sensor readings.
+
+    Per sensor, the white noise of its force ``s_f`` and torque ``s_t`` (own axes, third
+    differences within idle runs), transferred to the object origin and summed over the
+    sensors (independent): per axis ``s_F^2 = sum (s_f^2 + (2/3) s_o^2 |f|^2)`` and
+    ``s_N^2 = sum (s_t^2 + (2/3) |d|^2 s_f^2 + (2/3) s_o^2 |tau_o|^2)``, with ``d`` the
+    sensor's lever to the object origin, ``f`` its force (the tongs' pinch, which cancels
+    in the sum, is turned by each arm's own orientation noise ``s_o``), ``tau_o`` its
+    moment about the object origin (medians over the recording; ``2/3`` the share of a
+    cross product's variance per axis)."""
+    sensors = samples.sensors
+    if sensors is None or idle.shape[0] != len(sensors.names):
+        return None
+    var_f = var_n = 0.0
+    counts = []
+    for k in range(len(sensors.names)):
+        d3 = _idle_d3(sensors.wrench[k], idle[k])
+        counts.append(int(d3.shape[0]))
+        if d3.shape[0] < MIN_SAMPLES:
+            return None
+        s_f = _robust_sd_d3(d3[:, :3])
+        s_t = _robust_sd_d3(d3[:, 3:])
+        f_w = np.einsum("nij,nj->ni", sensors.rotation[k], sensors.wrench[k, :, :3])
+        lever = sensors.origin[k] - samples.position
+        tau_o = (np.einsum("nij,nj->ni", sensors.rotation[k], sensors.wrench[k, :, 3:])
+                 + np.cross(lever, f_w))
+        f2 = float(np.median(np.sum(f_w**2, axis=1)))
+        d2 = float(np.median(np.sum(lever**2, axis=1)))
+        t2 = float(np.median(np.sum(tau_o**2, axis=1)))
+        var_f += s_f**2 + (2.0 / 3.0) * orientation_rad**2 * f2
+        var_n += s_t**2 + (2.0 / 3.0) * (d2 * s_f**2 + orientation_rad**2 * t2)
+    return QuietNoise(force_n=float(np.sqrt(var_f)), moment_nm=float(np.sqrt(var_n)),
+                      n_idle=tuple(counts))
+
+
+def with_wrench_noise(noise: NoiseLevels, quiet: QuietNoise | None) -> NoiseLevels:
+    """``noise`` with the force and moment noise of ``quiet`` (None: no wrench noise, the
+    config's force and moment thresholds apply)."""
+    from dataclasses import replace
+
+    if quiet is None:
+        return replace(noise, force_n=None, moment_nm=None, wrench_source="none")
+    return replace(noise, force_n=quiet.force_n, moment_nm=quiet.moment_nm,
+                   wrench_source="quiet_periods")
