@@ -153,15 +153,35 @@ def _quiet_noise(loaded: LoadedRecording, bias: SensorBias | None,
     return quiet, []
 
 
+def _velocity_gain(loaded: LoadedRecording) -> float:
+    """The noise gain (1/s) of the velocity differentiation of ``loaded`` (0: not auto)."""
+    from cgi_infer.io.sync import savgol_noise_gain
+
+    if not loaded.config.inference.auto_thresholds:
+        return 0.0
+    sync = loaded.config.sync
+    return savgol_noise_gain(loaded.samples.t_ns, sync.velocity_window_s, sync.velocity_polyorder)
+
+
 def _segment_noise(part: Samples, quiet: QuietNoise | str | None,
-                   options: InferenceOptions) -> NoiseLevels | None:
-    """The noise ``thresholds: auto`` derives ``part``'s thresholds from (None: not auto)."""
+                   options: InferenceOptions, gain: float) -> NoiseLevels | None:
+    """The noise ``thresholds: auto`` derives ``part``'s thresholds from (None: not auto);
+    ``gain`` (1/s) the velocity filter's noise gain (:func:`savgol_noise_gain`: the
+    velocity noise is at least the pose noise times it)."""
     from cgi_infer.core.noise import estimate_noise, with_wrench_noise
 
     if not options.auto_thresholds:
         return None
     noise = estimate_noise(part)
-    if noise is None or quiet == _SEGMENT_NOISE:
+    if noise is None:
+        return None
+    if gain > 0.0:  # the velocities are the poses' Savitzky-Golay derivatives: their noise
+        #            is correlated, its third differences understate it
+        noise = replace(
+            noise, velocity_mps=max(noise.velocity_mps, gain * noise.position_m),
+            angular_velocity_radps=max(noise.angular_velocity_radps,
+                                       gain * noise.orientation_rad))
+    if quiet == _SEGMENT_NOISE:
         return noise
     return with_wrench_noise(noise, quiet if not isinstance(quiet, str) else None)
 
@@ -194,8 +214,9 @@ def _infer_segments(
         free_space_gravity(loaded) if opts.gravity and opts.gravity_source == "free_space" else None
     )
     parts = [loaded.samples.select(slice(s.start_index, s.end_index)) for s in segs]
+    gain = _velocity_gain(loaded)
     tasks: list[_Task] = [
-        (part, config.thresholds, opts, prior, _segment_noise(part, quiet, opts))
+        (part, config.thresholds, opts, prior, _segment_noise(part, quiet, opts, gain))
         for part in parts
     ]
     if jobs > 1 and len(tasks) > 1:
@@ -274,9 +295,11 @@ def _tidy_recognized(
         free_space_gravity(loaded) if opts.gravity and opts.gravity_source == "free_space" else None
     )
 
+    gain = _velocity_gain(loaded)
+
     def infer_union(part: Samples) -> SegmentResult:
         return infer_segment(part, config.thresholds, opts, gravity_prior=prior,
-                             noise=_segment_noise(part, quiet, opts))
+                             noise=_segment_noise(part, quiet, opts, gain))
 
     merged = merge_adjacent(samples, kept_s, kept_r, infer_union, config.segmentation,
                             config.thresholds, opts, prior)

@@ -976,3 +976,17 @@ def pose_velocities(
     window = savgol_window(stream.t_ns, options.velocity_window_s, options.velocity_polyorder)
     return track_velocities(PoseTrack(stream, gap_ns(stream.t_ns, options)), window,
                             options.velocity_polyorder)
+
+
+def savgol_noise_gain(t_ns: IntArray, window_s: float, polyorder: int) -> float:
+    """White noise of s.d. s on the values gives the Savitzky-Golay first derivative
+    (:func:`savgol_derivatives`, window :func:`savgol_window`) the s.d. ``gain * s``
+    (1/s): the norm of the filter's derivative coefficients at the median rate."""
+    from scipy.signal import savgol_coeffs
+
+    rate = median_rate_hz(t_ns)
+    if not rate:
+        return 0.0
+    window = savgol_window(t_ns, window_s, polyorder)
+    coeffs = savgol_coeffs(window, polyorder, deriv=1, delta=1.0 / rate)
+    return float(np.linalg.norm(coeffs))
