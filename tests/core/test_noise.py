@@ -117,4 +117,10 @@ def test_calibrate_prints_a_pasteable_snippet(capsys: pytest.CaptureFixture[str]
     for entry in snippet["thresholds"].values():
         assert set(entry) == {"position", "force", "moment"} and entry["position"] > 0
     assert "# white noise per axis" in out
+    # force and moment derived on the recording where the residual has a dimension (a ball
+    # joint's moment: three), the config's where the reaction takes them all (a hinge's)
+    ball = snippet["thresholds"]["fixed_point"]
+    assert 0 < ball["moment"] < 0.5 * DEFAULT_THRESHOLDS["fixed_point"].moment
+    hinge_line = next(line for line in out.splitlines() if "axial_rotation:" in line)
+    assert "moment: config (no residual dimension)" in hinge_line
 
