@@ -26,8 +26,13 @@
 
 * Annotate (issue 13): ``cgi annotate`` of the session with its report, against copying
   the file (target: at most 2 s beyond the copy).
+* ``thresholds: auto`` (issue 10): on the session, the noise estimation alone (the
+  sensors' quiet periods, each segment's third differences, the velocity filter's gain)
+  against ``cgi infer`` (target: at most 10 %), and fresh ``cgi infer --jobs 2`` runs
+  with ``thresholds: auto`` and with the config's thresholds, alternating (what deriving
+  every model's thresholds costs on top), and the segments each classifies as simulated.
 
-Run: ``python benchmarks/bench_pipeline.py [--keep DIR] [--only startup,infer,annotate,batch]``.
+Run: ``python benchmarks/bench_pipeline.py [--keep DIR] [--only startup,infer,annotate,batch,auto]``.
 Generating the session takes about 15 s (kept with ``--keep``). Prints figures and
 ratios; asserts nothing (this machine's two cores are shared: compare the ratios of one
 run, not the seconds of two).
@@ -54,7 +59,8 @@ from cgi_infer.core.sim.demonstration import simulate_demonstration, simulate_se
 from cgi_infer.io.demonstrations import write_demonstration
 
 ANNOTATE_TARGET_S = 2.0
-SECTIONS = ("startup", "infer", "annotate", "batch")
+SECTIONS = ("startup", "infer", "annotate", "batch", "auto")
+AUTO_TARGET = 0.10
 END_TO_END_TARGET_S = 2.0
 DECODE_RATIO_TARGET = 0.07
 BATCH_TARGET = 1.85
@@ -415,6 +421,71 @@ def batch(folder: Path) -> None:
           f"{seconds(cpus[2])} ({cpus[2] / cpus[1]:.2f}x)")
 
 
+def auto_thresholds(path: Path, truth: list[tuple[int, int, str]], folder: Path,
+                    rounds: int = 2) -> None:
+    """What ``thresholds: auto`` costs on the session (issue 10: the noise estimation at
+    most 10 % of ``cgi infer``)."""
+    import yaml
+
+    from cgi_infer import api
+    from cgi_infer.core.noise import estimate_noise
+    from cgi_infer.core.segment import segment
+    from cgi_infer.io.config import resolve_config
+    from cgi_infer.io.loading import LoadedRecording, requested_sources, samples_from_streams
+    from cgi_infer.io.readers import open_recording
+
+    cfg_path = path.with_suffix(".yaml")
+    auto_path = folder / "session_auto.yaml"
+    data = yaml.safe_load(cfg_path.read_text())
+    data["thresholds"] = "auto"
+    auto_path.write_text(yaml.safe_dump(data))
+    cfg = resolve_config(path, auto_path)
+    streams = open_recording(path).read(*requested_sources(cfg))
+    samples, summary = samples_from_streams(streams, cfg, 2)
+    loaded = LoadedRecording(path=path, format=streams.format, config=cfg, samples=samples,
+                             summary=summary)
+    loaded, _, _, bias = api._without_sensor_bias(loaded)
+    segs = [s for s in segment(loaded.samples, cfg.segmentation, bias)
+            if s.n_samples >= api.MIN_SEGMENT_SAMPLES]
+    parts = [loaded.samples.select(slice(s.start_index, s.end_index)) for s in segs]
+    best = None
+    for _ in range(3):
+        t0 = time.perf_counter_ns()
+        quiet, _ = api._quiet_noise(loaded, bias)
+        gain = api._velocity_gain(loaded)
+        for part in parts:
+            api._segment_noise(part, quiet, cfg.inference, gain)
+        whole = estimate_noise(loaded.samples)  # what calibrate adds
+        del whole
+        took = time.perf_counter_ns() - t0
+        best = took if best is None else min(best, took)
+    assert best is not None
+    walls: dict[str, list[int]] = {"config": [], "auto": []}
+    found: dict[str, tuple[int, int]] = {}
+    for _ in range(rounds):
+        for mode, config in (("config", cfg_path), ("auto", auto_path)):
+            out = folder / f"session_{mode}.json"
+            wall, _ = run_cli(["infer", str(path), "-c", str(config), "--jobs", "2",
+                               "--out", str(out), "-q"])
+            walls[mode].append(wall)
+            report = json.loads(out.read_text())
+            got = [(round(s["start"] * NS), round(s["end"] * NS), s["constraint"])
+                   for s in report["segments"]]
+            hits, right, _ = matches(truth, got)
+            found[mode] = (hits, right)
+    w_cfg, w_auto = min(walls["config"]), min(walls["auto"])
+    print(f"thresholds: auto on the 10-minute session ({len(segs)} segments):")
+    print(f"  noise estimation (quiet periods, {len(parts)} segments' third differences, "
+          f"velocity gain): {seconds(best)} = {best / w_cfg:.3f} of cgi infer "
+          f"(target {AUTO_TARGET}, ratio {best / w_cfg / AUTO_TARGET:.2f})")
+    print(f"  cgi infer --jobs 2, best of {rounds}: config thresholds {seconds(w_cfg)}, "
+          f"auto {seconds(w_auto)} (auto / config = {w_auto / w_cfg:.2f}: the estimation "
+          "and every model's per-sample force and moment thresholds)")
+    for mode, (hits, right) in found.items():
+        print(f"  {mode}: interactions found {hits}/{len(truth)}, classified as simulated "
+              f"{right}/{hits}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keep", type=Path, help="Folder to keep the generated recordings in.")
@@ -441,6 +512,9 @@ def main() -> None:
         annotate(path, folder)
     if "batch" in sections:
         batch(folder)
+    if "auto" in sections:
+        path, truth = make_session(folder)
+        auto_thresholds(path, truth, folder)
 
 
 if __name__ == "__main__":

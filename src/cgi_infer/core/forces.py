@@ -304,8 +304,9 @@ class _BatchedLstsq:
 
 
 def _drop_implausible_friction(solver: _BatchedLstsq, fitted: FloatArray,
-                               weights: FloatArray, k: int, wrench: FloatArray) -> FloatArray:
-    """``fitted`` with each sample's friction column zeroed where the joint fit needs a
+                               weights: FloatArray, k: int, wrench: FloatArray,
+                               ) -> tuple[FloatArray, bool]:
+    """``fitted`` (and whether any was) with each sample's friction column zeroed where the joint fit needs a
     friction larger than the whole applied wrench (in the fit's metric, ``|f|^2 +
     |n / L|^2``): no friction is; such a fit exploits a friction direction the reaction
     nearly spans (a collar's friction force along a hinge's measured velocity, off by a
@@ -314,10 +315,12 @@ def _drop_implausible_friction(solver: _BatchedLstsq, fitted: FloatArray,
     coef = solver.coefficients(wrench * weights)
     bound = np.linalg.norm(wrench * weights, axis=1)
     out = fitted.copy()
+    dropped = False
     for j, scale in ((k, 1.0), (k + 1, float(weights[3]))):
-        out[:, :, j] = np.where((np.abs(coef[:, j]) * scale > bound)[:, None], 0.0,
-                                fitted[:, :, j])
-    return out
+        drop = np.abs(coef[:, j]) * scale > bound
+        dropped = dropped or bool(drop.any())
+        out[:, :, j] = np.where(drop[:, None], 0.0, fitted[:, :, j])
+    return out, dropped
 
 
 def _batch_memo(batch: PoseBatch, key: object, make: Callable[[], FloatArray]) -> FloatArray:
@@ -392,8 +395,14 @@ def wrench_criteria(
     # coef = (W B)^+ W w; the residual r = w - B coef = (I - B (W B)^+ W) w.
     solver = _BatchedLstsq(fitted * weights[None, :, None])
     if friction != "sequential" and noise_sources is not None:
-        fitted = _drop_implausible_friction(solver, fitted, weights, k, wrench)
-        solver = _BatchedLstsq(fitted * weights[None, :, None])
+        fitted, dropped = _drop_implausible_friction(solver, fitted, weights, k, wrench)
+        if dropped:
+            solver = _BatchedLstsq(fitted * weights[None, :, None])
+    # With the noise to propagate: the weighted projection applied to W once, ``P W``
+    # (n, 6, 6); every right-hand side's residual is then a product with it.
+    proj_w = None
+    if noise_sources is not None:
+        proj_w = solver.residual(np.repeat(np.diag(weights)[None], wrench.shape[0], axis=0))
 
     estimate: GravityEstimate | None = None
     if gravity:
@@ -403,8 +412,9 @@ def wrench_criteria(
         if gravity_prior is None:
             # The weighted error maps K_i = W F_i (I - B (W B)^+ W) (F_i the sequential
             # friction removal, which commutes with W) applied to G_i and w_i.
-            cols = np.concatenate([gmat, wrench[:, :, None]], axis=2) * weights[None, :, None]
-            errs = solver.residual(cols)
+            cols = np.concatenate([gmat, wrench[:, :, None]], axis=2)
+            errs = (solver.residual(cols * weights[None, :, None]) if proj_w is None
+                    else proj_w @ cols)
             if friction == "sequential":
                 for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
                     along = hat[:, None, :] @ errs[:, part]  # (n, 1, m)
@@ -443,8 +453,9 @@ def wrench_criteria(
                 col = k if part.start == 0 else k + 1
                 fric = np.where(np.any(fitted[:, :, col] != 0.0, axis=1), fric, 0.0)
             direction[:, part, part] = (fric * rel)[:, None, None] * across
+        assert proj_w is not None
         sources = np.concatenate([noise_sources, direction], axis=2)
-        err = solver.residual(sources * weights[None, :, None]) / weights[None, :, None]
+        err = (proj_w @ sources) / weights[None, :, None]
         if friction == "sequential":
             for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
                 err[:, part] -= hat[:, :, None] * (hat[:, None, :] @ err[:, part])
