@@ -32,7 +32,8 @@
   with ``thresholds: auto`` and with the config's thresholds, alternating (what deriving
   every model's thresholds costs on top), and the segments each classifies as simulated.
 
-Run: ``python benchmarks/bench_pipeline.py [--keep DIR] [--only startup,infer,annotate,batch,auto]``.
+Run: ``python benchmarks/bench_pipeline.py [--keep DIR]
+[--only startup,infer,annotate,batch,auto]``.
 Generating the session takes about 15 s (kept with ``--keep``). Prints figures and
 ratios; asserts nothing (this machine's two cores are shared: compare the ratios of one
 run, not the seconds of two).
@@ -428,7 +429,6 @@ def auto_thresholds(path: Path, truth: list[tuple[int, int, str]], folder: Path,
     import yaml
 
     from cgi_infer import api
-    from cgi_infer.core.noise import estimate_noise
     from cgi_infer.core.segment import segment
     from cgi_infer.io.config import resolve_config
     from cgi_infer.io.loading import LoadedRecording, requested_sources, samples_from_streams
@@ -455,8 +455,6 @@ def auto_thresholds(path: Path, truth: list[tuple[int, int, str]], folder: Path,
         gain = api._velocity_gain(loaded)
         for part in parts:
             api._segment_noise(part, quiet, cfg.inference, gain)
-        whole = estimate_noise(loaded.samples)  # what calibrate adds
-        del whole
         took = time.perf_counter_ns() - t0
         best = took if best is None else min(best, took)
     assert best is not None

@@ -136,16 +136,14 @@ def _quiet_noise(loaded: LoadedRecording, bias: SensorBias | None,
     tracked sensors (third differences of each segment's object wrench), or None with a
     warning when a sensor never rests (the config's force and moment thresholds then
     apply)."""
-    from cgi_infer.core.noise import estimate_noise, quiet_wrench_noise
+    from cgi_infer.core.noise import quiet_wrench_noise
 
     samples = loaded.samples
     if not loaded.config.inference.auto_thresholds or not samples.has_wrench:
         return None, []
     if bias is None:
         return _SEGMENT_NOISE, []
-    whole = estimate_noise(samples)
-    quiet = (None if whole is None else
-             quiet_wrench_noise(samples, bias.idle, whole.orientation_rad))
+    quiet = quiet_wrench_noise(samples, bias.idle)
     if quiet is None:
         return None, ["thresholds: auto: no quiet period of the force/torque sensors to "
                       "estimate their noise from; force and moment thresholds are the "

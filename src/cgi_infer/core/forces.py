@@ -306,12 +306,12 @@ class _BatchedLstsq:
 def _drop_implausible_friction(solver: _BatchedLstsq, fitted: FloatArray,
                                weights: FloatArray, k: int, wrench: FloatArray,
                                ) -> tuple[FloatArray, bool]:
-    """``fitted`` (and whether any was) with each sample's friction column zeroed where the joint fit needs a
+    """``fitted`` with each sample's friction column zeroed where the joint fit needs a
     friction larger than the whole applied wrench (in the fit's metric, ``|f|^2 +
-    |n / L|^2``): no friction is; such a fit exploits a friction direction the reaction
-    nearly spans (a collar's friction force along a hinge's measured velocity, off by a
-    degree, and its friction moment then take the axial force the hinge carries, with
-    magnitudes a hundred times the wrench)."""
+    |n / L|^2``), and whether any was: no friction is; such a fit exploits a friction
+    direction the reaction nearly spans (a collar's friction force along a hinge's
+    measured velocity, off by a degree, and its friction moment then take the axial
+    force the hinge carries, with magnitudes a hundred times the wrench)."""
     coef = solver.coefficients(wrench * weights)
     bound = np.linalg.norm(wrench * weights, axis=1)
     out = fitted.copy()

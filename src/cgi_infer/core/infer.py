@@ -33,7 +33,7 @@ from cgi_infer.core.noise import (
     estimate_noise,
     position_noise_m,
     rotation_noise_rad,
-    systematic_wrench_floor,
+    rounding_floor,
     with_auto_position,
     wrench_noise_sources,
     wrench_thresholds_from_moments,
@@ -490,11 +490,11 @@ def score_candidate(
 def auto_wrench_limits(criteria: WrenchCriteria, force: FloatArray, moment: FloatArray,
                        ) -> tuple[FloatArray, FloatArray]:
     """Per-sample force and moment thresholds of ``thresholds: auto``: the noise's
-    quantile (:func:`wrench_thresholds_from_moments`) combined with the systematic floor
-    (:func:`systematic_wrench_floor`)."""
+    quantile (:func:`wrench_thresholds_from_moments`) over the rounding
+    (:func:`rounding_floor`)."""
     assert criteria.noise_moments is not None
     f_q, n_q = wrench_thresholds_from_moments(criteria.noise_moments)
-    f_s, n_s = systematic_wrench_floor(force, moment)
+    f_s, n_s = rounding_floor(force, moment)
     return np.hypot(f_q, f_s), np.hypot(n_q, n_s)
 
 

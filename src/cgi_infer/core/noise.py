@@ -1,5 +1,5 @@
-"""The recording's own noise, and position thresholds derived from it (``thresholds:
-auto``, a departure: the paper hand-sets its Table 3 per tool).
+"""The recording's own noise, and the thresholds derived from it (``thresholds: auto``,
+a departure: the paper hand-sets its Table 3 per tool).
 
 The white noise of the mocap position (m per axis) and orientation (rad per axis) comes
 from the third differences of the pose stream (robust s.d. over sqrt(20): smooth motion
@@ -18,11 +18,29 @@ Satterthwaite's c = sum w^2 / sum w and nu = (sum w)^2 / sum w^2 (exact when the
 are equal): the threshold is ``sqrt(c chi2(1 - rate, nu))`` with the stated false
 rejection ``rate`` per sample (:data:`AUTO_FALSE_REJECTION`).
 
-Force and moment thresholds are not derived: a true model's reaction residuals are
-dominated by what the wrench model leaves out (friction off the motion direction, the
-dynamics of the object), not by the sensors' white noise (an independent simulator's
-collar: median force residual 0.29 N, white force noise 0.015 N), so ``auto`` keeps the
-config's (or Table 3's) force and moment thresholds; the noise estimate is reported.
+Force and moment thresholds are derived per sample (:func:`wrench_noise_sources`,
+:func:`wrench_thresholds_from_moments`). A model's force and moment errors are linear in
+the applied wrench, ``e_i = F_i (I - B_i (W B_i)^+ W) w_i`` (the reaction's columns B_i,
+with ``friction: joint`` the two friction columns among them, the moment weighting W and
+the sequential friction removal F_i), so the wrench's noise, written as a linear map S_i
+of independent unit sources, gives the errors the covariance ``C_i = E_i E_i^T`` with
+``E_i = F_i W^-1 P_i W S_i`` (``cgi_infer.core.forces.wrench_criteria``). Its force and
+moment blocks have as many nonzero eigenvalues as the residual has dimensions (3 less the
+reaction's and the friction's there: a ball joint's force none, its moment three, a
+hinge's none once its friction moment is fitted), and each squared error is a weighted
+sum of chi-squares: the threshold is its ``1 - rate`` quantile by Satterthwaite's
+approximation (exact when the weights are equal; 0 where the reaction takes every
+dimension). The sources: the sensed force and moment (from each sensor's quiet periods,
+:func:`quiet_wrench_noise`, transferred to the object with the lever arms and the
+orientation noise times each sensor's force, the tongs' pinch; else the third differences
+of the object wrench), the orientation noise turning the wrench against the reaction
+(``s_o |f|``), the position noise of the point the constraint acts on (the moment arm,
+with the lever times the orientation noise), and the friction's direction, removed along
+the measured velocity (``|f . v_hat| s_v / |v|`` across the motion). The systematic terms
+the paper's wrench model leaves out are handled where measured to dominate: the friction
+that sequential removal leaves (``thresholds: auto`` fits it jointly, see
+docs/config.md) and, in the joint fit, a friction larger than the applied wrench
+(dropped: it is a fit exploiting a friction direction the reaction nearly spans).
 """
 
 from __future__ import annotations
@@ -207,31 +225,35 @@ def wrench_thresholds_from_moments(moments: FloatArray, rate: float = AUTO_FALSE
     return out[0], out[1]
 
 
-#: Share of the wrench's magnitude that the wrench model leaves unexplained on a true
-#: model (see :func:`systematic_wrench_floor`).
-SYSTEMATIC_FRACTION = 0.0
-#: Relative rounding floor (a residual dimension the reaction takes entirely is zero to
-#: rounding, not exactly).
+#: Relative rounding floor of the derived force and moment thresholds: a residual
+#: dimension the reaction takes entirely is zero to rounding, not exactly.
 _ROUNDING = 1e-9
 
 
-def systematic_wrench_floor(force: FloatArray, moment: FloatArray,
-                            fraction: float = SYSTEMATIC_FRACTION,
-                            ) -> tuple[FloatArray, FloatArray]:
-    """The force (N) and moment (N m) floors ``(n,)``: ``fraction`` of the sample's force
-    and moment magnitudes (and the rounding)."""
-    share = max(fraction, _ROUNDING)
-    return share * np.linalg.norm(force, axis=1), share * np.linalg.norm(moment, axis=1)
+def rounding_floor(force: FloatArray, moment: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The force (N) and moment (N m) floors ``(n,)``: the rounding of the sample's force
+    and moment magnitudes."""
+    return (_ROUNDING * np.linalg.norm(force, axis=1),
+            _ROUNDING * np.linalg.norm(moment, axis=1))
 
 
 @dataclass(frozen=True)
 class QuietNoise:
-    """The object wrench's white noise (per axis) from the sensors' quiet periods:
-    ``force_n`` (N), ``moment_nm`` (N m), and the idle samples per sensor it came from."""
+    """The object wrench's white noise (per axis) from the sensors' quiet periods: the
+    sensed part ``force_n`` (N) and ``moment_nm`` (N m), the orientation noise's gains
+    ``force_per_rad`` (N/rad) and ``moment_per_rad`` (N m/rad) that :meth:`at` adds in
+    quadrature, and the idle third differences per sensor it came from."""
 
     force_n: float
     moment_nm: float
+    force_per_rad: float
+    moment_per_rad: float
     n_idle: tuple[int, ...]
+
+    def at(self, orientation_rad: float) -> tuple[float, float]:
+        """Force (N) and moment (N m) noise per axis at the orientation noise (rad)."""
+        return (float(np.hypot(self.force_n, self.force_per_rad * orientation_rad)),
+                float(np.hypot(self.moment_nm, self.moment_per_rad * orientation_rad)))
 
 
 def _idle_d3(values: FloatArray, idle: BoolArray) -> FloatArray:
@@ -247,8 +269,7 @@ def _robust_sd_d3(d3: FloatArray) -> float:
     return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
 
 
-def quiet_wrench_noise(samples: Samples, idle: BoolArray,
-                       orientation_rad: float) -> QuietNoise | None:
+def quiet_wrench_noise(samples: Samples, idle: BoolArray) -> QuietNoise | None:
     """The object wrench's white noise from each sensor's idle samples ``idle`` ``(k, n)``
     (:class:`~cgi_infer.core.sensor_bias.SensorBias`), None when a sensor has fewer than
     :data:`MIN_SAMPLES` idle third differences (no quiet period) or the samples carry no
@@ -260,13 +281,15 @@ def quiet_wrench_noise(samples: Samples, idle: BoolArray,
     ``s_N^2 = sum (s_t^2 + (2/3) |d|^2 s_f^2 + (2/3) s_o^2 |tau_o|^2)``, with ``d`` the
     sensor's lever to the object origin, ``f`` its force (the tongs' pinch, which cancels
     in the sum, is turned by each arm's own orientation noise ``s_o``), ``tau_o`` its
-    moment about the object origin (medians over the recording; ``2/3`` the share of a
-    cross product's variance per axis)."""
+    moment about the object origin (medians over the recording, from at most about
+    20 000 samples; ``2/3`` the share of a cross product's variance per axis); ``s_o``
+    is the segment's (:meth:`QuietNoise.at`)."""
     sensors = samples.sensors
     if sensors is None or idle.shape[0] != len(sensors.names):
         return None
-    var_f = var_n = 0.0
+    var_f = var_n = gain_f = gain_n = 0.0
     counts = []
+    every = slice(None, None, max(1, len(samples) // 20_000))
     for k in range(len(sensors.names)):
         d3 = _idle_d3(sensors.wrench[k], idle[k])
         counts.append(int(d3.shape[0]))
@@ -274,25 +297,27 @@ def quiet_wrench_noise(samples: Samples, idle: BoolArray,
             return None
         s_f = _robust_sd_d3(d3[:, :3])
         s_t = _robust_sd_d3(d3[:, 3:])
-        f_w = np.einsum("nij,nj->ni", sensors.rotation[k], sensors.wrench[k, :, :3])
-        lever = sensors.origin[k] - samples.position
-        tau_o = (np.einsum("nij,nj->ni", sensors.rotation[k], sensors.wrench[k, :, 3:])
+        rot = sensors.rotation[k, every]
+        f_w = np.einsum("nij,nj->ni", rot, sensors.wrench[k, every, :3])
+        lever = sensors.origin[k, every] - samples.position[every]
+        tau_o = (np.einsum("nij,nj->ni", rot, sensors.wrench[k, every, 3:])
                  + np.cross(lever, f_w))
-        f2 = float(np.median(np.sum(f_w**2, axis=1)))
         d2 = float(np.median(np.sum(lever**2, axis=1)))
-        t2 = float(np.median(np.sum(tau_o**2, axis=1)))
-        var_f += s_f**2 + (2.0 / 3.0) * orientation_rad**2 * f2
-        var_n += s_t**2 + (2.0 / 3.0) * (d2 * s_f**2 + orientation_rad**2 * t2)
+        var_f += s_f**2
+        var_n += s_t**2 + (2.0 / 3.0) * d2 * s_f**2
+        gain_f += (2.0 / 3.0) * float(np.median(np.sum(f_w**2, axis=1)))
+        gain_n += (2.0 / 3.0) * float(np.median(np.sum(tau_o**2, axis=1)))
     return QuietNoise(force_n=float(np.sqrt(var_f)), moment_nm=float(np.sqrt(var_n)),
-                      n_idle=tuple(counts))
+                      force_per_rad=float(np.sqrt(gain_f)),
+                      moment_per_rad=float(np.sqrt(gain_n)), n_idle=tuple(counts))
 
 
 def with_wrench_noise(noise: NoiseLevels, quiet: QuietNoise | None) -> NoiseLevels:
-    """``noise`` with the force and moment noise of ``quiet`` (None: no wrench noise, the
-    config's force and moment thresholds apply)."""
+    """``noise`` with the force and moment noise of ``quiet`` at its orientation noise
+    (None: no wrench noise, the config's force and moment thresholds apply)."""
     from dataclasses import replace
 
     if quiet is None:
         return replace(noise, force_n=None, moment_nm=None, wrench_source="none")
-    return replace(noise, force_n=quiet.force_n, moment_nm=quiet.moment_nm,
-                   wrench_source="quiet_periods")
+    force, moment = quiet.at(noise.orientation_rad)
+    return replace(noise, force_n=force, moment_nm=moment, wrench_source="quiet_periods")
