@@ -105,8 +105,15 @@ def test_config_thresholds_auto() -> None:
     assert cfg.inference.auto_thresholds
     assert cfg.thresholds == DEFAULT_THRESHOLDS  # force and moment: Table 3 (and the defaults
     #                                            of the types Table 3 lacks)
+    assert cfg.inference.friction == "joint"  # the derived wrench thresholds assume it
+    data["inference"] = {"friction": "sequential"}
+    assert config_from_mapping(data, "test").inference.friction == "sequential"  # chosen
     data.pop("thresholds")
-    assert not config_from_mapping(data, "test").inference.auto_thresholds
+    data["inference"] = {"auto_thresholds": True}
+    assert config_from_mapping(data, "test").inference.friction == "joint"
+    data.pop("inference")
+    plain = config_from_mapping(data, "test").inference
+    assert not plain.auto_thresholds and plain.friction == "sequential"
 
 
 def test_calibrate_prints_a_pasteable_snippet(capsys: pytest.CaptureFixture[str]) -> None:

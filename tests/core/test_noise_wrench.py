@@ -148,3 +148,23 @@ def test_auto_rejects_a_ball_joint_on_hinge_data() -> None:
     info = auto.extra["thresholds_auto"]
     assert set(info["force"]) == set(info["moment"]) == set(info["position"])
     assert info["moment"]["fixed_point"]["median"] < 0.02
+
+
+def test_replacing_rows_of_the_batched_solver_matches_a_fresh_one() -> None:
+    """The joint fit's dropped frictions are re-solved in place for those samples only;
+    the same residuals and coefficients as solving the changed systems afresh."""
+    from cgi_infer.core.forces import _BatchedLstsq
+
+    rng = np.random.default_rng(5)
+    mats = rng.normal(size=(50, 6, 5))
+    mats[3, :, 2] = 0.0  # rank deficient already: pinv
+    changed = mats.copy()
+    rows = np.array([1, 3, 7, 49], dtype=np.intp)
+    changed[rows, :, 4] = 0.0
+    solver = _BatchedLstsq(mats)
+    solver.replace_rows(rows, changed[rows])
+    fresh = _BatchedLstsq(changed)
+    y = rng.normal(size=(50, 6))
+    np.testing.assert_allclose(solver.coefficients(y), fresh.coefficients(y), atol=1e-10)
+    np.testing.assert_allclose(solver.residual(y[:, :, None]), fresh.residual(y[:, :, None]),
+                               atol=1e-10)

@@ -46,6 +46,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.choices import FRICTION_MODES
@@ -266,6 +267,20 @@ class _BatchedLstsq:
                      else np.zeros((0, c, rows)))
         self.mats_bad = mats[self.bad]
 
+    def replace_rows(self, rows: NDArray[np.intp], mats_rows: FloatArray) -> None:
+        """Samples ``rows`` take the systems ``mats_rows`` ``(len(rows), 6, c)``, solved by
+        the pseudo-inverse (in place: only those samples' work is redone)."""
+        if rows.size == 0:
+            return
+        self.ok[rows] = False
+        keep = ~np.isin(self.bad, rows)
+        bad = np.concatenate([self.bad[keep], rows])
+        order = np.argsort(bad, kind="stable")
+        pinv = np.concatenate([self.pinv[keep],
+                               np.linalg.pinv(mats_rows, rcond=_PINV_RCOND)])[order]
+        mats_bad = np.concatenate([self.mats_bad[keep], mats_rows])[order]
+        self.bad, self.pinv, self.mats_bad = bad[order], pinv, mats_bad
+
     def _project(self, y: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``Q^T y`` ``(n, c, m)`` and ``y - Q Q^T y`` for ``(n, rows, m)`` right-hand sides
         (Q orthonormal to rounding: one projection suffices)."""
@@ -305,22 +320,22 @@ class _BatchedLstsq:
 
 def _drop_implausible_friction(solver: _BatchedLstsq, fitted: FloatArray,
                                weights: FloatArray, k: int, wrench: FloatArray,
-                               ) -> tuple[FloatArray, bool]:
+                               ) -> tuple[FloatArray, NDArray[np.intp]]:
     """``fitted`` with each sample's friction column zeroed where the joint fit needs a
     friction larger than the whole applied wrench (in the fit's metric, ``|f|^2 +
-    |n / L|^2``), and whether any was: no friction is; such a fit exploits a friction
+    |n / L|^2``), and those samples: no friction is; such a fit exploits a friction
     direction the reaction nearly spans (a collar's friction force along a hinge's
     measured velocity, off by a degree, and its friction moment then take the axial
     force the hinge carries, with magnitudes a hundred times the wrench)."""
     coef = solver.coefficients(wrench * weights)
     bound = np.linalg.norm(wrench * weights, axis=1)
     out = fitted.copy()
-    dropped = False
+    dropped = np.zeros(len(bound), dtype=bool)
     for j, scale in ((k, 1.0), (k + 1, float(weights[3]))):
         drop = np.abs(coef[:, j]) * scale > bound
-        dropped = dropped or bool(drop.any())
+        dropped |= drop
         out[:, :, j] = np.where(drop[:, None], 0.0, fitted[:, :, j])
-    return out, dropped
+    return out, np.flatnonzero(dropped).astype(np.intp)
 
 
 def _batch_memo(batch: PoseBatch, key: object, make: Callable[[], FloatArray]) -> FloatArray:
@@ -396,8 +411,7 @@ def wrench_criteria(
     solver = _BatchedLstsq(fitted * weights[None, :, None])
     if friction != "sequential" and noise_sources is not None:
         fitted, dropped = _drop_implausible_friction(solver, fitted, weights, k, wrench)
-        if dropped:
-            solver = _BatchedLstsq(fitted * weights[None, :, None])
+        solver.replace_rows(dropped, fitted[dropped] * weights[None, :, None])
     # With the noise to propagate: the weighted projection applied to W once, ``P W``
     # (n, 6, 6); every right-hand side's residual is then a product with it.
     proj_w = None

@@ -376,7 +376,7 @@ def config_from_mapping(data: Mapping[str, Any], source: str) -> ToolConfig:
         inference = InferenceOptions.paper()
     else:
         inference = _options(chk, raw_inference, "inference", InferenceOptions)
-    if auto:
+    if auto or inference.auto_thresholds:
         # The derived force and moment thresholds hold for residuals that are noise: the
         # joint friction fit, unless the config chooses (sequential removal leaves part
         # of the friction as error, docs/config.md).
