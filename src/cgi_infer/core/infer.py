@@ -31,6 +31,7 @@ from cgi_infer.core.noise import (
     NoiseLevels,
     auto_position_threshold,
     estimate_noise,
+    noise_lever,
     position_noise_m,
     rotation_noise_rad,
     rounding_floor,
@@ -454,7 +455,7 @@ def score_candidate(
             friction=options.friction,
             evaluation=ev,
             noise_sources=None if noise is None else wrench_noise_sources(
-                noise, samples.force, samples.moment, model.criterion_lever(alpha)),
+                noise, samples.force, samples.moment, noise_lever(model, alpha)),
             velocity_noise=(0.0, 0.0) if noise is None else (
                 noise.velocity_mps, noise.angular_velocity_radps),
         )

@@ -131,6 +131,16 @@ def estimate_noise(samples: Samples) -> NoiseLevels | None:
                        angular_velocity_radps=white_noise_d3(samples.angular_velocity))
 
 
+def noise_lever(model: ConstraintModel, alpha: FloatArray) -> float:
+    """The lever (m) of ``model``'s body point the derived thresholds grant orientation
+    noise for: its distance from the body origin, at most ``MAX_LEVER_M`` (a point
+    farther is one the motion does not place, no hand-held object's contact: the noise
+    of a point 40 m away would let a pen tip pass an eraser's moments)."""
+    from cgi_infer.core.models.base import MAX_LEVER_M
+
+    return min(model.criterion_lever(alpha), MAX_LEVER_M)
+
+
 def auto_position_threshold(
     model: ConstraintModel, alpha: FloatArray, noise: NoiseLevels, length: float,
     kinematic_orientation: bool, rate: float = AUTO_FALSE_REJECTION,
@@ -140,7 +150,7 @@ def auto_position_threshold(
     kp, ko = model.criterion_dimensions()
     if not kinematic_orientation:
         ko = 0
-    lever = model.criterion_lever(alpha)
+    lever = noise_lever(model, alpha)
     var_p = noise.position_m**2 + (lever * noise.orientation_rad) ** 2
     var_o = (length * noise.orientation_rad) ** 2
     weights = np.array([var_p] * kp + [var_o] * ko) if kp + ko else np.array([var_p])
