@@ -46,6 +46,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from cgi_infer.core.arrays import FloatArray
 from cgi_infer.core.choices import FRICTION_MODES
@@ -132,6 +133,10 @@ class WrenchCriteria:
     f_error: FloatArray
     n_error: FloatArray
     gravity: GravityEstimate | None
+    #: With a ``noise_sources`` map: ``(n, 4)`` per sample ``tr C_f``, ``tr C_f^2``,
+    #: ``tr C_n``, ``tr C_n^2`` of the covariances of the force and moment errors that
+    #: the wrench noise leaves after the reaction and friction removal (N^2, N^4, ...).
+    noise_moments: FloatArray | None = None
 
 
 def constraint_wrench_basis(ev: Evaluation) -> FloatArray:
@@ -262,6 +267,20 @@ class _BatchedLstsq:
                      else np.zeros((0, c, rows)))
         self.mats_bad = mats[self.bad]
 
+    def replace_rows(self, rows: NDArray[np.intp], mats_rows: FloatArray) -> None:
+        """Samples ``rows`` take the systems ``mats_rows`` ``(len(rows), 6, c)``, solved by
+        the pseudo-inverse (in place: only those samples' work is redone)."""
+        if rows.size == 0:
+            return
+        self.ok[rows] = False
+        keep = ~np.isin(self.bad, rows)
+        bad = np.concatenate([self.bad[keep], rows])
+        order = np.argsort(bad, kind="stable")
+        pinv = np.concatenate([self.pinv[keep],
+                               np.linalg.pinv(mats_rows, rcond=_PINV_RCOND)])[order]
+        mats_bad = np.concatenate([self.mats_bad[keep], mats_rows])[order]
+        self.bad, self.pinv, self.mats_bad = bad[order], pinv, mats_bad
+
     def _project(self, y: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``Q^T y`` ``(n, c, m)`` and ``y - Q Q^T y`` for ``(n, rows, m)`` right-hand sides
         (Q orthonormal to rounding: one projection suffices)."""
@@ -299,6 +318,26 @@ class _BatchedLstsq:
         return out
 
 
+def _drop_implausible_friction(solver: _BatchedLstsq, fitted: FloatArray,
+                               weights: FloatArray, k: int, wrench: FloatArray,
+                               ) -> tuple[FloatArray, NDArray[np.intp]]:
+    """``fitted`` with each sample's friction column zeroed where the joint fit needs a
+    friction larger than the whole applied wrench (in the fit's metric, ``|f|^2 +
+    |n / L|^2``), and those samples: no friction is; such a fit exploits a friction
+    direction the reaction nearly spans (a collar's friction force along a hinge's
+    measured velocity, off by a degree, and its friction moment then take the axial
+    force the hinge carries, with magnitudes a hundred times the wrench)."""
+    coef = solver.coefficients(wrench * weights)
+    bound = np.linalg.norm(wrench * weights, axis=1)
+    out = fitted.copy()
+    dropped = np.zeros(len(bound), dtype=bool)
+    for j, scale in ((k, 1.0), (k + 1, float(weights[3]))):
+        drop = np.abs(coef[:, j]) * scale > bound
+        dropped |= drop
+        out[:, :, j] = np.where(drop[:, None], 0.0, fitted[:, :, j])
+    return out, np.flatnonzero(dropped).astype(np.intp)
+
+
 def _batch_memo(batch: PoseBatch, key: object, make: Callable[[], FloatArray]) -> FloatArray:
     """``make()`` once per batch and ``key`` (read-only)."""
     out = batch.memo.get(key)
@@ -323,11 +362,26 @@ def wrench_criteria(
     gravity_prior: GravityEstimate | None = None,
     evaluation: Evaluation | None = None,
     friction: str = "sequential",
+    noise_sources: FloatArray | None = None,
+    velocity_noise: tuple[float, float] = (0.0, 0.0),
 ) -> WrenchCriteria:
     """Force and moment errors of ``model`` with parameters ``alpha`` at every sample.
 
     ``force``, ``moment``: ``(n, 3)`` applied by the tool to the object, moment about the
     body origin, world axes. See the module docstring for the method and departures.
+
+    ``noise_sources`` ``(n, 6, m)``: the noise of the applied wrench as a linear map of
+    m independent unit-variance sources (``cgi_infer.core.noise.wrench_noise_sources``).
+    The errors are linear in the wrench, ``e_i = F_i (I - B (W B)^+ W) w_i`` (F_i the
+    friction removal), so the noise's error is ``E_i = F_i W^-1 P_i W S_i`` with
+    ``P_i`` the weighted projection off the fitted columns, and its covariance
+    ``E_i E_i^T``: its traces go to ``noise_moments`` (the gravity fit's error, pooled
+    over the segment, is left out). ``velocity_noise`` (m/s, rad/s per axis) adds the
+    friction's direction error: the friction is removed along the measured unit
+    velocity, which errs by about ``s_v / |v|`` across the motion, so a friction of
+    magnitude ``|f_fric|`` leaves ``|f_fric| s_v / |v|`` per crossing axis (at most
+    ``|f_fric|``), likewise for the moment; ``|f_fric|`` is taken as the applied force
+    along the motion, ``|f . v_hat|`` (after the weight), whatever the model.
     """
     check_finite("force", force)
     check_finite("moment", moment)
@@ -355,6 +409,14 @@ def wrench_criteria(
         fitted = np.concatenate([basis, friction_cols], axis=2)
     # coef = (W B)^+ W w; the residual r = w - B coef = (I - B (W B)^+ W) w.
     solver = _BatchedLstsq(fitted * weights[None, :, None])
+    if friction != "sequential" and noise_sources is not None:
+        fitted, dropped = _drop_implausible_friction(solver, fitted, weights, k, wrench)
+        solver.replace_rows(dropped, fitted[dropped] * weights[None, :, None])
+    # With the noise to propagate: the weighted projection applied to W once, ``P W``
+    # (n, 6, 6); every right-hand side's residual is then a product with it.
+    proj_w = None
+    if noise_sources is not None:
+        proj_w = solver.residual(np.repeat(np.diag(weights)[None], wrench.shape[0], axis=0))
 
     estimate: GravityEstimate | None = None
     if gravity:
@@ -364,8 +426,9 @@ def wrench_criteria(
         if gravity_prior is None:
             # The weighted error maps K_i = W F_i (I - B (W B)^+ W) (F_i the sequential
             # friction removal, which commutes with W) applied to G_i and w_i.
-            cols = np.concatenate([gmat, wrench[:, :, None]], axis=2) * weights[None, :, None]
-            errs = solver.residual(cols)
+            cols = np.concatenate([gmat, wrench[:, :, None]], axis=2)
+            errs = (solver.residual(cols * weights[None, :, None]) if proj_w is None
+                    else proj_w @ cols)
             if friction == "sequential":
                 for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
                     along = hat[:, None, :] @ errs[:, part]  # (n, 1, m)
@@ -387,7 +450,36 @@ def wrench_criteria(
     else:
         f_fric = coef[:, k : k + 1] * v_hat
         n_fric = coef[:, k + 1 : k + 2] * w_hat
+    moments = None
+    if noise_sources is not None:
+        n = wrench.shape[0]
+        direction = np.zeros((n, 6, 6))
+        for part, hat, speed, s_v in ((slice(0, 3), v_hat, batch.v, velocity_noise[0]),
+                                      (slice(3, 6), w_hat, batch.omega, velocity_noise[1])):
+            rel = np.minimum(s_v / np.maximum(np.linalg.norm(speed, axis=1), 1e-300), 1.0)
+            across = np.eye(3) - hat[:, :, None] * hat[:, None, :]
+            # The friction's size: the applied wrench along the motion (an ideal
+            # reaction does no work on it), not the model's fitted friction (a wrong
+            # model's absorbs what it cannot carry).
+            # A friction direction the joint fit dropped (noise) removes nothing.
+            fric = np.abs(np.einsum("ni,ni->n", wrench[:, part], hat))
+            if friction != "sequential":
+                col = k if part.start == 0 else k + 1
+                fric = np.where(np.any(fitted[:, :, col] != 0.0, axis=1), fric, 0.0)
+            direction[:, part, part] = (fric * rel)[:, None, None] * across
+        assert proj_w is not None
+        sources = np.concatenate([noise_sources, direction], axis=2)
+        err = (proj_w @ sources) / weights[None, :, None]
+        if friction == "sequential":
+            for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
+                err[:, part] -= hat[:, :, None] * (hat[:, None, :] @ err[:, part])
+        parts = []
+        for part in (slice(0, 3), slice(3, 6)):
+            cov = err[:, part] @ np.swapaxes(err[:, part], 1, 2)  # (n, 3, 3)
+            parts += [np.einsum("nii->n", cov), np.einsum("nij,nij->n", cov, cov)]
+        moments = np.stack(parts, axis=1)
     return WrenchCriteria(
+        noise_moments=moments,
         multipliers=lam,
         f_react=f_react,
         n_react=n_react,
