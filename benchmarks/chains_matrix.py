@@ -28,7 +28,7 @@ from dataclasses import replace
 import numpy as np
 
 from cgi_infer.api import run_inference
-from cgi_infer.core.constraint_types import CONSTRAINT_TYPES, PAPER_CONSTRAINT_TYPES
+from cgi_infer.core.constraint_types import MOVING_CONTACT_TYPES, PAPER_CONSTRAINT_TYPES
 from cgi_infer.core.sim.demonstration import SimulatedDemonstration, simulate_demonstration
 from cgi_infer.core.thresholds import NOISE_JUSTIFIED_THRESHOLDS
 from cgi_infer.io.demonstrations import loaded_demonstration
@@ -70,12 +70,13 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--lengths", default="2,3")
     parser.add_argument("--types", choices=("paper", "all"), default="paper",
-                        help="draw from the paper's six types or every registered one")
+                        help="draw from the paper's six types or the eight that move under a "
+                             "contact (free and rigid do not chain)")
     parser.add_argument("--thresholds", choices=("config", "justified", "both"),
                         default="both",
                         help="the config's (Table 3), the noise-justified ones, or both")
     args = parser.parse_args()
-    types = PAPER_CONSTRAINT_TYPES if args.types == "paper" else CONSTRAINT_TYPES
+    types = PAPER_CONSTRAINT_TYPES if args.types == "paper" else MOVING_CONTACT_TYPES
     sets = ("config", "justified") if args.thresholds == "both" else (args.thresholds,)
     for k, which in ((int(x), t) for x in args.lengths.split(",") for t in sets):
         start = time.perf_counter()

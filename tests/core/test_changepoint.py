@@ -124,12 +124,29 @@ def test_refine_boundary_takes_the_stop_where_the_costs_are_flat() -> None:
     speed = 0.2 + 0.1 * np.abs(np.sin(idx / 7.0))
     speed[111] = 0.0  # the hand stops here
     assert refine_boundary(left, right, 40, 180, speed) == 111
-    # a stop outside the flat stretch loses to the costs
+    # of two rests, one outside the flat stretch loses to the costs
     speed2 = speed.copy()
     speed2[111] = 0.2
-    speed2[60] = 0.0
-    speed2[100] = 0.01
+    speed2[60] = 0.001
+    speed2[100] = 0.0015
     assert refine_boundary(left, right, 40, 180, speed2) == 100
+
+
+def test_refine_boundary_takes_a_rest_over_a_slow_down() -> None:
+    # the switch is a rest (at 80); a slow-down at 100 inside the right piece's motion is
+    # where the costs would put it (the right model pays more on 80-100, as a model with
+    # tight thresholds does): the rest wins
+    n = 200
+    idx = np.arange(n)
+    left = np.where(idx < 80, 0.0, 4.0)
+    right = np.where(idx < 80, 4.0, np.where(idx < 100, 6.0, 0.0))
+    speed = 0.2 + 0.1 * np.abs(np.sin(idx / 7.0))
+    speed[80] = 0.004
+    speed[100] = 0.03
+    assert refine_boundary(left, right, 40, 180, speed) == 80
+    # without the rest, the slow-down the costs prefer
+    speed[80] = 0.2
+    assert refine_boundary(left, right, 40, 180, speed) == 100
 
 
 def _candidate(kin: np.ndarray, f: np.ndarray | None, m: np.ndarray | None,

@@ -135,10 +135,15 @@ def refine_boundary(
     right one's those from it on (per-sample costs over the same samples).
 
     With ``speed`` (per sample, smoothed), only its local minima below half its median
-    are candidates (when there are any in range): the twist at a switch must be one
-    both constraints allow, which for two different constraints is (near) rest, and
-    near rest the costs are flat (a sample at rest satisfies both); which stop it is,
-    the costs decide. Ties: the one nearest the middle of the range."""
+    are candidates (when there are any in range), and of those only the deepest (within
+    :data:`_REST_RATIO` of the slowest): the twist at a switch must be one both
+    constraints allow, which for two different constraints is rest, and near rest the
+    costs are flat (a sample at rest satisfies both), so a slow-down inside one motion is
+    no candidate however the costs weigh it (they are in each model's threshold units: a
+    model with tight thresholds, a collar's 0.02 N, pays more for the same samples than
+    one with loose ones, a plane's 1 N, and moved a boundary into a collar 0.5 s on
+    into its motion, to the next slow-down); which rest it is, the costs decide. Ties:
+    the one nearest the middle of the range."""
     n = left_cost.shape[0]
     if right_cost.shape != (n,):
         raise CoreError("refine_boundary: cost arrays of different lengths")
@@ -156,11 +161,19 @@ def refine_boundary(
         stop = (s <= speed[inner - 1]) & (s <= speed[inner + 1]) & (
             s < 0.5 * float(np.median(speed)))
         if np.any(stop):
+            # the deepest stops: a slow-down inside one motion is not a rest
+            stop &= s <= _REST_RATIO * float(np.min(s[stop]))
             b = inner[stop]
     score = left[b] + (right[n] - right[b])
     top = np.flatnonzero(score <= score.min() + 1e-9)
     mid = 0.5 * (lo + hi)
     return int(b[top[np.argmin(np.abs(b[top] - mid))]])
+
+
+#: A stop within this factor of the deepest stop in a boundary's range is a candidate
+#: (a rest, not a slow-down: the smoothed speed at rest is noise, of one scale for all
+#: the rests of a run).
+_REST_RATIO = 2.0
 
 
 #: Cap (in squared threshold units) of a sample's cost: a sample no model explains, or
