@@ -137,9 +137,11 @@ def refine_boundary(
     With ``speed`` (per sample, smoothed), only its local minima below half its median
     are candidates (when there are any in range), and of those only the deepest (within
     :data:`_REST_RATIO` of the slowest): the twist at a switch must be one both
-    constraints allow, which for two different constraints is rest, and near rest the
-    costs are flat (a sample at rest satisfies both), so a slow-down inside one motion is
-    no candidate however the costs weigh it (they are in each model's threshold units: a
+    constraints allow, which for two different constraints is in general rest (a pen
+    that stops sliding while it keeps pivoting on its tip is the exception: then the
+    slowest point in range is still a candidate), and near rest the costs are flat (a
+    sample at rest satisfies both), so a slow-down inside one motion is no candidate
+    however the costs weigh it (they are in each model's threshold units: a
     model with tight thresholds, a collar's 0.02 N, pays more for the same samples than
     one with loose ones, a plane's 1 N, and moved a boundary into a collar 0.5 s on
     into its motion, to the next slow-down); which rest it is, the costs decide. Ties:
