@@ -338,6 +338,14 @@ def _drop_implausible_friction(solver: _BatchedLstsq, fitted: FloatArray,
     return out, np.flatnonzero(dropped).astype(np.intp)
 
 
+def _remove_along_motion(cols: FloatArray, v_hat: FloatArray, w_hat: FloatArray) -> None:
+    """The sequential friction removal applied in place to ``(n, 6, m)`` wrench columns:
+    each force column's part along ``v_hat`` and moment column's along ``w_hat``
+    (a removal within each block, so the same with the moment rows weighted)."""
+    for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
+        cols[:, part] -= hat[:, :, None] * (hat[:, None, :] @ cols[:, part])
+
+
 def _batch_memo(batch: PoseBatch, key: object, make: Callable[[], FloatArray]) -> FloatArray:
     """``make()`` once per batch and ``key`` (read-only)."""
     out = batch.memo.get(key)
@@ -430,9 +438,7 @@ def wrench_criteria(
             errs = (solver.residual(cols * weights[None, :, None]) if proj_w is None
                     else proj_w @ cols)
             if friction == "sequential":
-                for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
-                    along = hat[:, None, :] @ errs[:, part]  # (n, 1, m)
-                    errs[:, part] -= hat[:, :, None] * along
+                _remove_along_motion(errs, v_hat, w_hat)
             estimate = gravity_from_errors(errs[:, :, :4], errs[:, :, 4])
         else:
             estimate = gravity_prior
@@ -471,8 +477,7 @@ def wrench_criteria(
         sources = np.concatenate([noise_sources, direction], axis=2)
         err = (proj_w @ sources) / weights[None, :, None]
         if friction == "sequential":
-            for part, hat in ((slice(0, 3), v_hat), (slice(3, 6), w_hat)):
-                err[:, part] -= hat[:, :, None] * (hat[:, None, :] @ err[:, part])
+            _remove_along_motion(err, v_hat, w_hat)
         parts = []
         for part in (slice(0, 3), slice(3, 6)):
             cov = err[:, part] @ np.swapaxes(err[:, part], 1, 2)  # (n, 3, 3)

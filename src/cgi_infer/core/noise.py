@@ -51,7 +51,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cgi_infer.core.arrays import BoolArray, FloatArray
-from cgi_infer.core.rotations import rotvecs_from_matrices
+from cgi_infer.core.rotations import rotvecs_from_matrices, skew
 from cgi_infer.core.samples import Samples
 from cgi_infer.core.thresholds import Thresholds
 
@@ -71,7 +71,12 @@ def white_noise_d3(values: FloatArray) -> float:
     robust s.d. (MAD) of the third differences over sqrt(20), their variance ratio."""
     if values.shape[0] < MIN_SAMPLES:
         return 0.0
-    d3 = np.diff(values, 3, axis=0)
+    return _robust_sd_d3(np.diff(values, 3, axis=0))
+
+
+def _robust_sd_d3(d3: FloatArray) -> float:
+    """The white-noise s.d. (RMS over columns) behind third differences ``(m, c)``: their
+    robust s.d. (MAD) over sqrt(20), their variance ratio."""
     mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
     return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
 
@@ -156,10 +161,7 @@ def auto_position_threshold(
     weights = np.array([var_p] * kp + [var_o] * ko) if kp + ko else np.array([var_p])
     scale = float(np.sum(weights**2) / np.sum(weights))
     dof = float(np.sum(weights) ** 2 / np.sum(weights**2))
-    from scipy.special import gammaincinv  # here: scipy.stats costs a second to import
-
-    # chi2.ppf(1 - rate, dof) = 2 P^-1(dof / 2, 1 - rate), P the regularised lower gamma
-    return float(np.sqrt(scale * 2.0 * gammaincinv(0.5 * dof, 1.0 - rate)))
+    return float(np.sqrt(scale * chi2_quantile(np.asarray(dof), rate)))
 
 
 def with_auto_position(thresholds: Thresholds, position_m: float) -> Thresholds:
@@ -168,19 +170,11 @@ def with_auto_position(thresholds: Thresholds, position_m: float) -> Thresholds:
 
 
 def chi2_quantile(dof: FloatArray, rate: float) -> FloatArray:
-    """``chi2.ppf(1 - rate, dof)`` elementwise (dof > 0)."""
+    """``chi2.ppf(1 - rate, dof)`` elementwise (dof > 0): ``2 P^-1(dof / 2, 1 - rate)``,
+    P the regularised lower incomplete gamma."""
     from scipy.special import gammaincinv  # here: scipy.stats costs a second to import
 
     out: FloatArray = 2.0 * gammaincinv(0.5 * dof, 1.0 - rate)
-    return out
-
-
-def _skew_rows(vec: FloatArray) -> FloatArray:
-    """``[v]_x`` per row, ``(n, 3, 3)``."""
-    out = np.zeros((vec.shape[0], 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -vec[:, 2], vec[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = vec[:, 2], -vec[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -vec[:, 1], vec[:, 0]
     return out
 
 
@@ -207,9 +201,9 @@ def wrench_noise_sources(noise: NoiseLevels, force: FloatArray, moment: FloatArr
     eye = np.eye(3)
     out[:, :3, :3] = s_f * eye
     out[:, 3:, 3:6] = s_m * eye
-    sf = _skew_rows(force)
+    sf = skew(force)
     out[:, :3, 6:9] = -s_o * sf
-    out[:, 3:, 6:9] = -s_o * _skew_rows(moment)
+    out[:, 3:, 6:9] = -s_o * skew(moment)
     out[:, 3:, 9:12] = s_r * sf
     return out
 
@@ -272,11 +266,6 @@ def _idle_d3(values: FloatArray, idle: BoolArray) -> FloatArray:
     ok = idle[:-3] & idle[1:-2] & idle[2:-1] & idle[3:]
     out: FloatArray = d3[ok]
     return out
-
-
-def _robust_sd_d3(d3: FloatArray) -> float:
-    mad = np.median(np.abs(d3 - np.median(d3, axis=0)), axis=0)
-    return float(np.sqrt(np.mean((1.4826 * mad) ** 2 / 20.0)))
 
 
 def quiet_wrench_noise(samples: Samples, idle: BoolArray) -> QuietNoise | None:
