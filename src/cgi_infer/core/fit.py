@@ -531,7 +531,7 @@ def robust_scale(rho: FloatArray) -> float:
     return max(1.4826 * median(rho), 1e-12) if rho.size else 1e-12
 
 
-def _tukey_sqrt_weights(rho: FloatArray, scales: float = TUKEY_C) -> FloatArray:
+def tukey_sqrt_weights(rho: FloatArray, scales: float = TUKEY_C) -> FloatArray:
     """Square roots of Tukey's biweights of residual norms ``rho``: ``1 - (rho / c)^2``,
     ``c`` = ``scales`` robust scales."""
     c = scales * robust_scale(rho)
@@ -555,7 +555,7 @@ def _robust_sqrt_weights(cache: _Cache, alpha: FloatArray) -> FloatArray:
     q = quantile(vel, _VELOCITY_QUANTILE) if vel.size else 0.0
     c_vel = cache.tukey_c * max(_VELOCITY_QUANTILE_SCALE * q, 1e-12) if vel.size else 1.0
     w_vel = np.clip(1.0 - np.square(vel / c_vel), 0.0, 1.0)
-    out: FloatArray = np.stack([_tukey_sqrt_weights(pose, cache.tukey_c), w_vel], axis=1)
+    out: FloatArray = np.stack([tukey_sqrt_weights(pose, cache.tukey_c), w_vel], axis=1)
     return out
 
 

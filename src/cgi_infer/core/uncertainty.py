@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from cgi_infer.core.arrays import FloatArray
-from cgi_infer.core.fit import GEOMETRY_TUKEY_C, _row_scale, _tukey_sqrt_weights
+from cgi_infer.core.fit import GEOMETRY_TUKEY_C, _row_scale, tukey_sqrt_weights
 from cgi_infer.core.models import ConstraintModel, PoseBatch
 
 #: A direction of alpha whose information is below this fraction of the largest is free.
@@ -65,7 +65,7 @@ def alpha_covariance(
     w = _row_scale(model, angle_weight_m)
     phi = ev.phi * w  # (n, k)
     jac = ev.jac_phi * w[None, :, None]  # (n, k, p)
-    sw = _tukey_sqrt_weights(np.sqrt(np.einsum("nk,nk->n", phi, phi)), tukey_c)
+    sw = tukey_sqrt_weights(np.sqrt(np.einsum("nk,nk->n", phi, phi)), tukey_c)
     r = (phi * sw[:, None]).ravel()
     jw = (jac * sw[:, None, None]).reshape(-1, model.n_params)
     _, pjac = model.parameter_equations(alpha)

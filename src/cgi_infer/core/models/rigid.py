@@ -138,6 +138,8 @@ class Rigid(ConstraintModel):
         """The mean position and the chordal mean orientation (the rotation nearest the
         mean matrix); with ``tukey_c``, reweighted a few times by Tukey's biweight of each
         sample's ``hypot(|r - P|, L |turn|)`` at ``tukey_c`` robust scales."""
+        from cgi_infer.core.fit import tukey_sqrt_weights  # fit imports the models
+
         weights = np.ones(len(batch))
         alpha = self._weighted(batch, weights)
         if tukey_c is None:
@@ -146,8 +148,7 @@ class Rigid(ConstraintModel):
             phi = self.phi(batch, alpha)
             rho = np.hypot(np.linalg.norm(phi[:, :3], axis=1),
                            _WEIGHT_LENGTH_M * np.linalg.norm(phi[:, 3:], axis=1))
-            c = tukey_c * max(1.4826 * float(np.median(rho)), 1e-12)
-            weights = np.square(np.clip(1.0 - np.square(rho / c), 0.0, 1.0))
+            weights = np.square(tukey_sqrt_weights(rho, tukey_c))
             if float(weights.sum()) <= 0.0:
                 break
             alpha = self._weighted(batch, weights)
